@@ -1,0 +1,1 @@
+"""Contracts shared by every RGS service: messages, codec, keys, bus, geometry, robot model."""

@@ -1,0 +1,329 @@
+"""Wire schema of every RGS message (pydantic v2).
+
+Each message has a literal ``kind`` and a ``schema`` version; on the wire (see
+``common.codec``) it is one msgpack map with ``kind`` and ``schema`` at top level. Binary
+fields are ``bytes`` (msgpack bin). Units are SI: metres, radians, nanosecond stamps.
+
+Frames: the robot base frame follows REP-103 (x forward, y left, z up) with its origin at the
+head's rotation centre. Angles follow ``common.geometry``: positive pitch turns the gaze DOWN.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from typing import Annotated, Any, ClassVar, Literal
+
+from pydantic import BaseModel, ConfigDict, Field, field_validator
+
+Vec2 = tuple[float, float]
+Vec3 = tuple[float, float, float]
+Box = tuple[float, float, float, float]  # x0, y0, x1, y1 in pixels
+Matrix4 = tuple[
+    tuple[float, float, float, float],
+    tuple[float, float, float, float],
+    tuple[float, float, float, float],
+    tuple[float, float, float, float],
+]
+NonNegInt = Annotated[int, Field(ge=0)]
+
+
+def now_ns() -> int:
+    """Wall-clock stamp in nanoseconds (the stamp of every message)."""
+    return time.time_ns()
+
+
+class Message(BaseModel):
+    """Base of every wire message. Subclasses set ``kind`` (a Literal) and SCHEMA."""
+
+    model_config = ConfigDict(extra="forbid", populate_by_name=True, frozen=False)
+    SCHEMA: ClassVar[int] = 1
+
+    schema_version: int = Field(1, alias="schema", ge=1)
+    stamp_ns: NonNegInt = Field(default_factory=now_ns)
+
+    @field_validator("schema_version")
+    @classmethod
+    def _known_schema(cls, value: int) -> int:
+        if value != cls.SCHEMA:
+            raise ValueError(f"schema {value} is not supported by {cls.__name__} (expects {cls.SCHEMA})")
+        return value
+
+
+class _Finite(BaseModel):
+    """Rejects NaN and infinity in every float field."""
+
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
+
+
+# --------------------------------------------------------------------------- poses
+
+
+class EyePose(_Finite):
+    """Coupled eye pose relative to the head, radians: R = Rz(yaw)·Ry(pitch)."""
+
+    yaw: float = 0.0
+    pitch: float = 0.0
+
+    def as_tuple(self) -> Vec2:
+        return (self.yaw, self.pitch)
+
+
+class HeadPose(_Finite):
+    """Head pose in the base frame, radians: R = Rz(yaw)·Ry(pitch)·Rx(roll)."""
+
+    yaw: float = 0.0
+    pitch: float = 0.0
+    roll: float = 0.0
+
+    def as_tuple(self) -> Vec3:
+        return (self.yaw, self.pitch, self.roll)
+
+
+# --------------------------------------------------------------------------- sensors
+
+
+class ColorFrame(Message):
+    """One colour image. ``encoding``: 'jpeg', 'png' (compressed) or 'rgb8'/'bgr8' (raw rows)."""
+
+    kind: Literal["ColorFrame"] = "ColorFrame"
+    index: NonNegInt
+    width: int = Field(gt=0)
+    height: int = Field(gt=0)
+    encoding: Literal["jpeg", "png", "rgb8", "bgr8"]
+    data: bytes
+
+
+class DepthFrame(Message):
+    """Depth image aligned to colour: little-endian uint16 rows, metres = value·depth_scale; 0 = invalid."""
+
+    kind: Literal["DepthFrame"] = "DepthFrame"
+    index: NonNegInt
+    width: int = Field(gt=0)
+    height: int = Field(gt=0)
+    depth_scale: float = Field(gt=0, allow_inf_nan=False)
+    aligned_to_color: bool = True
+    data: bytes
+
+
+class AudioChunk(Message):
+    """Mono little-endian int16 PCM; ``stamp_ns`` is the time of the first sample."""
+
+    kind: Literal["AudioChunk"] = "AudioChunk"
+    index: NonNegInt
+    sample_rate: int = Field(16000, gt=0)
+    channels: Literal[1] = 1
+    data: bytes
+
+
+class CameraInfo(Message):
+    """Pinhole intrinsics (pixels) and the camera's pose T_base_cam (optical frame → base)."""
+
+    kind: Literal["CameraInfo"] = "CameraInfo"
+    width: int = Field(gt=0)
+    height: int = Field(gt=0)
+    fx: float = Field(gt=0, allow_inf_nan=False)
+    fy: float = Field(gt=0, allow_inf_nan=False)
+    cx: float
+    cy: float
+    distortion: list[float] = Field(default_factory=list)
+    depth_scale: float = Field(0.001, gt=0)
+    has_depth: bool = True
+    T_base_cam: Matrix4
+    source: str = ""
+
+
+# --------------------------------------------------------------------------- perception
+
+
+class Candidate(_Finite):
+    """One marked instance of the final frame of a cycle: a candidate gaze target.
+
+    ``point_2d`` is the gaze point (face-box centre for people, box centre for objects);
+    ``point_3d`` its anchor in the base frame, ``None`` when depth was missing there
+    (``depth_valid`` False) — never a zero vector.
+    """
+
+    mark: int = Field(ge=1)
+    category: Literal["person", "object"]
+    track_id: str
+    label: str = ""
+    box: Box
+    face_box: Box | None = None
+    point_2d: Vec2
+    point_3d: Vec3 | None = None
+    depth_valid: bool = True
+    confidence: float = Field(1.0, ge=0.0, le=1.0)
+
+
+class SceneEvent(_Finite):
+    """Something that happened during a cycle's window.
+
+    ``type``: entered | left | waving | pointing | looking | speaking.
+    ``target_mark`` is the mark pointed or looked at; ``text`` what was said.
+    ``onset_s`` is seconds after the window start.
+    """
+
+    type: Literal["entered", "left", "waving", "pointing", "looking", "speaking"]
+    actor: str  # track id
+    actor_mark: int | None = None
+    target_mark: int | None = None
+    target_track: str | None = None
+    text: str | None = None
+    onset_s: float = 0.0
+    confidence: float = Field(1.0, ge=0.0, le=1.0)
+
+
+class SceneObservation(Message):
+    """Perception's output for cycle t: T_t^{i,*} (``description`` + structured fields),
+    the mark-annotated final frame I_t^{m,*,f} (``image``, JPEG) and the candidates."""
+
+    kind: Literal["SceneObservation"] = "SceneObservation"
+    cycle: NonNegInt
+    window_start_ns: NonNegInt = 0
+    window_end_ns: NonNegInt = 0
+    description: str = ""
+    candidates: list[Candidate] = Field(default_factory=list)
+    events: list[SceneEvent] = Field(default_factory=list)
+    transcript: str = ""
+    image: bytes | None = None
+    image_width: int = 0
+    image_height: int = 0
+    source: str = ""
+    timings_ms: dict[str, float] = Field(default_factory=dict)
+
+    def candidate(self, mark: int) -> Candidate | None:
+        """The candidate with ``mark``, or None."""
+        return next((c for c in self.candidates if c.mark == mark), None)
+
+
+# --------------------------------------------------------------------------- reasoning
+
+Source = Literal["vlm", "rules", "hold"]
+Regularity = Literal["H1", "H2", "H3", "H4", "idle", "persist", "none"]
+
+
+class GazeTarget(Message):
+    """T_t^{g,full} with u_t^{g,2d} and x_t^{g,3d}: the target chosen for cycle t.
+
+    ``mark`` is None only when there was nothing to look at (source 'hold').
+    """
+
+    kind: Literal["GazeTarget"] = "GazeTarget"
+    cycle: NonNegInt
+    mark: int | None = None
+    track_id: str | None = None
+    category: Literal["person", "object"] | None = None
+    label: str = ""
+    regularity: Regularity = "none"
+    box: Box | None = None
+    point_2d: Vec2 | None = None
+    point_3d: Vec3 | None = None
+    source: Source = "rules"
+    reason: str = ""
+    latency_s: float = Field(0.0, ge=0)
+
+    @field_validator("point_3d")
+    @classmethod
+    def _finite(cls, value: Vec3 | None) -> Vec3 | None:
+        if value is not None and not all(math.isfinite(v) for v in value):
+            raise ValueError("point_3d must be finite")
+        return value
+
+
+class HistoryEntry(_Finite):
+    """One past cycle in the interaction memory (text only)."""
+
+    cycle: NonNegInt
+    stamp_ns: NonNegInt = 0
+    description: str = ""
+    transcript: str = ""
+    events: list[SceneEvent] = Field(default_factory=list)
+    target_mark: int | None = None
+    target_track: str | None = None
+    target_label: str = ""
+    target_regularity: Regularity = "none"
+
+
+class InteractionHistory(Message):
+    """H_{t-1} = {T_{t-1}^{i,*}, I_{t-1}^{m,*,f}, T_{t-1}^{g,full}, T_{t-k:t-1}^{hist}}."""
+
+    kind: Literal["InteractionHistory"] = "InteractionHistory"
+    k: int = Field(10, ge=0)
+    last_cycle: int | None = None
+    previous_scene: SceneObservation | None = None
+    previous_target: GazeTarget | None = None
+    entries: list[HistoryEntry] = Field(default_factory=list)
+
+
+# --------------------------------------------------------------------------- motion / actuation
+
+
+class GazeShift(Message):
+    """The motion for one gaze shift: joint-space increments (θ_final = θ + Δθ)."""
+
+    kind: Literal["GazeShift"] = "GazeShift"
+    cycle: NonNegInt = 0
+    target_point: Vec3
+    eye_start: EyePose
+    head_start: HeadPose
+    d_eye: EyePose
+    d_head: HeadPose
+    eye_final: EyePose
+    head_final: HeadPose
+    code: int | None = None
+    code_probs: list[float] = Field(default_factory=list)
+    refined: bool = False
+    clamped: list[str] = Field(default_factory=list)
+    rest_pose_assumed: bool = False
+    duration_s: float | None = Field(None, gt=0)
+    latency_s: float = Field(0.0, ge=0)
+
+
+class JointState(Message):
+    """Measured joint state of the head, radians; ``clamped`` names joints held at a limit."""
+
+    kind: Literal["JointState"] = "JointState"
+    eye: EyePose
+    head: HeadPose
+    torque_on: bool = False
+    moving: bool = False
+    mode: Literal["idle", "shift", "fixation", "hold", "rest", "estop", "fault"] = "idle"
+    clamped: list[str] = Field(default_factory=list)
+    faults: list[str] = Field(default_factory=list)
+    backend: str = ""
+
+
+class EmergencyStop(Message):
+    """Releases torque at once (``engage`` True) or clears the stop (``engage`` False)."""
+
+    kind: Literal["EmergencyStop"] = "EmergencyStop"
+    engage: bool = True
+    reason: str = ""
+    origin: str = ""
+
+
+MESSAGE_TYPES: tuple[type[Message], ...] = (
+    ColorFrame,
+    DepthFrame,
+    AudioChunk,
+    CameraInfo,
+    SceneObservation,
+    InteractionHistory,
+    GazeTarget,
+    GazeShift,
+    JointState,
+    EmergencyStop,
+)
+BY_KIND: dict[str, type[Message]] = {t.model_fields["kind"].default: t for t in MESSAGE_TYPES}
+
+
+def kind_of(model: type[Message] | Message) -> str:
+    """The literal ``kind`` of a message class or instance."""
+    cls = model if isinstance(model, type) else type(model)
+    return str(cls.model_fields["kind"].default)
+
+
+def to_plain(message: Message) -> dict[str, Any]:
+    """The message as a plain dict with wire names (``schema``), bytes kept as bytes."""
+    return message.model_dump(by_alias=True, mode="python")

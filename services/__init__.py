@@ -1,0 +1,1 @@
+"""RGS services: perception, memory, reasoner, motion, actuator (one package each)."""

@@ -1,0 +1,333 @@
+"""The ``rgs`` command line: bus tools (router, run, up, status, echo, schema) plus the
+commands each service package registers (train, eval, bench, dataset, sample, plot, ...).
+
+Every command accepts the bus flags ``--robot --connect --listen --mode --config``.
+A service package adds commands in its ``cli.py`` through ``register(cli)``; services run
+with ``rgs run <service>`` are listed in SERVICES as ``module`` paths exposing
+``add_arguments(parser)`` and ``main(args) -> int``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import base64
+import importlib
+import importlib.util
+import json
+import logging
+import subprocess
+import sys
+import threading
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+from common.config import DEFAULT_ENDPOINT, BusConfig, load_settings, read_config_file
+from common.errors import RgsError
+from common.logging_setup import setup_logging
+
+log = logging.getLogger("rgs")
+
+GROUPS = {
+    "train": "train a model",
+    "eval": "evaluate a model or a reasoner",
+    "bench": "measure performance (writes a JSON file)",
+    "dataset": "generate or import data sets",
+    "sample": "sample from a trained model",
+    "plot": "draw figures",
+}
+PLUGINS = (
+    "services.perception.cli",
+    "services.memory.cli",
+    "services.reasoner.cli",
+    "services.motion.cli",
+    "services.actuator.cli",
+    "services.demo",
+)
+SERVICES: dict[str, str] = {
+    "capture": "services.perception.capture_node",
+    "perception": "services.perception.node",
+    "memory": "services.memory.node",
+    "reasoner": "services.reasoner.node",
+    "motion": "services.motion.node",
+    "actuator": "services.actuator.node",
+}
+PROFILES: dict[str, list[str]] = {
+    "local": ["router", "capture", "perception", "memory", "reasoner", "motion", "actuator"],
+    "board": ["router", "capture", "actuator"],
+    "pc": ["perception", "memory", "reasoner", "motion"],
+}
+Handler = Callable[[argparse.Namespace], int]
+
+
+# --------------------------------------------------------------------------- shared flags
+
+
+def bus_flags() -> argparse.ArgumentParser:
+    parent = argparse.ArgumentParser(add_help=False)
+    g = parent.add_argument_group("bus")
+    g.add_argument("--robot", help="robot name: keys live under rgs/<robot>/ (default head)")
+    g.add_argument("--connect", action="append", metavar="EP", help="Zenoh endpoint to connect to (repeatable)")
+    g.add_argument("--listen", action="append", metavar="EP", help="Zenoh endpoint to listen on (repeatable)")
+    g.add_argument("--mode", choices=["client", "peer", "router"], help="Zenoh session mode (default client)")
+    g.add_argument("--config", metavar="FILE", help="YAML config file (default $RGS_CONFIG)")
+    g.add_argument("--log-level", default=None, help="DEBUG, INFO, WARNING (default $RGS_LOG_LEVEL or INFO)")
+    return parent
+
+
+def file_config(args: argparse.Namespace) -> dict[str, Any]:
+    """The config file named by --config or $RGS_CONFIG ({} if none)."""
+    return read_config_file(getattr(args, "config", None))
+
+
+def bus_config(args: argparse.Namespace, **overrides: Any) -> BusConfig:
+    """BusConfig layered file → environment → flags (→ overrides)."""
+    flags = {k: getattr(args, k, None) for k in ("robot", "connect", "listen", "mode")}
+    flags.update(overrides)
+    return load_settings(BusConfig, "bus", file_config(args), flags)
+
+
+def forward_bus_flags(args: argparse.Namespace) -> list[str]:
+    """The bus flags of ``args`` as a command line, to pass on to child processes."""
+    out: list[str] = []
+    for name in ("robot", "mode", "config", "log_level"):
+        value = getattr(args, name, None)
+        if value:
+            out += [f"--{name.replace('_', '-')}", str(value)]
+    for name in ("connect", "listen"):
+        for value in getattr(args, name, None) or []:
+            out += [f"--{name}", value]
+    return out
+
+
+class Cli:
+    """What a plugin sees: ``add(name, help, handler, group=None)`` returns its parser."""
+
+    def __init__(self, root: argparse._SubParsersAction, groups: dict[str, argparse._SubParsersAction]):
+        self._root = root
+        self._groups = groups
+        self._parent = bus_flags()
+
+    def add(self, name: str, help: str, handler: Handler, group: str | None = None) -> argparse.ArgumentParser:
+        where = self._groups[group] if group else self._root
+        parser = where.add_parser(name, help=help, description=help, parents=[self._parent])
+        parser.set_defaults(func=handler)
+        return parser
+
+
+# --------------------------------------------------------------------------- core commands
+
+
+def cmd_router(args: argparse.Namespace) -> int:
+    from common.bus import open_node
+
+    listen = args.listen or [DEFAULT_ENDPOINT]
+    bus = bus_config(args, mode="router", listen=listen, connect=args.connect or [])
+    with open_node(bus, "router") as node:
+        print(f"rgs router for robot {bus.robot!r} listening on {', '.join(listen)}", flush=True)
+        node.wait_until_stopped()
+    return 0
+
+
+def _present(module: str) -> bool:
+    """Whether a registered module exists in this installation (its import errors still raise)."""
+    return importlib.util.find_spec(module) is not None
+
+
+def _load_service(name: str) -> Any:
+    return importlib.import_module(SERVICES[name])
+
+
+def cmd_run(args: argparse.Namespace) -> int:
+    return int(_load_service(args.service).main(args) or 0)
+
+
+def _json_default(value: Any, binary: bool) -> Any:
+    if isinstance(value, (bytes, bytearray)):
+        return base64.b64encode(value).decode() if binary else {"bytes": len(value)}
+    raise TypeError(f"not JSON serialisable: {type(value).__name__}")
+
+
+def echo_line(key: str, payload: bytes, binary: bool = False) -> str:
+    """One JSON line for a sample: key, kind and data, or an ``error`` field."""
+    from common.codec import from_plain, unpack
+    from common.errors import DecodeError
+    from common.messages import to_plain
+
+    try:
+        message = from_plain(unpack(payload), key=key)
+    except DecodeError as exc:
+        return json.dumps({"key": key, "kind": None, "error": str(exc)})
+    data = to_plain(message)
+    return json.dumps({"key": key, "kind": data["kind"], "data": data}, default=lambda v: _json_default(v, binary))
+
+
+def cmd_echo(args: argparse.Namespace) -> int:
+    from common.bus import open_session
+    from common.keys import Keys
+
+    bus = bus_config(args)
+    expr = args.keyexpr if args.keyexpr.startswith("rgs/") else f"{Keys(bus.robot).prefix}/{args.keyexpr}"
+    done = threading.Event()
+    lock = threading.Lock()
+    count = 0
+
+    def on_sample(sample: Any) -> None:
+        nonlocal count
+        line = echo_line(str(sample.key_expr), sample.payload.to_bytes(), args.binary)
+        with lock:
+            if done.is_set():
+                return
+            print(line, flush=True)
+            count += 1
+            if args.count and count >= args.count:
+                done.set()
+
+    session = open_session(bus)
+    try:
+        sub = session.declare_subscriber(expr, on_sample)
+        print(json.dumps({"subscribed": expr}), file=sys.stderr, flush=True)
+        from common.bus import stop_on_signals
+
+        with stop_on_signals(done.set):
+            done.wait(args.timeout)
+        sub.undeclare()
+    finally:
+        session.close()
+    return 1 if args.count and count < args.count else 0
+
+
+def cmd_status(args: argparse.Namespace) -> int:
+    from common.bus import alive_services, open_session
+    from common.keys import Keys
+
+    bus = bus_config(args)
+    session = open_session(bus)
+    try:
+        names = alive_services(session, Keys(bus.robot), args.timeout)
+    finally:
+        session.close()
+    if args.json:
+        print(json.dumps({"robot": bus.robot, "alive": names}))
+    else:
+        print(f"robot {bus.robot!r}: {len(names)} alive" + "".join(f"\n  {n}" for n in names))
+    return 0
+
+
+def cmd_schema(args: argparse.Namespace) -> int:
+    from common.messages import MESSAGE_TYPES, kind_of
+
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    for cls in MESSAGE_TYPES:
+        schema = cls.model_json_schema(by_alias=True)
+        schema["$id"] = f"rgs.{kind_of(cls)}/{cls.SCHEMA}"
+        (out / f"{kind_of(cls)}.schema.json").write_text(json.dumps(schema, indent=2) + "\n")
+    print(f"wrote {len(MESSAGE_TYPES)} schemas to {out}")
+    return 0
+
+
+def _wait_router(endpoints: list[str], timeout_s: float) -> bool:
+    from common.bus import open_session
+
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        try:
+            open_session(BusConfig(connect=endpoints)).close()
+            return True
+        except RgsError:
+            time.sleep(0.1)
+    return False
+
+
+def cmd_up(args: argparse.Namespace) -> int:
+    """Start the services of a profile as separate processes; stop them all on Ctrl-C."""
+    from common.bus import stop_on_signals
+
+    names = PROFILES[args.profile]
+    flags = forward_bus_flags(args)
+    procs: dict[str, subprocess.Popen] = {}
+    stop = threading.Event()
+    with stop_on_signals(stop.set):
+        for name in names:
+            cmd = [sys.executable, "-m", "services", "router" if name == "router" else "run", *([name] if name != "router" else []), *flags]
+            procs[name] = subprocess.Popen(cmd)
+            print(f"started {name} (pid {procs[name].pid})", flush=True)
+            if name == "router" and not _wait_router(args.listen or [DEFAULT_ENDPOINT], 10.0):
+                print("router did not come up", file=sys.stderr)
+                stop.set()
+                break
+        while not stop.wait(0.5):
+            for name, proc in procs.items():
+                if proc.poll() is not None and not getattr(proc, "reported", False):
+                    proc.reported = True  # type: ignore[attr-defined]
+                    print(f"{name} exited with {proc.returncode}", file=sys.stderr, flush=True)
+            if all(p.poll() is not None for p in procs.values()):
+                break
+    for proc in reversed(list(procs.values())):
+        if proc.poll() is None:
+            proc.terminate()
+    for proc in procs.values():
+        try:
+            proc.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+    print("all services stopped", flush=True)
+    return 0
+
+
+# --------------------------------------------------------------------------- parser
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="rgs", description="Robot Gaze-Shift: human-like gaze shifts over Zenoh")
+    root = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    groups = {}
+    for name, help in GROUPS.items():
+        gp = root.add_parser(name, help=help, description=help)
+        groups[name] = gp.add_subparsers(dest="target", required=True, metavar="WHAT")
+    cli = Cli(root, groups)
+
+    p = cli.add("router", "run a Zenoh router process", cmd_router)
+    p = cli.add("run", "run one service", cmd_run)
+    services = p.add_subparsers(dest="service", required=True, metavar="SERVICE")
+    for name in SERVICES:
+        if not _present(SERVICES[name]):
+            continue
+        sp = services.add_parser(name, help=f"the {name} service", parents=[cli._parent])
+        _load_service(name).add_arguments(sp)
+    p = cli.add("up", "start the services of a profile as processes (Ctrl-C stops all)", cmd_up)
+    p.add_argument("--profile", choices=sorted(PROFILES), default="local")
+    p = cli.add("status", "list the services whose liveliness tokens are alive", cmd_status)
+    p.add_argument("--timeout", type=float, default=1.0)
+    p.add_argument("--json", action="store_true")
+    p = cli.add("echo", "print one JSON line per sample on a key expression", cmd_echo)
+    p.add_argument("keyexpr", help="key expression, e.g. rgs/head/gaze/** (relative keys get rgs/<robot>/)")
+    p.add_argument("--count", type=int, default=0, help="exit after N samples")
+    p.add_argument("--timeout", type=float, default=None, help="exit after S seconds")
+    p.add_argument("--binary", action="store_true", help="print binary fields as base64 (default: their size)")
+    p = cli.add("schema", "write one JSON Schema per message kind", cmd_schema)
+    p.add_argument("--out", required=True, help="output folder")
+
+    for module in PLUGINS:
+        if _present(module):
+            importlib.import_module(module).register(cli)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    setup_logging(args.log_level)
+    try:
+        return int(args.func(args) or 0)
+    except RgsError as exc:
+        print(f"rgs: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        return 130
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

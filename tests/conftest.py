@@ -1,0 +1,52 @@
+"""Shared fixtures: an in-process Zenoh router on a free port, and client nodes on it."""
+
+from __future__ import annotations
+
+import socket
+from collections.abc import Callable, Iterator
+from contextlib import ExitStack
+
+import pytest
+
+from common.bus import Node, open_node, open_session
+from common.config import BusConfig
+from common.errors import ConfigError
+
+
+def free_port() -> int:
+    """A TCP port that was free a moment ago on the loopback interface."""
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def start_router(robot: str = "head"):
+    """An in-process router session on a free loopback port: (session, endpoint)."""
+    for _ in range(5):  # the port may be taken between the probe and the bind
+        endpoint = f"tcp/127.0.0.1:{free_port()}"
+        try:
+            return open_session(BusConfig(robot=robot, mode="router", listen=[endpoint], connect=[])), endpoint
+        except ConfigError:
+            continue
+    raise RuntimeError("no free port for a Zenoh router")
+
+
+@pytest.fixture
+def zenoh_router() -> Iterator[str]:
+    """Endpoint of a fresh in-process Zenoh router (never a fixed port)."""
+    session, endpoint = start_router()
+    yield endpoint
+    session.close()
+
+
+@pytest.fixture
+def bus_config(zenoh_router: str) -> BusConfig:
+    """Client BusConfig connected to the test router."""
+    return BusConfig(connect=[zenoh_router])
+
+
+@pytest.fixture
+def make_node(bus_config: BusConfig) -> Iterator[Callable[[str], Node]]:
+    """Factory of client nodes on the test router, closed at the end of the test."""
+    with ExitStack() as stack:
+        yield lambda service: stack.enter_context(open_node(bus_config, service))
