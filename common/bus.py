@@ -292,15 +292,17 @@ def alive_services(session: zenoh.Session, keys: Keys, timeout_s: float = 1.0) -
     return sorted(names)
 
 
-def wait_for_service(session: zenoh.Session, keys: Keys, service: str, timeout_s: float = 10.0) -> bool:
-    """Block until ``service``'s liveliness token appears (event-driven), or the timeout."""
-    seen = threading.Event()
+def wait_for_service(session: zenoh.Session, keys: Keys, service: str, timeout_s: float = 10.0, alive: bool = True) -> bool:
+    """Block until ``service``'s liveliness token appears (or, ``alive=False``, is gone).
+
+    Event-driven: a liveliness subscriber, not polling."""
+    done = threading.Event()
     key = keys.health(service)
-    sub = session.liveliness().declare_subscriber(
-        key, lambda s: s.kind == zenoh.SampleKind.PUT and seen.set(), history=True
-    )
+    wanted = zenoh.SampleKind.PUT if alive else zenoh.SampleKind.DELETE
+    sub = session.liveliness().declare_subscriber(key, lambda s: s.kind == wanted and done.set(), history=alive)
     try:
-        return seen.wait(timeout_s)
+        if not alive and service not in alive_services(session, keys, min(timeout_s, 0.5)):
+            return True
+        return done.wait(timeout_s)
     finally:
         sub.undeclare()
-

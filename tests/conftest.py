@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import socket
+import subprocess
+import sys
 from collections.abc import Callable, Iterator
 from contextlib import ExitStack
 
@@ -29,6 +31,28 @@ def start_router(robot: str = "head"):
         except ConfigError:
             continue
     raise RuntimeError("no free port for a Zenoh router")
+
+
+@pytest.fixture
+def free_endpoint() -> Callable[[], str]:
+    """Factory of loopback TCP endpoints on free ports."""
+    return lambda: f"tcp/127.0.0.1:{free_port()}"
+
+
+@pytest.fixture
+def router_process(free_endpoint) -> Iterator[str]:
+    """Endpoint of an ``rgs router`` running as its own process (stopped with SIGTERM)."""
+    endpoint = free_endpoint()
+    proc = subprocess.Popen([sys.executable, "-m", "services", "router", "--listen", endpoint],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    line = proc.stdout.readline()
+    if "listening on" not in line:
+        proc.kill()
+        raise RuntimeError(f"rgs router did not start: {line!r} {proc.stderr.read()}")
+    yield endpoint
+    proc.terminate()
+    if proc.wait(timeout=10) != 0:
+        raise RuntimeError(f"rgs router exited with {proc.returncode} on SIGTERM")
 
 
 @pytest.fixture
