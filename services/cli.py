@@ -88,14 +88,14 @@ def bus_config(args: argparse.Namespace, **overrides: Any) -> BusConfig:
     return load_settings(BusConfig, "bus", file_config(args), flags)
 
 
-def forward_bus_flags(args: argparse.Namespace) -> list[str]:
+def forward_bus_flags(args: argparse.Namespace, endpoints: bool = True) -> list[str]:
     """The bus flags of ``args`` as a command line, to pass on to child processes."""
     out: list[str] = []
     for name in ("robot", "mode", "config", "log_level"):
         value = getattr(args, name, None)
         if value:
             out += [f"--{name.replace('_', '-')}", str(value)]
-    for name in ("connect", "listen"):
+    for name in ("connect", "listen") if endpoints else ():
         for value in getattr(args, name, None) or []:
             out += [f"--{name}", value]
     return out
@@ -123,7 +123,7 @@ def cmd_router(args: argparse.Namespace) -> int:
     from common.bus import open_node
 
     listen = args.listen or [DEFAULT_ENDPOINT]
-    bus = bus_config(args, mode="router", listen=listen, connect=args.connect or [])
+    bus = bus_config(args, mode="router", listen=listen, connect=args.connect or [], zenoh_config=args.zenoh_config)
     with open_node(bus, "router") as node:
         print(f"rgs router for robot {bus.robot!r} listening on {', '.join(listen)}", flush=True)
         node.wait_until_stopped()
@@ -228,43 +228,68 @@ def cmd_schema(args: argparse.Namespace) -> int:
     return 0
 
 
-def _wait_router(endpoints: list[str], timeout_s: float) -> bool:
-    from common.bus import open_session
+def _local_endpoint(endpoint: str) -> str:
+    """The endpoint a process on the same host dials to reach a router listening on ``endpoint``."""
+    proto, _, address = endpoint.partition("/")
+    host, _, port = address.rpartition(":")
+    return f"{proto}/127.0.0.1:{port}" if host in ("0.0.0.0", "[::]") else endpoint
 
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        try:
-            open_session(BusConfig(connect=endpoints)).close()
-            return True
-        except RgsError:
-            time.sleep(0.1)
-    return False
+
+def _child_command(name: str, args: argparse.Namespace, listen: list[str]) -> list[str]:
+    if name == "router":
+        cmd = ["router", *[f"--listen={ep}" for ep in listen]]
+        return cmd + (["--zenoh-config", args.zenoh_config] if args.zenoh_config else [])
+    # with its own router, a profile's services dial it; otherwise file/env/flags decide
+    with_router = "router" in PROFILES[args.profile]
+    connect = args.connect or ([_local_endpoint(ep) for ep in listen] if with_router else [])
+    return ["run", name, *[f"--connect={ep}" for ep in connect]]
+
+
+def _start_child(cmd: list[str], wait_for: str | None) -> subprocess.Popen:
+    """Start a child; with ``wait_for``, block until its first stdout line has that text."""
+    if wait_for is None:
+        return subprocess.Popen(cmd)
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, text=True)
+    first = proc.stdout.readline()  # type: ignore[union-attr]
+    sys.stdout.write(first)
+    threading.Thread(target=lambda: [sys.stdout.write(line) for line in proc.stdout], daemon=True).start()  # type: ignore[union-attr]
+    if wait_for not in first:
+        raise RgsError(f"{cmd[3]} did not start: {first.strip() or 'no output'}")
+    return proc
 
 
 def cmd_up(args: argparse.Namespace) -> int:
     """Start the services of a profile as separate processes; stop them all on Ctrl-C."""
     from common.bus import stop_on_signals
 
-    names = PROFILES[args.profile]
-    flags = forward_bus_flags(args)
+    listen = args.listen or [DEFAULT_ENDPOINT]
+    flags = forward_bus_flags(args, endpoints=False)
     procs: dict[str, subprocess.Popen] = {}
     stop = threading.Event()
-    with stop_on_signals(stop.set):
-        for name in names:
-            cmd = [sys.executable, "-m", "services", "router" if name == "router" else "run", *([name] if name != "router" else []), *flags]
-            procs[name] = subprocess.Popen(cmd)
-            print(f"started {name} (pid {procs[name].pid})", flush=True)
-            if name == "router" and not _wait_router(args.listen or [DEFAULT_ENDPOINT], 10.0):
-                print("router did not come up", file=sys.stderr)
-                stop.set()
-                break
-        while not stop.wait(0.5):
-            for name, proc in procs.items():
-                if proc.poll() is not None and not getattr(proc, "reported", False):
-                    proc.reported = True  # type: ignore[attr-defined]
-                    print(f"{name} exited with {proc.returncode}", file=sys.stderr, flush=True)
-            if all(p.poll() is not None for p in procs.values()):
-                break
+    try:
+        with stop_on_signals(stop.set):
+            for name in PROFILES[args.profile]:
+                cmd = [sys.executable, "-m", "services", *_child_command(name, args, listen), *flags]
+                procs[name] = _start_child(cmd, "listening on" if name == "router" else None)
+                print(f"started {name} (pid {procs[name].pid})", flush=True)
+            _supervise(procs, stop)
+    finally:
+        _stop_all(procs)
+    return 0
+
+
+def _supervise(procs: dict[str, subprocess.Popen], stop: threading.Event) -> None:
+    reported: set[str] = set()
+    while not stop.wait(0.5):
+        for name, proc in procs.items():
+            if proc.poll() is not None and name not in reported:
+                reported.add(name)
+                print(f"{name} exited with {proc.returncode}", file=sys.stderr, flush=True)
+        if len(reported) == len(procs):
+            return
+
+
+def _stop_all(procs: dict[str, subprocess.Popen]) -> None:
     for proc in reversed(list(procs.values())):
         if proc.poll() is None:
             proc.terminate()
@@ -274,7 +299,6 @@ def cmd_up(args: argparse.Namespace) -> int:
         except subprocess.TimeoutExpired:
             proc.kill()
     print("all services stopped", flush=True)
-    return 0
 
 
 # --------------------------------------------------------------------------- parser
@@ -290,6 +314,7 @@ def build_parser() -> argparse.ArgumentParser:
     cli = Cli(root, groups)
 
     p = cli.add("router", "run a Zenoh router process", cmd_router)
+    p.add_argument("--zenoh-config", metavar="JSON5", help="Zenoh config file (access control, TLS), applied first")
     p = cli.add("run", "run one service", cmd_run)
     services = p.add_subparsers(dest="service", required=True, metavar="SERVICE")
     for name in SERVICES:
@@ -299,6 +324,7 @@ def build_parser() -> argparse.ArgumentParser:
         _load_service(name).add_arguments(sp)
     p = cli.add("up", "start the services of a profile as processes (Ctrl-C stops all)", cmd_up)
     p.add_argument("--profile", choices=sorted(PROFILES), default="local")
+    p.add_argument("--zenoh-config", metavar="JSON5", help="Zenoh config file for the profile's router")
     p = cli.add("status", "list the services whose liveliness tokens are alive", cmd_status)
     p.add_argument("--timeout", type=float, default=1.0)
     p.add_argument("--json", action="store_true")

@@ -1,0 +1,8 @@
+#!/usr/bin/env bash
+# PC: perception, memory, reasoner and motion, connected to the board's router.
+# Set the board's address in deploy/config/pc.yaml (or pass --connect tcp/BOARD_IP:7447) and put
+# the pc user's password in deploy/zenoh/pc.password.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+bash deploy/quickstart.sh setup
+exec .venv/bin/rgs up --profile pc --config deploy/config/pc.yaml "$@"
