@@ -16,6 +16,7 @@ from __future__ import annotations
 import json
 import logging
 import signal
+import socket
 import threading
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
@@ -281,6 +282,13 @@ def open_node(bus: BusConfig, service: str, session: zenoh.Session | None = None
         node.close()
         if own:
             zsession.close()
+
+
+def free_local_endpoint() -> str:
+    """A loopback TCP endpoint on a port that was free a moment ago (tests, demos)."""
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return f"tcp/127.0.0.1:{s.getsockname()[1]}"
 
 
 def alive_services(session: zenoh.Session, keys: Keys, timeout_s: float = 1.0) -> list[str]:

@@ -245,7 +245,7 @@ def _child_command(name: str, args: argparse.Namespace, listen: list[str]) -> li
     return ["run", name, *[f"--connect={ep}" for ep in connect]]
 
 
-def _start_child(cmd: list[str], wait_for: str | None) -> subprocess.Popen:
+def start_child(cmd: list[str], wait_for: str | None) -> subprocess.Popen:
     """Start a child; with ``wait_for``, block until its first stdout line has that text."""
     if wait_for is None:
         return subprocess.Popen(cmd)
@@ -270,7 +270,7 @@ def cmd_up(args: argparse.Namespace) -> int:
         with stop_on_signals(stop.set):
             for name in PROFILES[args.profile]:
                 cmd = [sys.executable, "-m", "services", *_child_command(name, args, listen), *flags]
-                procs[name] = _start_child(cmd, "listening on" if name == "router" else None)
+                procs[name] = start_child(cmd, "listening on" if name == "router" else None)
                 print(f"started {name} (pid {procs[name].pid})", flush=True)
             _supervise(procs, stop)
     finally:

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import socket
 import subprocess
 import sys
 from collections.abc import Callable, Iterator
@@ -10,22 +9,15 @@ from contextlib import ExitStack
 
 import pytest
 
-from common.bus import Node, open_node, open_session
+from common.bus import Node, free_local_endpoint, open_node, open_session
 from common.config import BusConfig
 from common.errors import ConfigError
-
-
-def free_port() -> int:
-    """A TCP port that was free a moment ago on the loopback interface."""
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def start_router(robot: str = "head"):
     """An in-process router session on a free loopback port: (session, endpoint)."""
     for _ in range(5):  # the port may be taken between the probe and the bind
-        endpoint = f"tcp/127.0.0.1:{free_port()}"
+        endpoint = free_local_endpoint()
         try:
             return open_session(BusConfig(robot=robot, mode="router", listen=[endpoint], connect=[])), endpoint
         except ConfigError:
@@ -36,7 +28,7 @@ def start_router(robot: str = "head"):
 @pytest.fixture
 def free_endpoint() -> Callable[[], str]:
     """Factory of loopback TCP endpoints on free ports."""
-    return lambda: f"tcp/127.0.0.1:{free_port()}"
+    return free_local_endpoint
 
 
 @pytest.fixture

@@ -1,0 +1,249 @@
+"""``rgs demo``: the whole system end to end on one machine, with a simulated head.
+
+A router and the six services run as separate processes talking over Zenoh, exactly as
+``rgs up --profile local`` starts them; the capture node renders a scenario to colour, depth and
+speech; a recorder in this process subscribes to what the services say and writes a report:
+
+* ``timeline.jsonl``  one line per cycle: what perception saw, the target and why, the shift;
+* ``frames/cycle_NNN.jpg``  the Set-of-Mark image of each cycle, the chosen mark circled;
+* ``joints.csv`` / ``joints.png``  the simulated head's joint trajectories;
+* ``summary.md``  a table per cycle, the scenario's expectation and whether it was met.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import logging
+import subprocess
+import sys
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from common.config import BusConfig
+from common.errors import RgsError
+from common.messages import GazeShift, GazeTarget, JointState, SceneObservation
+
+log = logging.getLogger(__name__)
+ORDER = ("memory", "reasoner", "motion", "actuator", "perception")
+DEFAULT_SCENARIO = Path(__file__).resolve().parent / "perception" / "render" / "scenarios" / "demo.yaml"
+
+
+@dataclass
+class Recording:
+    """What the recorder heard, keyed by cycle (thread-safe appends from Zenoh callbacks)."""
+
+    scenes: dict[int, SceneObservation] = field(default_factory=dict)
+    targets: dict[int, GazeTarget] = field(default_factory=dict)
+    shifts: dict[int, GazeShift] = field(default_factory=dict)
+    joints: list[JointState] = field(default_factory=list)
+    lock: threading.Lock = field(default_factory=threading.Lock)
+
+    def add(self, message: Any, _key: str) -> None:
+        with self.lock:
+            if isinstance(message, SceneObservation):
+                self.scenes[message.cycle] = message
+            elif isinstance(message, GazeTarget):
+                self.targets[message.cycle] = message
+            elif isinstance(message, GazeShift):
+                self.shifts[message.cycle] = message
+            elif isinstance(message, JointState):
+                self.joints.append(message)
+
+
+def _service_command(name: str, endpoint: str, args: argparse.Namespace, out: Path) -> list[str]:
+    cmd = [sys.executable, "-m", "services", "run", name, f"--connect={endpoint}", f"--robot={args.robot or 'head'}"]
+    extra = {
+        "memory": ["--log-path", str(out / "memory.log")],
+        "actuator": ["--backend", "sim"],
+        "reasoner": [],
+        "motion": ["--seed", str(args.seed)],
+        "perception": [],
+        "capture": ["--source", "scenario", "--scenario", str(args.scenario), "--seed", str(args.seed),
+                    "--realtime", "--wait-subscribers", "30"],
+    }[name]
+    return cmd + extra + (["--log-level", args.log_level] if args.log_level else [])
+
+
+def _start(cmd: list[str], log_file: Path) -> subprocess.Popen:
+    handle = log_file.open("w")
+    return subprocess.Popen(cmd, stdout=handle, stderr=subprocess.STDOUT)
+
+
+def _stop(procs: dict[str, subprocess.Popen]) -> None:
+    for proc in reversed(list(procs.values())):
+        if proc.poll() is None:
+            proc.terminate()
+    for proc in procs.values():
+        try:
+            proc.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+
+
+def run_demo(args: argparse.Namespace) -> int:
+    from common.bus import free_local_endpoint, open_node, wait_for_service
+    from common.scenario import load_scenario
+    from services.cli import start_child
+
+    scenario = load_scenario(args.scenario)
+    out = Path(args.out)
+    (out / "logs").mkdir(parents=True, exist_ok=True)
+    endpoint = args.listen[0] if args.listen else free_local_endpoint()
+    procs: dict[str, subprocess.Popen] = {}
+    record = Recording()
+    print(f"[demo] scenario {scenario.name!r}: {scenario.cycles} cycles of {scenario.cycle_s} s", flush=True)
+    try:
+        procs["router"] = start_child([sys.executable, "-m", "services", "router", f"--listen={endpoint}"], "listening on")
+        with open_node(BusConfig(robot=args.robot or "head", connect=[endpoint]), "demo-recorder") as node:
+            for topic, kind in (("scene", SceneObservation), ("target", GazeTarget), ("shift", GazeShift),
+                                ("joint_state", JointState)):
+                node.subscribe(topic, kind, record.add)
+            for name in ORDER:
+                procs[name] = _start(_service_command(name, endpoint, args, out), out / "logs" / f"{name}.log")
+            for name in ORDER:
+                if not wait_for_service(node.session, node.keys, name, args.start_timeout):
+                    raise RgsError(f"{name} did not come up in {args.start_timeout} s (see {out / 'logs' / (name + '.log')})")
+            print("[demo] services up: " + ", ".join(ORDER), flush=True)
+            procs["capture"] = _start(_service_command("capture", endpoint, args, out), out / "logs" / "capture.log")
+            _wait_for_end(procs["capture"], record, scenario.cycles, scenario.cycles * scenario.cycle_s + args.grace)
+    finally:
+        _stop(procs)
+    write_report(out, scenario, record)
+    return 0
+
+
+def _wait_for_end(capture: subprocess.Popen, record: Recording, cycles: int, timeout_s: float) -> None:
+    """Until the capture ends and the last scene's shift arrived (or the timeout)."""
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        with record.lock:
+            done = len(record.targets) >= cycles or (capture.poll() is not None and _settled(record))
+        if done:
+            return
+        time.sleep(0.2)
+    log.warning("demo timed out after %.0f s", timeout_s)
+
+
+def _settled(record: Recording) -> bool:
+    last = max(record.scenes, default=-1)
+    return last < 0 or last in record.targets
+
+
+# --------------------------------------------------------------------------- report
+
+
+def _frame(out: Path, scene: SceneObservation, target: GazeTarget | None) -> str | None:
+    import cv2
+    import numpy as np
+
+    if not scene.image:
+        return None
+    image = cv2.imdecode(np.frombuffer(scene.image, np.uint8), cv2.IMREAD_COLOR)
+    if image is None:
+        return None
+    if target is not None and target.point_2d is not None:
+        u, v = (int(round(x)) for x in target.point_2d)
+        cv2.circle(image, (u, v), 28, (0, 0, 255), 3)
+        cv2.putText(image, f"gaze: [{target.mark}] {target.label} ({target.source})", (10, image.shape[0] - 12),
+                    cv2.FONT_HERSHEY_SIMPLEX, 0.6, (0, 0, 255), 2)
+    path = out / "frames" / f"cycle_{scene.cycle:03d}.jpg"
+    path.parent.mkdir(exist_ok=True)
+    cv2.imwrite(str(path), image)
+    return str(path.relative_to(out))
+
+
+def _timeline_row(cycle: int, record: Recording, out: Path) -> dict[str, Any]:
+    scene, target, shift = record.scenes.get(cycle), record.targets.get(cycle), record.shifts.get(cycle)
+    row: dict[str, Any] = {"cycle": cycle}
+    if scene is not None:
+        row["description"] = scene.description
+        row["frame"] = _frame(out, scene, target)
+    if target is not None:
+        row["target"] = {"mark": target.mark, "track": target.track_id, "label": target.label,
+                         "regularity": target.regularity, "source": target.source, "reason": target.reason,
+                         "point_3d": target.point_3d}
+    if shift is not None:
+        row["shift"] = {"code": shift.code, "eye_final": shift.eye_final.as_tuple(),
+                        "head_final": shift.head_final.as_tuple(), "latency_s": shift.latency_s}
+    return row
+
+
+def _plot_joints(out: Path, joints: list[JointState], cycle_s: float) -> None:
+    import math
+
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    if not joints:
+        return
+    t0 = joints[0].stamp_ns
+    t = [(j.stamp_ns - t0) / 1e9 for j in joints]
+    fig, (ax_yaw, ax_pitch) = plt.subplots(2, 1, figsize=(10, 6), sharex=True)
+    ax_yaw.plot(t, [math.degrees(j.eye.yaw) for j in joints], label="eye yaw")
+    ax_yaw.plot(t, [math.degrees(j.head.yaw) for j in joints], label="head yaw")
+    ax_yaw.plot(t, [math.degrees(j.eye.yaw + j.head.yaw) for j in joints], "--", label="eye + head yaw")
+    ax_pitch.plot(t, [math.degrees(j.eye.pitch) for j in joints], label="eye pitch")
+    ax_pitch.plot(t, [math.degrees(j.head.pitch) for j in joints], label="head pitch")
+    for ax, name in ((ax_yaw, "yaw (deg, left +)"), (ax_pitch, "pitch (deg, down +)")):
+        ax.set_ylabel(name)
+        ax.grid(alpha=0.3)
+        ax.legend(loc="upper right", fontsize=8)
+    ax_pitch.set_xlabel("time (s)")
+    fig.suptitle(f"simulated head joints (cycle {cycle_s} s)")
+    fig.tight_layout()
+    fig.savefig(out / "joints.png", dpi=100)
+    plt.close(fig)
+
+
+def _expectation(scenario: Any, record: Recording) -> str:
+    if scenario.expect is None:
+        return "The scenario states no expectation."
+    t0, want = scenario.expect.t0, scenario.expect.target
+    picked = {c: record.targets[c].track_id for c in (t0 + 1, t0 + 2) if c in record.targets}
+    labels = {c: record.targets[c].label for c in picked}
+    return (f"Expected target `{want}` at cycle {t0 + 1} or {t0 + 2}; chosen: "
+            + (", ".join(f"cycle {c}: `{labels[c] or picked[c]}`" for c in picked) or "nothing recorded")
+            + ". Perception's track ids are its own, so compare the labels and the marked frames.")
+
+
+def write_report(out: Path, scenario: Any, record: Recording) -> None:
+    cycles = sorted(set(record.scenes) | set(record.targets))
+    rows = [_timeline_row(c, record, out) for c in cycles]
+    with (out / "timeline.jsonl").open("w") as f:
+        for row in rows:
+            f.write(json.dumps(row) + "\n")
+    with (out / "joints.csv").open("w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(["t_s", "eye_yaw", "eye_pitch", "head_yaw", "head_pitch", "head_roll", "mode"])
+        t0 = record.joints[0].stamp_ns if record.joints else 0
+        for j in record.joints:
+            w.writerow([f"{(j.stamp_ns - t0) / 1e9:.3f}", *(f"{v:.5f}" for v in (*j.eye.as_tuple(), *j.head.as_tuple())), j.mode])
+    _plot_joints(out, record.joints, scenario.cycle_s)
+    lines = [f"# RGS demo: {scenario.name}", "", scenario.description or "", "",
+             "| cycle | perception saw | target | source | why | code |", "|---|---|---|---|---|---|"]
+    for row in rows:
+        seen = (row.get("description") or "").splitlines()[1:]
+        tgt = row.get("target") or {}
+        lines.append(f"| {row['cycle']} | {'<br>'.join(seen)} | [{tgt.get('mark')}] {tgt.get('label', '')} | "
+                     f"{tgt.get('source', '')} | {tgt.get('reason', '')} | {(row.get('shift') or {}).get('code', '')} |")
+    lines += ["", _expectation(scenario, record), ""]
+    (out / "summary.md").write_text("\n".join(lines))
+    print(f"[demo] {len(record.scenes)} scenes, {len(record.targets)} gaze targets, {len(record.shifts)} shifts, "
+          f"{len(record.joints)} joint states", flush=True)
+    print(f"[demo] output written to {out.resolve()}/ (summary.md, timeline.jsonl, frames/, joints.png, logs/)", flush=True)
+
+
+def register(cli: Any) -> None:
+    p = cli.add("demo", "run the whole system on a rendered scenario with a simulated head", run_demo)
+    p.add_argument("--scenario", default=str(DEFAULT_SCENARIO), help="scenario YAML (default: the bundled demo scene)")
+    p.add_argument("--out", default="out/demo", help="output folder (default out/demo)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--start-timeout", type=float, default=90.0, help="seconds to wait for each service")
+    p.add_argument("--grace", type=float, default=20.0, help="seconds past the scenario's length before giving up")
