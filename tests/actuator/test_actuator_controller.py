@@ -1,0 +1,185 @@
+"""Controller behaviour on the kinematic backend with a fake clock: execution, pre-emption,
+limits, watchdog, e-stop. (The same controller on real ptys: test_actuator_servo_loop.py.)"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from common.errors import RejectedInput
+from common.geometry import gaze_error
+from common.messages import EmergencyStop
+from common.robot import JOINTS
+from services.actuator.backend import KinematicBackend
+from services.actuator.controller import ControlSettings, Controller
+from services.actuator.trajectory import joint_limits
+
+DT = 0.01
+
+
+class Recorder(KinematicBackend):
+    """The kinematic backend, keeping every write and torque change (in order)."""
+
+    def __init__(self, robot):
+        super().__init__(robot)
+        self.log: list[tuple[str, object]] = []
+
+    def write(self, positions):
+        self.log.append(("write", np.array([positions[j] for j in JOINTS])))
+        super().write(positions)
+
+    def set_torque(self, on):
+        self.log.append(("torque", on))
+        super().set_torque(on)
+
+
+@pytest.fixture
+def rig(robot, clock):
+    backend = Recorder(robot)
+    controller = Controller(robot, backend, ControlSettings(hold_after_s=3.0, rest_after_s=6.0), clock=clock)
+    controller.connect()
+    return controller, backend
+
+
+def run(controller, clock, seconds):
+    states = []
+    for _ in range(int(round(seconds / DT))):
+        clock.advance(DT)
+        states.append((clock.t, controller.tick()))
+    return states
+
+
+def pose_of(state):
+    return np.array([*state.eye.as_tuple(), *state.head.as_tuple()])
+
+
+def test_shift_is_executed_and_ends_at_the_commanded_pose(rig, clock, shift_to, robot):
+    controller, backend = rig
+    target = (1.0, 0.5, -0.1)
+    shift = shift_to(target, [22.0, 4.0, 0.0])
+    controller.submit(shift)
+    t0 = clock.t + DT
+    states = run(controller, clock, 1.5)
+    plan = controller.motion.plan
+    modes = [s.mode for _, s in states]
+    assert modes[0] == "shift" and modes[-1] == "fixation" and states[0][1].torque_on
+    final = np.array([*shift.eye_final.as_tuple(), *shift.head_final.as_tuple()])
+    at_end = [s for t, s in states if t >= t0 + plan.duration][0]
+    assert np.degrees(np.abs(pose_of(at_end) - final)).max() < 0.5
+    errors = [math.degrees(gaze_error(s.eye.as_tuple(), s.head.as_tuple(), target, robot.eye_offset_m))
+              for t, s in states if t0 + plan.eye_duration + DT <= t <= t0 + plan.head_duration]
+    assert errors and max(errors) <= 2.0
+    writes = [w for kind, w in backend.log if kind == "write"]
+    assert len(writes) == controller.ticks + 1  # one sync write per tick (+ the pin before torque on)
+
+
+def test_goals_are_pinned_to_the_present_pose_before_torque_on(rig, shift_to):
+    controller, backend = rig
+    backend.positions["head_yaw"] = 0.3  # the head was left turned while torque was off
+    controller.submit(shift_to((1.0, 0.0, 0.0), [0.0, 0.0, 0.0]))
+    controller.tick()
+    first_torque = next(i for i, (kind, on) in enumerate(backend.log) if kind == "torque" and on)
+    pin = backend.log[first_torque - 1]
+    assert pin[0] == "write" and pin[1][JOINTS.index("head_yaw")] == pytest.approx(0.3)
+
+
+def test_commands_respect_velocity_and_acceleration_limits_even_on_preemption(rig, clock, shift_to, robot):
+    controller, backend = rig
+    controller.submit(shift_to((1.0, 1.2, 0.0), [60.0, 0.0, 0.0]))
+    run(controller, clock, 0.15)
+    controller.submit(shift_to((1.0, -1.2, 0.3), [-60.0, -20.0, 10.0]))  # reverse mid-flight
+    run(controller, clock, 1.5)
+    q = np.array([w for kind, w in backend.log if kind == "write"][1:])
+    v = np.diff(q, axis=0) / DT
+    a = np.diff(v, axis=0) / DT
+    lo, hi, vmax, amax = joint_limits(robot)
+    assert np.all(np.abs(v) <= vmax + 1e-9)
+    assert np.all(np.abs(a) <= amax * (1 + 1e-6))
+    assert np.all(q >= lo - 1e-12) and np.all(q <= hi + 1e-12)
+
+
+def test_preemption_starts_from_the_current_pose(rig, clock, shift_to):
+    controller, backend = rig
+    controller.submit(shift_to((1.0, 0.8, 0.0), [35.0, 0.0, 0.0]))
+    run(controller, clock, 0.2)
+    mid = controller.limiter.position.copy()
+    assert 0.05 < mid[2] < np.radians(35)  # the head is on its way
+    second = shift_to((1.0, -0.5, 0.0), [-20.0, 0.0, 0.0])
+    controller.submit(second)
+    run(controller, clock, DT)
+    assert np.abs(controller.motion.plan.head.coeffs[0] - mid[2:]).max() < 1e-12
+    assert np.abs(controller.limiter.position - mid).max() < np.radians(8.0)  # no jump
+    run(controller, clock, 1.5)
+    assert controller.limiter.position[2] == pytest.approx(np.radians(-20.0), abs=1e-6)
+
+
+def test_limits_are_clamped_and_reported(rig, clock, shift_to):
+    controller, _ = rig
+    controller.submit(shift_to((1.0, 0.0, 0.0), [100.0, 0.0, 0.0]))  # head yaw limit is 70°
+    states = run(controller, clock, 2.0)
+    assert all("head_yaw" in s.clamped for _, s in states)
+    assert states[-1][1].head.yaw == pytest.approx(math.radians(70.0), abs=1e-6)
+
+
+def test_watchdog_holds_then_rests_and_releases_torque(rig, clock, shift_to, robot):
+    controller, backend = rig
+    controller.submit(shift_to((1.0, 0.4, 0.0), [20.0, 0.0, 0.0]))
+    states = run(controller, clock, 9.0)
+    modes = [s.mode for _, s in states]
+    t_hold = next(t for t, s in states if s.mode == "hold")
+    t_rest = next(t for t, s in states if s.mode == "rest")
+    assert modes.index("hold") > modes.index("fixation")
+    assert t_hold - states[0][0] == pytest.approx(3.0, abs=0.05)
+    assert t_rest - states[0][0] == pytest.approx(6.0, abs=0.05)
+    last = states[-1][1]
+    assert last.mode == "rest" and not last.torque_on and not backend.torque
+    eye, head = robot.rest_pose()
+    assert np.allclose(pose_of(last), [*eye, *head], atol=1e-6)  # reached rest before torque off
+    torque_off_index = max(i for i, (kind, on) in enumerate(backend.log) if kind == "torque" and not on)
+    assert np.allclose(backend.log[torque_off_index - 1][1], [*eye, *head], atol=1e-6)
+    controller.submit(shift_to((1.0, 0.0, 0.0), [0.0, 0.0, 0.0]))  # a new command wakes it up
+    assert run(controller, clock, DT)[0][1].torque_on
+
+
+def test_emergency_stop_releases_torque_at_once_and_blocks_until_cleared(rig, clock, shift_to):
+    controller, backend = rig
+    controller.submit(shift_to((1.0, 0.8, 0.0), [40.0, 0.0, 0.0]))
+    run(controller, clock, 0.1)
+    controller.emergency_stop(EmergencyStop(reason="test"))
+    assert backend.torque is False  # before any further tick
+    state = run(controller, clock, DT)[0][1]
+    assert state.mode == "estop" and not state.torque_on and any("estop" in f for f in state.faults)
+    frozen = dict(backend.positions)
+    controller.submit(shift_to((1.0, -0.8, 0.0), [-40.0, 0.0, 0.0]))
+    run(controller, clock, 0.5)
+    assert backend.positions == frozen and not backend.torque
+    controller.emergency_stop(EmergencyStop(engage=False))
+    state = run(controller, clock, DT)[0][1]
+    assert state.mode == "idle" and not state.torque_on  # cleared, torque stays off until a command
+    controller.submit(shift_to((1.0, 0.0, 0.0), [0.0, 0.0, 0.0]))
+    assert run(controller, clock, DT)[0][1].torque_on
+
+
+def test_non_finite_shift_is_rejected(rig, shift_to):
+    controller, _ = rig
+    shift = shift_to((1.0, 0.0, 0.0), [0.0, 0.0, 0.0])
+    shift.target_point = (float("nan"), 0.0, 0.0)
+    with pytest.raises(RejectedInput):
+        controller.submit(shift)
+
+
+def test_shutdown_goes_to_rest_then_releases_torque(robot, shift_to):
+    backend = Recorder(robot)
+    controller = Controller(robot, backend, ControlSettings(rate_hz=200))
+    controller.connect()
+    controller.submit(shift_to((1.0, 0.6, 0.0), [30.0, 0.0, 0.0]))
+    for _ in range(3):
+        controller.tick()
+    controller.stop(rest=True)
+    eye, head = robot.rest_pose()
+    assert backend.log[-1] == ("torque", False)
+    last_write = [w for kind, w in backend.log if kind == "write"][-1]
+    assert np.allclose(last_write, [*eye, *head], atol=1e-4)
+    assert not backend.torque
