@@ -198,7 +198,30 @@ def cmd_bench(args: argparse.Namespace) -> int:
     return 0
 
 
+# --------------------------------------------------------------------------- estop
+
+
+def cmd_estop(args: argparse.Namespace) -> int:
+    """Publish an EmergencyStop (engage, or --release to clear it) and wait for the actuator."""
+    from common.bus import open_node
+    from common.messages import EmergencyStop
+    from services.cli import bus_config
+
+    with open_node(bus_config(args), "estop-cli") as node:
+        pub = node.publisher("estop", EmergencyStop)
+        if not pub.wait_for_subscribers(args.timeout):
+            print(f"no actuator subscribed to {pub.key} within {args.timeout} s", file=sys.stderr)
+            return 1
+        pub.put(EmergencyStop(engage=not args.release, reason=args.reason, origin="rgs estop"))
+    print(f"{'released' if args.release else 'engaged'} emergency stop on {pub.key}")
+    return 0
+
+
 def register(cli) -> None:
+    p = cli.add("estop", "emergency stop: the actuator releases torque at once (--release clears it)", cmd_estop)
+    p.add_argument("--release", action="store_true", help="clear the stop instead of engaging it")
+    p.add_argument("--reason", default="operator", help="reason logged by the actuator")
+    p.add_argument("--timeout", type=float, default=3.0, help="seconds to wait for the actuator")
     _add_servo_sim(cli)
     _add_servo(cli)
     p = cli.add("actuator", "control-loop tick jitter and 5-servo sync round trip on the simulator", cmd_bench, group="bench")

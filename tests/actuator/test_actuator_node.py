@@ -115,3 +115,24 @@ def test_servo_sim_and_servo_ping_commands_across_processes():
     finally:
         sim.terminate()
         sim.wait(timeout=10)
+
+
+def test_rgs_estop_command_releases_torque(make_node, zenoh_router):
+    actuator = make_node("actuator")
+    watcher = make_node("watcher")
+    states: queue.Queue = queue.Queue()
+    watcher.subscribe("joint_state", JointState, lambda msg, key: states.put(msg))
+    service = threading.Thread(target=serve, args=(ActuatorSettings(state_rate_hz=100), actuator), daemon=True)
+    service.start()
+    wait_for(states, lambda s: True)
+    run = lambda *extra: subprocess.run(  # noqa: E731
+        [sys.executable, "-m", "services", "estop", "--connect", zenoh_router, "--reason", "cli test", *extra],
+        capture_output=True, text=True, timeout=60)
+    result = run()
+    assert result.returncode == 0, result.stderr
+    stopped = wait_for(states, lambda s: s.mode == "estop")
+    assert not stopped.torque_on and any("cli test" in f for f in stopped.faults)
+    assert run("--release").returncode == 0
+    wait_for(states, lambda s: s.mode == "idle")
+    actuator.stop()
+    service.join(timeout=10.0)
