@@ -1,0 +1,187 @@
+"""``rgs bench perception``: per-model and per-frame cost at 640×480, beside baselines measured
+in the same run (JPEG decode of the frame; OpenCV's Haar face cascade), the time a window
+takes to close (final-frame work + scene), and the 3-D anchor error on synthetic depth.
+
+The frame is the sample RGB-D frame (a real photograph of a person behind a table with
+boxes, ray-cast depth). Each model runs on consecutive frames as it would in a stream
+(tracking-mode models keep their state), after warm-up frames that are not counted.
+"""
+
+from __future__ import annotations
+
+import os
+import platform
+import time
+from collections.abc import Callable
+
+import numpy as np
+
+
+def _stats(ms: list[float]) -> dict[str, float]:
+    a = np.asarray(ms)
+    return {"median_ms": round(float(np.median(a)), 3), "p99_ms": round(float(np.percentile(a, 99)), 3), "n": len(ms)}
+
+
+def _time(fn: Callable[[], object], frames: int, warmup: int = 3) -> list[float]:
+    for _ in range(warmup):
+        fn()
+    out = []
+    for _ in range(frames):
+        t = time.perf_counter()
+        fn()
+        out.append((time.perf_counter() - t) * 1e3)
+    return out
+
+
+def _baselines(jpeg: bytes, rgb: np.ndarray, frames: int) -> dict[str, dict[str, float]]:
+    import cv2
+
+    from services.perception.models.faces import HaarFaceDetector
+
+    haar = HaarFaceDetector()
+    buf = np.frombuffer(jpeg, np.uint8)
+    return {
+        "jpeg_decode": _stats(_time(lambda: cv2.imdecode(buf, cv2.IMREAD_COLOR), frames)),
+        "haar_faces": _stats(_time(lambda: haar.detect(rgb), frames)),
+    }
+
+
+def _models(sample, frames: int) -> tuple[dict[str, dict[str, float]], dict[str, float]]:
+    """Per-model times from the pipeline's own timings, and the per-frame totals."""
+    from services.perception.anchors import depth_to_metres
+    from services.perception.models.pipeline import FramePipeline
+
+    pipeline = FramePipeline()
+    pipeline.warm_up()
+    depth_m = depth_to_metres(sample.depth_raw, sample.depth_scale)
+    per_model: dict[str, list[float]] = {}
+    totals: list[float] = []
+    for i in range(frames + 3):
+        t = time.perf_counter()
+        analysis = pipeline.people(sample.rgb, 1_000_000_000 + i * 100_000_000, i)
+        analysis = pipeline.finish(analysis, sample.rgb, depth_m, sample.camera)
+        total = (time.perf_counter() - t) * 1e3
+        if i < 3:
+            continue
+        totals.append(total)
+        for name, ms in analysis.timings.ms.items():
+            per_model.setdefault(name, []).append(ms)
+    pipeline.close()
+    return {k: _stats(v) for k, v in per_model.items()}, _stats(totals)
+
+
+def _cycle_close(sample, cycles: int) -> dict[str, float]:
+    """Close time of windows fed at 15 fps (as fast as the models go), from the scene's timings."""
+    import cv2
+
+    from common.messages import ColorFrame, DepthFrame
+    from services.perception.cycle import CycleBuilder, PerceptionSettings
+
+    settings = PerceptionSettings()
+    settings.speech.enabled = False
+    builder = CycleBuilder(settings, camera=sample.camera)
+    builder.pipeline.warm_up()
+    ok, jpg = cv2.imencode(".jpg", cv2.cvtColor(sample.rgb, cv2.COLOR_RGB2BGR))
+    closes: list[float] = []
+    period = int(1e9 / 15)
+    n_frames = int((cycles + 1) * settings.cycle_s * 15) + 1
+    for i in range(n_frames):
+        stamp = 1_000_000_000 + i * period
+        builder.add_depth(DepthFrame(index=i, stamp_ns=stamp, width=640, height=480, depth_scale=sample.depth_scale, data=sample.depth_raw.tobytes()))
+        for scene in builder.add_color(ColorFrame(index=i, stamp_ns=stamp, width=640, height=480, encoding="jpeg", data=jpg.tobytes())):
+            if scene.cycle > 0:  # cycle 0 includes loading the per-person models
+                closes.append(scene.timings_ms["close"])
+    builder.close()
+    return _stats(closes) if closes else {}
+
+
+def anchor_error(n_trials: int = 20, seed: int = 0) -> dict[str, float]:
+    """3-D anchor error (m) of a 12×12 cm patch at 1 m, 10% invalid depth, 4 mm noise, edge outliers."""
+    from services.perception.anchors import anchor, depth_to_metres
+    from services.perception.samples import default_camera
+
+    rng = np.random.default_rng(seed)
+    camera = default_camera()
+    errors = []
+    for _ in range(n_trials):
+        raw, mask, u, v, truth = synthetic_patch(camera, rng)
+        a = anchor(depth_to_metres(raw, 0.001), mask, (u, v), camera)
+        errors.append(float(np.linalg.norm(np.asarray(a.point_base) - truth)))
+    return {"median_m": round(float(np.median(errors)), 5), "max_m": round(float(np.max(errors)), 5), "trials": n_trials}
+
+
+def synthetic_patch(camera, rng: np.random.Generator, distance_m: float = 1.0, invalid: float = 0.10, noise_m: float = 0.004):
+    """Depth (uint16 mm) of a fronto-parallel 12 cm square at ``distance_m`` on a wall at 2.5 m.
+
+    10% of its pixels are invalid (0), depth has Gaussian noise, and a 2-pixel rim of its mask
+    reads the wall behind (mixed pixels at the edge). Returns (raw, mask, u, v, truth_base).
+    """
+    from common.geometry import backproject, transform_points
+
+    h, w = camera.height, camera.width
+    z = np.full((h, w), 2.5)
+    u = float(rng.uniform(200, 440))
+    v = float(rng.uniform(150, 330))
+    half_px = 0.06 * camera.fx / distance_m
+    ys, xs = np.mgrid[0:h, 0:w]
+    inside = (np.abs(xs - u) <= half_px) & (np.abs(ys - v) <= half_px)
+    z[inside] = distance_m
+    z += rng.normal(0, noise_m, size=z.shape)
+    mask = (np.abs(xs - u) <= half_px + 2) & (np.abs(ys - v) <= half_px + 2)  # the rim is wall
+    holes = mask & (rng.random((h, w)) < invalid)
+    raw = np.round(z / 0.001).astype(np.uint16)
+    raw[holes] = 0
+    truth = transform_points(camera.T_base_cam, backproject(u, v, distance_m, camera.fx, camera.fy, camera.cx, camera.cy))
+    return raw, mask, u, v, truth
+
+
+def run_bench(frames: int = 40, cycles: int = 6) -> dict:
+    import cv2
+
+    from services.perception.samples import render_sample
+
+    sample = render_sample()
+    ok, jpg = cv2.imencode(".jpg", cv2.cvtColor(sample.rgb, cv2.COLOR_RGB2BGR))
+    baselines = _baselines(jpg.tobytes(), sample.rgb, frames)
+    models, total = _models(sample, frames)
+    close = _cycle_close(sample, cycles)
+    ratios = {
+        "per_frame_vs_jpeg_decode": round(total["median_ms"] / baselines["jpeg_decode"]["median_ms"], 2),
+        "mediapipe_faces_vs_haar": round(models["faces"]["median_ms"] / baselines["haar_faces"]["median_ms"], 3),
+    }
+    return {
+        "resolution": [640, 480],
+        "machine": {"cpus": os.cpu_count(), "python": platform.python_version(), "processor": platform.processor() or platform.machine()},
+        "baselines": baselines,
+        "models": models,
+        "per_frame_total": total,
+        "ratios": ratios,
+        "window_close": close,
+        "anchor_error": anchor_error(),
+        "targets": {
+            "per_frame_total_ms": 100.0,
+            "scene_after_window_ms": 200.0,
+            "anchor_error_m": 0.02,
+        },
+        "met": {
+            "per_frame_total": total["median_ms"] <= 100.0,
+            "window_close": bool(close) and close["median_ms"] <= 200.0,
+        },
+    }
+
+
+def format_report(r: dict) -> str:
+    lines = ["perception at 640x480 (median / p99 ms):"]
+    for name, s in r["baselines"].items():
+        lines.append(f"  baseline {name:<14} {s['median_ms']:8.2f} {s['p99_ms']:8.2f}")
+    for name, s in r["models"].items():
+        lines.append(f"  model    {name:<14} {s['median_ms']:8.2f} {s['p99_ms']:8.2f}")
+    t = r["per_frame_total"]
+    lines.append(f"  per frame (all models)  {t['median_ms']:8.2f} {t['p99_ms']:8.2f}   target <= 100")
+    if r["window_close"]:
+        c = r["window_close"]
+        lines.append(f"  window close -> scene   {c['median_ms']:8.2f} {c['p99_ms']:8.2f}   target <= 200 (plus grace)")
+    lines.append(f"  ratios: {r['ratios']}")
+    a = r["anchor_error"]
+    lines.append(f"  anchor error at 1 m, 10% invalid: median {a['median_m'] * 100:.2f} cm, max {a['max_m'] * 100:.2f} cm (target <= 2 cm)")
+    return "\n".join(lines)

@@ -1,0 +1,492 @@
+"""One SceneObservation per cycle: collect a window of frames and audio, run the models on
+frames sampled inside it, and build the scene at the window's end.
+
+Perception owns the clock, in sensor time: the first colour frame opens window 0 at its
+stamp; window t covers [start + t·cycle_s, start + (t+1)·cycle_s). A window ends when a
+colour frame stamped at or after its end arrives, or when ``tick`` is told that sensor time
+has passed its end plus ``grace_s`` (the node converts its own clock to sensor time); its
+scene is built as soon as the depth frame of its final colour frame is in (the two streams
+travel separately), at the latest at that deadline. Models
+run on frames as they arrive (at most ``sample_hz``), so little is left when a window
+closes: the final frame's masks, objects, anchors, the marked image and the description.
+
+A window with no colour frame publishes nothing and stops the clock; the next frame starts
+it again (cycle numbers continue). A frame that cannot be decoded, or depth that does not
+match the colour frame, is logged and skipped; the cycle goes on.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from collections import deque
+from dataclasses import dataclass, field
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field
+
+from common.errors import RejectedInput
+from common.messages import AudioChunk, CameraInfo, Candidate, ColorFrame, DepthFrame, SceneEvent, SceneObservation
+from common.scene import describe
+from services.perception.anchors import Anchor, anchor, depth_to_metres, face_region
+from services.perception.events import EventSettings, Target, find_events
+from services.perception.marks import MarkInstance, draw_marks
+from services.perception.models.base import Intrinsics, Timings
+from services.perception.models.objects import colour_name
+from services.perception.models.pipeline import FrameAnalysis, FramePipeline, ModelSettings, PersonObs
+from services.perception.speech import SpeechSettings, SpeechTracker
+
+log = logging.getLogger(__name__)
+
+
+class PerceptionSettings(BaseModel):
+    """Settings of the perception service (config section ``perception``)."""
+
+    model_config = ConfigDict(extra="forbid")
+    cycle_s: float = Field(1.5, gt=0)
+    sample_hz: float = Field(10.0, gt=0)  # frames per second the people models run on
+    grace_s: float = Field(0.05, ge=0)  # wait this long past a window's end for late frames
+    depth_match_s: float = Field(0.1, ge=0)  # max stamp difference of the final colour and depth frames
+    jpeg_quality: int = Field(80, ge=10, le=100)
+    announce_initial: bool = False  # 'entered' events for people already there in the first cycle
+    look_max_deg: float = Field(20.0, gt=0)
+    point_max_deg: float = Field(15.0, gt=0)
+    min_event_fraction: float = Field(0.4, gt=0, le=1)
+    wave_min_amplitude: float = Field(0.25, gt=0)
+    info_timeout_s: float = Field(0.5, gt=0)  # node: one GET of sensor/info
+    info_retry_s: float = Field(1.0, gt=0)  # node: pause between GETs until it answers
+    source: str = "perception"
+    models: ModelSettings = Field(default_factory=ModelSettings)
+    speech: SpeechSettings = Field(default_factory=SpeechSettings)
+
+
+# --------------------------------------------------------------------------- decoding
+
+
+def decode_color(frame: ColorFrame) -> np.ndarray:
+    """RGB uint8 (H, W, 3) of a colour frame; RejectedInput when it is corrupt or mis-sized."""
+    import cv2
+
+    if not frame.data:
+        raise RejectedInput(f"colour frame {frame.index} is empty")
+    if frame.encoding in ("jpeg", "png"):
+        bgr = cv2.imdecode(np.frombuffer(frame.data, np.uint8), cv2.IMREAD_COLOR)
+        if bgr is None:
+            raise RejectedInput(f"colour frame {frame.index}: {frame.encoding} data does not decode")
+        rgb = cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
+    else:
+        expected = frame.width * frame.height * 3
+        if len(frame.data) != expected:
+            raise RejectedInput(f"colour frame {frame.index}: {len(frame.data)} bytes, {frame.width}x{frame.height} {frame.encoding} needs {expected}")
+        raw = np.frombuffer(frame.data, np.uint8).reshape(frame.height, frame.width, 3)
+        rgb = raw[..., ::-1].copy() if frame.encoding == "bgr8" else raw.copy()
+    if rgb.shape[:2] != (frame.height, frame.width):
+        raise RejectedInput(f"colour frame {frame.index}: decodes to {rgb.shape[1]}x{rgb.shape[0]}, header says {frame.width}x{frame.height}")
+    return rgb
+
+
+def decode_depth(frame: DepthFrame, width: int, height: int) -> np.ndarray:
+    """Depth in metres (NaN invalid) for a colour frame of ``width``×``height``; RejectedInput if it does not fit."""
+    if not frame.aligned_to_color:
+        raise RejectedInput(f"depth frame {frame.index} is not aligned to colour")
+    if (frame.width, frame.height) != (width, height):
+        raise RejectedInput(f"depth frame {frame.index} is {frame.width}x{frame.height}, colour is {width}x{height}")
+    if len(frame.data) != width * height * 2:
+        raise RejectedInput(f"depth frame {frame.index}: {len(frame.data)} bytes, {width}x{height} uint16 needs {width * height * 2}")
+    raw = np.frombuffer(frame.data, dtype="<u2").reshape(height, width)
+    return depth_to_metres(raw, frame.depth_scale)
+
+
+def intrinsics_from_info(info: CameraInfo) -> Intrinsics:
+    return Intrinsics(info.width, info.height, info.fx, info.fy, info.cx, info.cy, np.asarray(info.T_base_cam, dtype=np.float64))
+
+
+def robot_camera() -> Intrinsics:
+    """The robot model's camera, used until sensor/info answers."""
+    from common.robot import load_robot
+
+    cam = load_robot("head").camera
+    return Intrinsics(cam.width, cam.height, cam.fx, cam.fy, cam.cx, cam.cy, cam.T_base_cam())
+
+
+# --------------------------------------------------------------------------- the window
+
+
+@dataclass
+class Sampled:
+    frame: ColorFrame
+    rgb: np.ndarray
+    analysis: FrameAnalysis
+
+
+@dataclass
+class Window:
+    cycle: int
+    start_ns: int
+    end_ns: int
+    samples: list[Sampled] = field(default_factory=list)
+    last_frame: ColorFrame | None = None
+    frames: int = 0
+    bad_frames: int = 0
+    final: Sampled | None = None  # the analysed final frame, once the window has ended
+    final_ms: float = 0.0  # time to analyse the final frame when it had not been sampled
+
+    def contains(self, stamp_ns: int) -> bool:
+        return self.start_ns <= stamp_ns < self.end_ns
+
+
+class MarkBook:
+    """Marks that stay with their track from cycle to cycle; a new track takes the lowest free one."""
+
+    def __init__(self) -> None:
+        self.marks: dict[str, int] = {}
+
+    def assign(self, track_ids: list[str]) -> dict[str, int]:
+        previous = self.marks
+        kept = {t: previous[t] for t in track_ids if t in previous}
+        freed = set(previous.values()) - set(kept.values())  # not reused in the cycle they are freed
+        taken = set(kept.values()) | freed
+        out = dict(kept)
+        n = 1
+        for t in track_ids:
+            if t in out:
+                continue
+            while n in taken:
+                n += 1
+            out[t] = n
+            taken.add(n)
+        self.marks = out
+        return out
+
+
+class CycleBuilder:
+    """Collects frames and audio by sensor stamp and turns each closed window into a scene."""
+
+    def __init__(
+        self,
+        settings: PerceptionSettings | None = None,
+        camera: Intrinsics | None = None,
+        pipeline: FramePipeline | None = None,
+        speech: SpeechTracker | None = None,
+    ):
+        self.settings = s = settings or PerceptionSettings()
+        self.pipeline = pipeline or FramePipeline(s.models)
+        self.speech = speech or SpeechTracker(s.speech)
+        self.camera = camera
+        self.camera_from_info = camera is not None
+        self.window: Window | None = None  # the window taking frames
+        self.closing: Window | None = None  # an ended window waiting for its final depth frame
+        self.next_cycle = 0
+        self.published = 0
+        self.depth: deque[DepthFrame] = deque(maxlen=8)
+        self.mouths: dict[str, deque[tuple[int, float]]] = {}
+        self.marks = MarkBook()
+        self.events = EventSettings(s.look_max_deg, s.point_max_deg, s.min_event_fraction, s.wave_min_amplitude)
+        self._last_sample_ns: int | None = None
+        self._last_good: Sampled | None = None
+
+    # ------------------------------------------------------------------ inputs
+    def set_camera(self, info: CameraInfo) -> None:
+        self.camera = intrinsics_from_info(info)
+        self.camera_from_info = True
+        log.info("camera %dx%d fx=%.1f fy=%.1f from %s", info.width, info.height, info.fx, info.fy, info.source or "sensor/info")
+
+    def add_color(self, frame: ColorFrame) -> list[SceneObservation]:
+        """A colour frame: closes windows it is past, then is sampled into the current one."""
+        scenes = self._advance(frame.stamp_ns)
+        if self.window is None:
+            self.window = Window(self.next_cycle, frame.stamp_ns, frame.stamp_ns + int(self.settings.cycle_s * 1e9))
+        w = self.window
+        w.frames += 1
+        period_ns = 1e9 / self.settings.sample_hz
+        if self._last_sample_ns is None or frame.stamp_ns - self._last_sample_ns >= 0.9 * period_ns:
+            if self._sample(frame, w) is None:
+                w.bad_frames += 1
+                return scenes
+        w.last_frame = frame
+        return scenes
+
+    def add_depth(self, frame: DepthFrame) -> list[SceneObservation]:
+        """A depth frame; it may complete a window that waits for its final frame's depth."""
+        self.depth.append(frame)
+        return self._try_finish()
+
+    def add_audio(self, chunk: AudioChunk) -> None:
+        self.speech.add(chunk)
+
+    def tick(self, sensor_now_ns: int) -> list[SceneObservation]:
+        """Close windows whose end plus the grace period sensor time has passed."""
+        grace = int(self.settings.grace_s * 1e9)
+        scenes = []
+        if self.closing is not None and sensor_now_ns >= self.closing.end_ns + grace:
+            scenes += self._finish()
+        if self.window is not None and sensor_now_ns >= self.window.end_ns + grace:
+            self._end_window()
+            scenes += self._finish()
+        return scenes
+
+    def deadline_ns(self) -> int | None:
+        """Sensor time at which ``tick`` will close a window (None: no window open)."""
+        ends = [w.end_ns for w in (self.closing, self.window) if w is not None]
+        return min(ends) + int(self.settings.grace_s * 1e9) if ends else None
+
+    # ------------------------------------------------------------------ sampling
+    def _sample(self, frame: ColorFrame, window: Window) -> Sampled | None:
+        try:
+            rgb = decode_color(frame)
+        except RejectedInput as exc:
+            log.warning("skipped a colour frame: %s", exc)
+            return None
+        analysis = self.pipeline.people(rgb, frame.stamp_ns, frame.index)
+        sampled = Sampled(frame, rgb, analysis)
+        window.samples.append(sampled)
+        self._last_sample_ns = frame.stamp_ns
+        self._last_good = sampled
+        for person in analysis.people:
+            if person.landmarks is not None:
+                series = self.mouths.setdefault(person.track_id, deque(maxlen=400))
+                series.append((frame.stamp_ns, person.landmarks.mouth_openness))
+        return sampled
+
+    def _advance(self, stamp_ns: int) -> list[SceneObservation]:
+        scenes = []
+        while self.window is not None and stamp_ns >= self.window.end_ns:
+            scenes += self._finish()  # an older window still waiting for depth closes now
+            self._end_window()
+        return scenes + self._try_finish()
+
+    def _end_window(self) -> None:
+        """The current window stops taking frames; the next one opens at its end.
+
+        Its final frame is analysed now, before any later frame reaches the models. The scene
+        is built once that frame's depth is in (depth and colour travel separately), or at
+        the grace deadline. A window without a usable frame stops the clock instead.
+        """
+        w = self.window
+        self.window = None
+        w.final = self._final(w) if w.last_frame is not None else None
+        if w.final is None:
+            log.warning("cycle %d: no usable colour frame in its window (%d received); nothing published, clock stopped", w.cycle, w.frames)
+            return
+        self.closing = w
+        self.next_cycle = w.cycle + 1
+        self.window = Window(self.next_cycle, w.end_ns, w.end_ns + int(self.settings.cycle_s * 1e9))
+
+    def _depth_ready(self, w: Window) -> bool:
+        """Whether the depth of the final frame has arrived (a colour-only stream never waits)."""
+        if not self.depth:
+            return True
+        f = w.final.frame
+        return any(d.index == f.index or d.stamp_ns >= f.stamp_ns for d in self.depth)
+
+    def _try_finish(self) -> list[SceneObservation]:
+        if self.closing is not None and self._depth_ready(self.closing):
+            return self._finish()
+        return []
+
+    def _finish(self) -> list[SceneObservation]:
+        w = self.closing
+        if w is None:
+            return []
+        self.closing = None
+        started = time.perf_counter()
+        scene = self._build(w)
+        scene.timings_ms["close"] = round((time.perf_counter() - started) * 1e3 + w.final_ms, 3)
+        self.published += 1
+        log.info(
+            "cycle %d: %d candidates, %d events, %d/%d frames sampled, closed in %.0f ms",
+            scene.cycle, len(scene.candidates), len(scene.events), len(w.samples), w.frames, scene.timings_ms["close"],
+        )
+        return [scene]
+
+    # ------------------------------------------------------------------ building the scene
+    def _final(self, w: Window) -> Sampled | None:
+        """The window's last frame, analysed (or the last good sample if it does not decode)."""
+        if w.samples and w.samples[-1].frame is w.last_frame:
+            return w.samples[-1]
+        started = time.perf_counter()
+        sampled = self._sample(w.last_frame, w)
+        w.final_ms = (time.perf_counter() - started) * 1e3
+        if sampled is None:
+            w.bad_frames += 1
+            return w.samples[-1] if w.samples else self._last_good
+        return sampled
+
+    def _camera_for(self, width: int, height: int) -> Intrinsics:
+        if self.camera is None:
+            log.warning("no CameraInfo yet: using the robot model's camera for 3-D anchors")
+            self.camera = robot_camera()
+        if (self.camera.width, self.camera.height) != (width, height):
+            log.warning("colour is %dx%d, CameraInfo %dx%d: intrinsics scaled", width, height, self.camera.width, self.camera.height)
+            self.camera = self.camera.scaled(width, height)
+        return self.camera
+
+    def _depth_for(self, frame: ColorFrame, width: int, height: int) -> np.ndarray | None:
+        if not self.depth:
+            return None
+        best = min(self.depth, key=lambda d: (d.index != frame.index, abs(d.stamp_ns - frame.stamp_ns)))
+        if best.index != frame.index and abs(best.stamp_ns - frame.stamp_ns) > self.settings.depth_match_s * 1e9:
+            log.warning("no depth within %.0f ms of colour frame %d: anchors missing this cycle", self.settings.depth_match_s * 1e3, frame.index)
+            return None
+        try:
+            return decode_depth(best, width, height)
+        except RejectedInput as exc:
+            log.warning("depth ignored: %s", exc)
+            return None
+
+    def _build(self, w: Window) -> SceneObservation:
+        timings = Timings()
+        final = w.final
+        rgb = final.rgb
+        h, wd = rgb.shape[:2]
+        camera = self._camera_for(wd, h)
+        depth_m = self._depth_for(final.frame, wd, h)
+        analysis = self.pipeline.finish(final.analysis, rgb, depth_m, camera)
+        timings.merge(analysis.timings)
+        self.pipeline.people_tracker.expire(final.frame.stamp_ns)
+        left = [t for t in self.pipeline.people_tracker.pop_removed() if t.reported]
+        with timings.measure("anchors"):
+            candidates, anchors = self._candidates(w, analysis, rgb, depth_m, camera)
+        with timings.measure("events"):
+            events = self._events(w, analysis, candidates, anchors, camera)
+            events += [SceneEvent(type="left", actor=t.id, onset_s=self._onset(w, t.last_seen_ns)) for t in left]
+        speech = self.speech.close_window(w.start_ns, w.end_ns, {k: list(v) for k, v in self.mouths.items()}, self._vocabulary(candidates))
+        timings.ms.update({f"speech_{k}": v for k, v in speech.timings_ms.items()})
+        events += self._speaking(w, speech, candidates)
+        transcript = " ".join(text for text, _, _ in speech.texts)
+        with timings.measure("marks"):
+            marked, _ = draw_marks(rgb, [MarkInstance(c.mark, c.box, anchors[c.mark][1]) for c in candidates])
+        with timings.measure("encode"):
+            image = encode_jpeg(marked, self.settings.jpeg_quality)
+        for c in candidates:
+            track = self.pipeline.people_tracker.get(c.track_id) or self.pipeline.object_tracker.get(c.track_id)
+            if track is not None:
+                track.reported = True
+        scene = SceneObservation(
+            cycle=w.cycle, window_start_ns=w.start_ns, window_end_ns=w.end_ns, candidates=candidates, events=events,
+            transcript=transcript, image=image, image_width=wd, image_height=h, source=self.settings.source,
+        )
+        scene.description = describe(scene)
+        scene.timings_ms = timings.as_dict() | self._counts(w)
+        return scene
+
+    @staticmethod
+    def _counts(w: Window) -> dict[str, float]:
+        per_sample = [sum(s.analysis.timings.ms.get(k, 0.0) for k in ("faces", "landmarks", "pose")) for s in w.samples]
+        return {
+            "frames_received": float(w.frames),
+            "frames_sampled": float(len(w.samples)),
+            "frames_bad": float(w.bad_frames),
+            "sample_mean": round(float(np.mean(per_sample)), 3) if per_sample else 0.0,
+        }
+
+    def _onset(self, w: Window, stamp_ns: int) -> float:
+        return round(min(max(0.0, (stamp_ns - w.start_ns) / 1e9), self.settings.cycle_s), 3)
+
+    def _candidates(self, w, analysis: FrameAnalysis, rgb, depth_m, camera) -> tuple[list[Candidate], dict[int, tuple[Anchor, np.ndarray | None]]]:
+        tracker = self.pipeline.people_tracker
+        few_samples = len(w.samples) < tracker.min_hits
+        people = [p for p in analysis.people if few_samples or tracker.confirmed(p.track_id)]
+        objects = analysis.objects
+        marks = self.marks.assign([p.track_id for p in people] + [o.track_id for o in objects])
+        shape = rgb.shape[:2]
+        out: list[Candidate] = []
+        anchors: dict[int, tuple[Anchor, np.ndarray | None]] = {}
+        for p in people:
+            point = ((p.face.box[0] + p.face.box[2]) / 2, (p.face.box[1] + p.face.box[3]) / 2)
+            a = anchor(depth_m, face_region(shape, p.face.box, p.mask), point, camera)
+            mark = marks[p.track_id]
+            anchors[mark] = (a, p.mask)
+            out.append(Candidate(
+                mark=mark, category="person", track_id=p.track_id, label=person_label(rgb, p), box=p.box, face_box=p.face.box,
+                point_2d=point, point_3d=a.point_base, depth_valid=a.valid, confidence=min(1.0, max(0.0, p.face.score)),
+            ))
+        for o in objects:
+            d = o.detection
+            point = ((d.box[0] + d.box[2]) / 2, (d.box[1] + d.box[3]) / 2)
+            a = anchor(depth_m, d.mask, point, camera)
+            mark = marks[o.track_id]
+            anchors[mark] = (a, d.mask)
+            out.append(Candidate(
+                mark=mark, category="object", track_id=o.track_id, label=d.label, box=d.box, point_2d=point,
+                point_3d=a.point_base, depth_valid=a.valid, confidence=min(1.0, max(0.0, d.score)),
+            ))
+        out.sort(key=lambda c: c.mark)
+        return out, anchors
+
+    def _events(self, w: Window, analysis, candidates: list[Candidate], anchors, camera: Intrinsics) -> list[SceneEvent]:
+        targets = [Target(c.mark, c.track_id, c.point_2d, anchors[c.mark][0].point_cam) for c in candidates]
+        robot = Target(0, "robot", (camera.cx, camera.cy), tuple(float(v) for v in np.linalg.inv(camera.T_base_cam)[:3, 3]))
+        face_depths = {c.track_id: anchors[c.mark][0].depth_m for c in candidates if c.category == "person"}
+        samples = [s.analysis for s in w.samples]
+        if analysis not in samples:
+            samples.append(analysis)
+        findings = find_events(samples, targets + [robot], face_depths, (camera.fx, camera.fy, camera.cx, camera.cy), w.start_ns, self.events)
+        by_track = {c.track_id: c for c in candidates}
+        events = []
+        for f in findings:
+            actor = by_track.get(f.actor)
+            if actor is None or (f.target is not None and f.target.track_id == "robot"):
+                continue  # not marked in the final frame; looking at the robot has no mark to name
+            events.append(SceneEvent(
+                type=f.type, actor=f.actor, actor_mark=actor.mark, target_mark=f.target.mark if f.target else None,
+                target_track=f.target.track_id if f.target else None, onset_s=round(f.onset_s, 3), confidence=f.confidence,
+            ))
+        events += self._entered(w, candidates)
+        return events
+
+    def _entered(self, w: Window, candidates: list[Candidate]) -> list[SceneEvent]:
+        if self.published == 0 and not self.settings.announce_initial:
+            return []
+        out = []
+        for c in candidates:
+            track = self.pipeline.people_tracker.get(c.track_id)
+            if c.category == "person" and track is not None and not track.reported:
+                out.append(SceneEvent(type="entered", actor=c.track_id, actor_mark=c.mark, onset_s=self._onset(w, track.first_seen_ns)))
+        return out
+
+    def _speaking(self, w: Window, speech, candidates: list[Candidate]) -> list[SceneEvent]:
+        by_track = {c.track_id: c for c in candidates if c.category == "person"}
+        texts: dict[str, list[str]] = {}
+        for text, speaker, _ in speech.texts:
+            if speaker in by_track:
+                texts.setdefault(speaker, []).append(text)
+        speakers = dict.fromkeys(([speech.speaker] if speech.speaker in by_track else []) + list(texts))
+        onset = self._onset(w, speech.voiced[0][0]) if speech.voiced else 0.0
+        return [
+            SceneEvent(type="speaking", actor=t, actor_mark=by_track[t].mark, text=" ".join(texts.get(t, [])) or None, onset_s=onset)
+            for t in speakers
+        ]
+
+    @staticmethod
+    def _vocabulary(candidates: list[Candidate]) -> list[str]:
+        """Object names worth favouring in recognition: a detector's class names ("cup"), not
+        the depth segmenter's colour-and-size descriptions ("small red object"), which are not
+        what people say. The configured vocabulary is added by the speech tracker."""
+        return sorted({c.label for c in candidates if c.category == "object" and c.label and not c.label.endswith(" object")})
+
+    def close(self) -> None:
+        self.speech.close()
+        self.pipeline.close()
+
+
+def person_label(rgb: np.ndarray, person: PersonObs) -> str:
+    """'person in <colour>' from the clothes under the face (the mask below the face box)."""
+    x0, y0, x1, y1 = (int(v) for v in person.face.box)
+    fh = y1 - y0
+    region = np.zeros(rgb.shape[:2], dtype=bool)
+    region[min(rgb.shape[0], y1 + fh // 2) : min(rgb.shape[0], y1 + 2 * fh), max(0, x0) : max(0, x1)] = True
+    if person.mask is not None:
+        region &= person.mask
+    if np.count_nonzero(region) < 30:
+        return "person"
+    return f"person in {colour_name(rgb[region][::3])}"
+
+
+def encode_jpeg(rgb: np.ndarray, quality: int) -> bytes:
+    import cv2
+
+    ok, buf = cv2.imencode(".jpg", cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR), [cv2.IMWRITE_JPEG_QUALITY, quality])
+    if not ok:
+        raise RejectedInput("the marked image could not be encoded as JPEG")
+    return buf.tobytes()

@@ -1,0 +1,1 @@
+"""Per-frame perception models, each behind a small interface with a registry (see pipeline)."""

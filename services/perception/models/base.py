@@ -1,0 +1,163 @@
+"""What every perception model returns, and the timing every model reports.
+
+Images are RGB uint8 arrays of shape (H, W, 3); boxes are (x0, y0, x1, y1) in pixels of the
+full frame; 2-D points are (u, v) pixels; 3-D vectors are in the camera optical frame
+(x right, y down, z forward) unless a name says otherwise.
+"""
+
+from __future__ import annotations
+
+import time
+from collections import defaultdict
+from collections.abc import Iterator
+from contextlib import contextmanager
+from dataclasses import dataclass, field
+
+import numpy as np
+
+Box = tuple[float, float, float, float]
+
+
+@dataclass
+class Intrinsics:
+    """Pinhole intrinsics in pixels, and the camera pose T_base_cam (optical → base)."""
+
+    width: int
+    height: int
+    fx: float
+    fy: float
+    cx: float
+    cy: float
+    T_base_cam: np.ndarray = field(default_factory=lambda: np.eye(4))
+
+    def scaled(self, width: int, height: int) -> "Intrinsics":
+        """The same camera for an image resized to ``width`` × ``height``."""
+        sx, sy = width / self.width, height / self.height
+        return Intrinsics(width, height, self.fx * sx, self.fy * sy, self.cx * sx, self.cy * sy, self.T_base_cam)
+
+
+@dataclass
+class FaceDetection:
+    """One face: its box, detector score and (optionally) 2-D keypoints (pixels)."""
+
+    box: Box
+    score: float
+    keypoints: np.ndarray | None = None
+
+
+@dataclass
+class FaceLandmarks:
+    """Dense landmarks of one face and what is read from them.
+
+    ``points``: (N, 3) with u, v in pixels and z in pixels of image width (mediapipe's
+    relative depth, smaller = nearer). ``facing_cam``: unit vector out of the face in the
+    optical frame ((0, 0, -1) faces the camera). ``mouth_openness``: inner-lip gap over mouth
+    width (≈0 closed, 0.3+ wide open).
+    """
+
+    points: np.ndarray
+    box: Box
+    mouth_openness: float
+    facing_cam: np.ndarray
+    yaw_rad: float
+    pitch_rad: float
+
+
+@dataclass
+class Arm:
+    """One arm from body landmarks (pixels): a ray in the image from the shoulder through the wrist."""
+
+    side: str  # "left" | "right" (the person's own side)
+    shoulder: np.ndarray
+    elbow: np.ndarray
+    wrist: np.ndarray
+    extended: bool
+    raised: bool
+    shoulder_width_px: float
+
+    @property
+    def direction(self) -> np.ndarray:
+        d = self.wrist - self.shoulder
+        n = float(np.linalg.norm(d))
+        return d / n if n > 0 else d
+
+
+@dataclass
+class BodyPose:
+    """Body landmarks of one person: (33, 2) pixels, (33,) visibility, and the arms read from them."""
+
+    points: np.ndarray
+    visibility: np.ndarray
+    arms: list[Arm]
+
+    def box(self, min_visibility: float = 0.5) -> Box | None:
+        seen = self.points[self.visibility >= min_visibility]
+        if len(seen) < 3:
+            return None
+        x0, y0 = seen.min(axis=0)
+        x1, y1 = seen.max(axis=0)
+        return float(x0), float(y0), float(x1), float(y1)
+
+
+@dataclass
+class ObjectDetection:
+    """One object instance: a full-frame boolean mask, its box, a label (colour + size)."""
+
+    box: Box
+    mask: np.ndarray
+    label: str
+    score: float = 1.0
+    colour: str = ""
+    size_m: float | None = None
+
+
+class Timings:
+    """Milliseconds spent per model name (summed while a frame or a cycle is processed)."""
+
+    def __init__(self) -> None:
+        self.ms: dict[str, float] = defaultdict(float)
+
+    @contextmanager
+    def measure(self, name: str) -> Iterator[None]:
+        start = time.perf_counter()
+        try:
+            yield
+        finally:
+            self.ms[name] += (time.perf_counter() - start) * 1e3
+
+    def merge(self, other: "Timings") -> None:
+        for name, ms in other.ms.items():
+            self.ms[name] += ms
+
+    def as_dict(self) -> dict[str, float]:
+        return {name: round(ms, 3) for name, ms in self.ms.items()}
+
+
+def box_iou(a: Box, b: Box) -> float:
+    """Intersection over union of two boxes."""
+    ix = max(0.0, min(a[2], b[2]) - max(a[0], b[0]))
+    iy = max(0.0, min(a[3], b[3]) - max(a[1], b[1]))
+    inter = ix * iy
+    union = (a[2] - a[0]) * (a[3] - a[1]) + (b[2] - b[0]) * (b[3] - b[1]) - inter
+    return inter / union if union > 0 else 0.0
+
+
+def box_centre(box: Box) -> tuple[float, float]:
+    return (box[0] + box[2]) / 2.0, (box[1] + box[3]) / 2.0
+
+
+def clip_box(box: Box, width: int, height: int) -> Box:
+    return (
+        float(min(max(box[0], 0), width)),
+        float(min(max(box[1], 0), height)),
+        float(min(max(box[2], 0), width)),
+        float(min(max(box[3], 0), height)),
+    )
+
+
+def mask_box(mask: np.ndarray) -> Box | None:
+    """Tight box (x0, y0, x1, y1) of a boolean mask, x1/y1 exclusive; None when empty."""
+    ys, xs = np.nonzero(mask)
+    if len(xs) == 0:
+        return None
+    return float(xs.min()), float(ys.min()), float(xs.max() + 1), float(ys.max() + 1)

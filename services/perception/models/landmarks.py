@@ -1,0 +1,128 @@
+"""Face landmarks (mediapipe Face Mesh, 468 points): mouth opening and head orientation.
+
+Head orientation is read from the mesh's 3-D points (u, v in pixels, z relative depth in the
+same scale): the face's right axis runs from the person's right eye corner to the left one,
+its down axis from forehead to chin, and the facing direction is down × right (out of the
+face). Under weak perspective this is the head's facing direction in the camera optical frame.
+It is a proxy for gaze: eyes can deviate from the head by up to ~15° without a head turn.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import OrderedDict
+from collections.abc import Callable
+from typing import Protocol
+
+import numpy as np
+
+from common.optional import require
+from services.perception.models.base import Box, FaceLandmarks
+
+# mediapipe Face Mesh indices
+UPPER_LIP, LOWER_LIP, MOUTH_LEFT, MOUTH_RIGHT = 13, 14, 308, 78
+RIGHT_EYE_OUTER, LEFT_EYE_OUTER = 33, 263  # the person's own right/left
+FOREHEAD, CHIN = 10, 152
+
+
+class LandmarkModel(Protocol):
+    name: str
+
+    def landmarks(self, rgb: np.ndarray, key: str, face_box: Box) -> FaceLandmarks | None:
+        """Landmarks of the face in ``face_box``; ``key`` (a track id) selects its tracker."""
+        ...
+
+    def forget(self, keep: set[str]) -> None:
+        """Release the per-face state of keys not in ``keep``."""
+        ...
+
+
+def face_crop(face_box: Box, width: int, height: int, scale: float = 2.2) -> tuple[int, int, int, int]:
+    """Square region around a face, ``scale`` times its larger side (the mesh wants a close-up)."""
+    cx, cy = (face_box[0] + face_box[2]) / 2, (face_box[1] + face_box[3]) / 2
+    half = scale * max(face_box[2] - face_box[0], face_box[3] - face_box[1]) / 2
+    return int(max(0, cx - half)), int(max(0, cy - half)), int(min(width, cx + half)), int(min(height, cy + half))
+
+
+def mouth_openness(points: np.ndarray) -> float:
+    """Inner-lip gap divided by mouth width (scale-free)."""
+    gap = float(np.linalg.norm(points[UPPER_LIP, :2] - points[LOWER_LIP, :2]))
+    width = float(np.linalg.norm(points[MOUTH_LEFT, :2] - points[MOUTH_RIGHT, :2]))
+    return gap / width if width > 1e-6 else 0.0
+
+
+def facing_direction(points: np.ndarray) -> np.ndarray:
+    """Unit vector out of the face in the optical frame ((0, 0, -1) faces the camera)."""
+    right = points[LEFT_EYE_OUTER] - points[RIGHT_EYE_OUTER]
+    down = points[CHIN] - points[FOREHEAD]
+    out = np.cross(down, right)
+    n = float(np.linalg.norm(out))
+    return out / n if n > 1e-9 else np.array([0.0, 0.0, -1.0])
+
+
+def head_angles(facing_cam: np.ndarray) -> tuple[float, float]:
+    """(yaw, pitch) of the facing direction relative to 'facing the camera', radians.
+
+    Yaw is positive when the face turns towards image left (the person's right); pitch is
+    positive DOWN, as everywhere in RGS.
+    """
+    x, y, z = (float(v) for v in facing_cam)
+    return math.atan2(-x, -z), math.atan2(y, math.hypot(x, z))
+
+
+class MediapipeFaceMesh:
+    """mediapipe Face Mesh in tracking mode, one instance per face, each on a close-up crop.
+
+    The mesh's own face finder is a short-range model: on a whole 640×480 frame it misses
+    faces farther than about a metre, so each detected face is cropped first.
+    """
+
+    name = "mediapipe"
+
+    def __init__(self, max_faces: int = 4, min_score: float = 0.5):
+        self.max_faces = max_faces
+        self.min_score = min_score
+        self._models: OrderedDict[str, object] = OrderedDict()
+
+    def _model(self, key: str):
+        if key in self._models:
+            self._models.move_to_end(key)
+            return self._models[key]
+        mp = require("mediapipe", "pip install mediapipe==0.10.21 --no-deps")
+        while len(self._models) >= self.max_faces:
+            self._models.popitem(last=False)[1].close()
+        model = mp.solutions.face_mesh.FaceMesh(
+            static_image_mode=False,
+            max_num_faces=1,
+            refine_landmarks=False,
+            min_detection_confidence=self.min_score,
+            min_tracking_confidence=self.min_score,
+        )
+        self._models[key] = model
+        return model
+
+    def landmarks(self, rgb: np.ndarray, key: str, face_box: Box) -> FaceLandmarks | None:
+        h, w = rgb.shape[:2]
+        x0, y0, x1, y1 = face_crop(face_box, w, h)
+        if x1 - x0 < 16 or y1 - y0 < 16:
+            return None
+        result = self._model(key).process(np.ascontiguousarray(rgb[y0:y1, x0:x1]))
+        if not result.multi_face_landmarks:
+            return None
+        cw, ch = x1 - x0, y1 - y0
+        lms = result.multi_face_landmarks[0].landmark
+        pts = np.array([(p.x * cw + x0, p.y * ch + y0, p.z * cw) for p in lms], dtype=np.float64)
+        facing = facing_direction(pts)
+        yaw, pitch = head_angles(facing)
+        box = (float(pts[:, 0].min()), float(pts[:, 1].min()), float(pts[:, 0].max()), float(pts[:, 1].max()))
+        return FaceLandmarks(pts, box, mouth_openness(pts), facing, yaw, pitch)
+
+    def forget(self, keep: set[str]) -> None:
+        for key in [k for k in self._models if k not in keep]:
+            self._models.pop(key).close()
+
+    def close(self) -> None:
+        self.forget(set())
+
+
+LANDMARK_MODELS: dict[str, Callable[..., LandmarkModel]] = {"mediapipe": MediapipeFaceMesh}

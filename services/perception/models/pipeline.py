@@ -1,0 +1,233 @@
+"""The per-frame pipeline: faces → tracks → face landmarks → body pose; on a cycle's final
+frame also person masks and objects. Models come from the registries by name and load on
+first use; every model's time is recorded under its role name.
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass, field
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field
+
+from services.perception.models.base import (
+    BodyPose,
+    Box,
+    FaceDetection,
+    FaceLandmarks,
+    Intrinsics,
+    ObjectDetection,
+    Timings,
+    clip_box,
+    mask_box,
+)
+from services.perception.models.faces import FACE_DETECTORS
+from services.perception.models.landmarks import LANDMARK_MODELS
+from services.perception.models.masks import SEGMENTERS, split_person_mask
+from services.perception.models.objects import OBJECT_DETECTORS
+from services.perception.models.pose import POSE_MODELS
+from services.perception.tracker import Tracker
+
+log = logging.getLogger(__name__)
+PERSON_DEPTH_BAND_M = 0.25  # a person's mask pixel nearer than face depth minus this is not theirs
+
+
+class ModelSettings(BaseModel):
+    """Which model plays each role ('none' switches a role off) and their thresholds."""
+
+    model_config = ConfigDict(extra="forbid")
+    faces: str = "mediapipe"  # mediapipe | haar
+    face_range: int = Field(1, ge=0, le=1)  # mediapipe: 0 short range (<2 m), 1 full range (<5 m)
+    face_min_score: float = Field(0.5, ge=0, le=1)
+    landmarks: str = "mediapipe"  # mediapipe | none
+    pose: str = "mediapipe"  # mediapipe | none
+    masks: str = "mediapipe"  # mediapipe | none
+    objects: str = "depth"  # depth | onnx | none
+    object_model: str | None = None  # ONNX file for objects=onnx
+    object_labels: str | None = None  # class names, one per line
+    max_people: int = Field(4, ge=1)
+    person_max_age_s: float = Field(1.0, gt=0)  # occlusion a person track survives
+    object_max_age_s: float = Field(3.5, gt=0)  # objects are seen once per cycle
+
+
+@dataclass
+class PersonObs:
+    """One person in one frame."""
+
+    track_id: str
+    face: FaceDetection
+    landmarks: FaceLandmarks | None = None
+    pose: BodyPose | None = None
+    body_box: Box | None = None
+    mask: np.ndarray | None = None
+
+    @property
+    def box(self) -> Box:
+        """The person's box: mask box, else body box, else face box."""
+        if self.mask is not None:
+            b = mask_box(self.mask)
+            if b is not None:
+                return b
+        return self.body_box or self.face.box
+
+
+@dataclass
+class ObjectObs:
+    track_id: str
+    detection: ObjectDetection
+
+
+@dataclass
+class FrameAnalysis:
+    """What the models saw in one frame; stamps are sensor time (ns)."""
+
+    stamp_ns: int
+    index: int
+    width: int
+    height: int
+    people: list[PersonObs] = field(default_factory=list)
+    objects: list[ObjectObs] = field(default_factory=list)
+    timings: Timings = field(default_factory=Timings)
+    final: bool = False
+
+
+def _make(registry: dict, role: str, name: str, **kwargs):
+    if name == "none":
+        return None
+    try:
+        factory = registry[name]
+    except KeyError:
+        from common.errors import ConfigError
+
+        raise ConfigError(f"perception.{role}: unknown model {name!r}; known: {sorted(registry) + ['none']}") from None
+    return factory(**kwargs)
+
+
+def body_box_from_face(face: Box, width: int, height: int) -> Box:
+    """A rough upper-body box under a face (used when no pose is available)."""
+    fw, fh = face[2] - face[0], face[3] - face[1]
+    cx = (face[0] + face[2]) / 2
+    return clip_box((cx - 1.6 * fw, face[1] - 0.3 * fh, cx + 1.6 * fw, face[3] + 4.0 * fh), width, height)
+
+
+class FramePipeline:
+    """Runs the models on frames and keeps the person and object trackers."""
+
+    def __init__(self, settings: ModelSettings | None = None):
+        self.settings = s = settings or ModelSettings()
+        self.faces = _make(FACE_DETECTORS, "faces", s.faces, min_score=s.face_min_score, model_selection=s.face_range)
+        if self.faces is None:
+            from common.errors import ConfigError
+
+            raise ConfigError("perception.faces: a face detector is required (mediapipe or haar)")
+        self.landmarks = _make(LANDMARK_MODELS, "landmarks", s.landmarks, max_faces=s.max_people)
+        self.pose = _make(POSE_MODELS, "pose", s.pose, max_people=s.max_people)
+        self.masks = _make(SEGMENTERS, "masks", s.masks)
+        self.objects = _make(OBJECT_DETECTORS, "objects", s.objects, model_path=s.object_model, labels=s.object_labels)
+        self.people_tracker = Tracker("P", max_age_s=s.person_max_age_s, min_hits=2)
+        self.object_tracker = Tracker("O", max_age_s=s.object_max_age_s, min_hits=1, min_iou=0.2, max_centre_dist=0.5)
+
+    # ------------------------------------------------------------------ every sampled frame
+    def people(self, rgb: np.ndarray, stamp_ns: int, index: int = 0) -> FrameAnalysis:
+        """Faces, tracks, landmarks and pose of one frame."""
+        h, w = rgb.shape[:2]
+        result = FrameAnalysis(stamp_ns, index, w, h)
+        with result.timings.measure("faces"):
+            faces = sorted(self.faces.detect(rgb), key=lambda f: -f.score)[: self.settings.max_people]
+        ids = self.people_tracker.update([f.box for f in faces], stamp_ns)
+        result.people = [PersonObs(tid, face) for face, tid in zip(faces, ids)]
+        if self.landmarks is not None:
+            with result.timings.measure("landmarks"):
+                for person in result.people:
+                    person.landmarks = self.landmarks.landmarks(rgb, person.track_id, person.face.box)
+                self.landmarks.forget(set(self.people_tracker.tracks))
+        if self.pose is not None:
+            with result.timings.measure("pose"):
+                for person in result.people:
+                    person.pose = self.pose.estimate(rgb, person.track_id, person.face.box)
+                self.pose.forget(set(self.people_tracker.tracks))
+        for person in result.people:
+            pose_box = person.pose.box() if person.pose is not None else None
+            person.body_box = _union(pose_box, person.face.box) if pose_box else body_box_from_face(person.face.box, w, h)
+        return result
+
+    # ------------------------------------------------------------------ the final frame of a cycle
+    def finish(self, result: FrameAnalysis, rgb: np.ndarray, depth_m: np.ndarray | None, camera: Intrinsics) -> FrameAnalysis:
+        """Add person masks and objects to a frame already analysed by ``people``."""
+        h, w = rgb.shape[:2]
+        people_mask = None
+        if self.masks is not None:
+            with result.timings.measure("masks"):
+                people_mask = self.masks.mask(rgb)
+                split = split_person_mask(people_mask, [p.face.box for p in result.people], [p.body_box for p in result.people])
+                for person, mask in zip(result.people, split):
+                    person.mask = trim_by_depth(mask, depth_m, person)
+        exclude = people_exclusion(result.people, depth_m, (h, w))
+        detections: list[ObjectDetection] = []
+        if self.objects is not None:
+            with result.timings.measure("objects"):
+                detections = self.objects.detect(rgb, depth_m, camera, exclude)
+        ids = self.object_tracker.update([d.box for d in detections], result.stamp_ns, [d.label for d in detections])
+        result.objects = [ObjectObs(tid, det) for tid, det in zip(ids, detections)]
+        result.final = True
+        return result
+
+    def warm_up(self, width: int = 640, height: int = 480) -> None:
+        """Load every model now (the first call of a mediapipe graph is slow), leaving no state."""
+        from services.perception.models.base import Intrinsics
+
+        grey = np.full((height, width, 3), 127, dtype=np.uint8)
+        self.faces.detect(grey)
+        box = (width * 0.4, height * 0.2, width * 0.6, height * 0.45)
+        if self.landmarks is not None:
+            self.landmarks.landmarks(grey, "_warm", box)
+            self.landmarks.forget(set())
+        if self.pose is not None:
+            self.pose.estimate(grey, "_warm", box)
+            self.pose.forget(set())
+        if self.masks is not None:
+            self.masks.mask(grey)
+        if self.objects is not None:
+            depth = np.full((height, width), np.nan, dtype=np.float32)
+            self.objects.detect(grey, depth, Intrinsics(width, height, 500.0, 500.0, width / 2, height / 2), None)
+
+    def close(self) -> None:
+        for model in (self.faces, self.landmarks, self.pose, self.masks, self.objects):
+            if model is not None and hasattr(model, "close"):
+                model.close()
+
+
+def trim_by_depth(mask: np.ndarray, depth_m: np.ndarray | None, person: PersonObs) -> np.ndarray:
+    """A person's mask without the pixels well in front of their face (an object standing
+    or held between them and the camera is not part of them)."""
+    from services.perception.anchors import face_region, robust_depth
+
+    if depth_m is None:
+        return mask
+    z, _ = robust_depth(depth_m, face_region(mask.shape, person.face.box, mask))
+    if z is None:
+        return mask
+    with np.errstate(invalid="ignore"):
+        return mask & ~(depth_m < z - PERSON_DEPTH_BAND_M)
+
+
+def people_exclusion(people: list[PersonObs], depth_m: np.ndarray | None, shape: tuple[int, int]) -> np.ndarray | None:
+    """Pixels that belong to people, left out of object segmentation (their masks, or their
+    boxes trimmed by depth when no mask model runs)."""
+    if not people:
+        return None
+    out = np.zeros(shape, dtype=bool)
+    for person in people:
+        mask = person.mask
+        if mask is None:
+            mask = np.zeros(shape, dtype=bool)
+            x0, y0, x1, y1 = (int(v) for v in person.box)
+            mask[y0:y1, x0:x1] = True
+            mask = trim_by_depth(mask, depth_m, person)
+        out |= mask
+    return out
+
+
+def _union(a: Box, b: Box) -> Box:
+    return min(a[0], b[0]), min(a[1], b[1]), max(a[2], b[2]), max(a[3], b[3])

@@ -1,0 +1,135 @@
+"""Body pose (mediapipe Pose, 33 landmarks, model_complexity=1) and the arms read from it.
+
+mediapipe Pose follows one person, so each tracked person gets its own Pose instance run on
+a crop around that person (from the face box down to the bottom of the frame); instances of
+tracks that are gone are closed. ``model_complexity`` 0 and 2 are not offered: their weights
+are not in the wheel and mediapipe would try to download them.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import OrderedDict
+from collections.abc import Callable
+from typing import Protocol
+
+import numpy as np
+
+from common.optional import require
+from services.perception.models.base import Arm, Box, BodyPose
+
+# mediapipe Pose indices: (shoulder, elbow, wrist) per side of the person
+ARMS = {"left": (11, 13, 15), "right": (12, 14, 16)}
+MIN_VISIBILITY = 0.5
+EXTENDED_ELBOW_DEG = 150.0  # elbow angle above which the arm counts as straight
+HANGING_DEG = 35.0  # an arm within this angle of straight down is hanging, not pointing
+RAISED_UP_DEG = 25.0  # an arm within this angle of straight up is a raised hand, not pointing
+
+
+class PoseModel(Protocol):
+    name: str
+
+    def estimate(self, rgb: np.ndarray, key: str, face_box: Box) -> BodyPose | None:
+        """Pose of the person whose face is ``face_box``; ``key`` (a track id) selects its tracker."""
+        ...
+
+    def forget(self, keep: set[str]) -> None:
+        """Release the per-person state of keys not in ``keep``."""
+        ...
+
+
+def person_crop(face_box: Box, width: int, height: int) -> tuple[int, int, int, int]:
+    """Region (x0, y0, x1, y1) that holds a person's upper body given the face box."""
+    fw, fh = face_box[2] - face_box[0], face_box[3] - face_box[1]
+    cx = (face_box[0] + face_box[2]) / 2
+    x0 = int(max(0, cx - 3.0 * fw))
+    x1 = int(min(width, cx + 3.0 * fw))
+    y0 = int(max(0, face_box[1] - 1.0 * fh))
+    y1 = int(min(height, face_box[3] + 7.0 * fh))
+    return x0, y0, x1, y1
+
+
+def _angle_deg(a: np.ndarray, b: np.ndarray) -> float:
+    return math.degrees(math.atan2(abs(float(np.cross(a, b))), float(np.dot(a, b))))
+
+
+def read_arm(side: str, points: np.ndarray, visibility: np.ndarray) -> Arm | None:
+    """The arm of ``side`` if shoulder, elbow and wrist are visible; pixels, image y down."""
+    s, e, w = ARMS[side]
+    if min(visibility[s], visibility[e], visibility[w]) < MIN_VISIBILITY:
+        return None
+    shoulder, elbow, wrist = points[s], points[e], points[w]
+    shoulder_width = float(np.linalg.norm(points[11] - points[12]))
+    elbow_angle = _angle_deg(shoulder - elbow, wrist - elbow)
+    arm_dir = wrist - shoulder
+    from_down = _angle_deg(arm_dir, np.array([0.0, 1.0]))
+    from_up = 180.0 - from_down
+    reach = float(np.linalg.norm(arm_dir))
+    extended = (
+        elbow_angle >= EXTENDED_ELBOW_DEG
+        and from_down >= HANGING_DEG
+        and from_up >= RAISED_UP_DEG
+        and reach >= 0.6 * shoulder_width
+    )
+    raised = bool(wrist[1] < elbow[1] and wrist[1] < shoulder[1])
+    return Arm(side, shoulder.copy(), elbow.copy(), wrist.copy(), bool(extended), raised, shoulder_width)
+
+
+def read_pose(points: np.ndarray, visibility: np.ndarray) -> BodyPose:
+    arms = [arm for side in ARMS if (arm := read_arm(side, points, visibility)) is not None]
+    return BodyPose(points, visibility, arms)
+
+
+class MediapipePose:
+    """One mediapipe Pose tracker per person key, each on that person's crop."""
+
+    name = "mediapipe"
+
+    def __init__(self, max_people: int = 4, min_score: float = 0.5):
+        self.max_people = max_people
+        self.min_score = min_score
+        self._models: OrderedDict[str, object] = OrderedDict()
+
+    def _model(self, key: str):
+        if key in self._models:
+            self._models.move_to_end(key)
+            return self._models[key]
+        mp = require("mediapipe", "pip install mediapipe==0.10.21 --no-deps")
+        while len(self._models) >= self.max_people:
+            _, old = self._models.popitem(last=False)
+            old.close()
+        model = mp.solutions.pose.Pose(
+            static_image_mode=False,
+            model_complexity=1,
+            smooth_landmarks=True,
+            enable_segmentation=False,
+            min_detection_confidence=self.min_score,
+            min_tracking_confidence=self.min_score,
+        )
+        self._models[key] = model
+        return model
+
+    def estimate(self, rgb: np.ndarray, key: str, face_box: Box) -> BodyPose | None:
+        h, w = rgb.shape[:2]
+        x0, y0, x1, y1 = person_crop(face_box, w, h)
+        if x1 - x0 < 16 or y1 - y0 < 16:
+            return None
+        crop = np.ascontiguousarray(rgb[y0:y1, x0:x1])
+        result = self._model(key).process(crop)
+        if result.pose_landmarks is None:
+            return None
+        cw, ch = x1 - x0, y1 - y0
+        lms = result.pose_landmarks.landmark
+        points = np.array([(p.x * cw + x0, p.y * ch + y0) for p in lms], dtype=np.float64)
+        visibility = np.array([p.visibility for p in lms], dtype=np.float64)
+        return read_pose(points, visibility)
+
+    def forget(self, keep: set[str]) -> None:
+        for key in [k for k in self._models if k not in keep]:
+            self._models.pop(key).close()
+
+    def close(self) -> None:
+        self.forget(set())
+
+
+POSE_MODELS: dict[str, Callable[..., PoseModel]] = {"mediapipe": MediapipePose}

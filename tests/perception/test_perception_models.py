@@ -1,0 +1,128 @@
+"""The per-frame models on real pixels: the astronaut photograph, the sample RGB-D frame."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from services.perception.anchors import depth_to_metres
+from services.perception.models.base import box_iou
+from services.perception.models.faces import FACE_DETECTORS
+from services.perception.models.landmarks import MediapipeFaceMesh, facing_direction, head_angles
+from services.perception.models.objects import DepthObjectDetector, colour_name
+from services.perception.models.pipeline import FramePipeline, ModelSettings
+from services.perception.models.pose import read_arm
+
+# the astronaut's face in the 640x480 letterboxed frame (photo 512 px -> 480 px, shifted 80 px)
+ASTRONAUT_FACE = (80 + 160 * 480 / 512, 50 * 480 / 512, 80 + 290 * 480 / 512, 190 * 480 / 512)
+
+
+@pytest.mark.parametrize("name", sorted(FACE_DETECTORS))
+def test_faces_found_on_astronaut(name, astronaut_640):
+    faces = FACE_DETECTORS[name]().detect(astronaut_640)
+    assert len(faces) == 1, f"{name} found {len(faces)} faces"
+    assert box_iou(faces[0].box, ASTRONAUT_FACE) > 0.3
+    assert 0.0 < faces[0].score <= 1.0
+
+
+def test_no_face_on_a_plain_wall():
+    wall = np.full((480, 640, 3), (200, 196, 186), dtype=np.uint8)
+    assert FACE_DETECTORS["mediapipe"]().detect(wall) == []
+
+
+def test_landmarks_of_astronaut_face_the_camera(astronaut_640):
+    face = FACE_DETECTORS["mediapipe"]().detect(astronaut_640)[0]
+    mesh = MediapipeFaceMesh().landmarks(astronaut_640, "P1", face.box)
+    assert mesh is not None and mesh.points.shape == (468, 3)
+    # she faces the camera: within 25 degrees of straight on, and her lips part in a smile
+    assert math.degrees(math.acos(-mesh.facing_cam[2])) < 25
+    assert 0.0 <= mesh.mouth_openness < 0.6
+    assert box_iou(mesh.box, face.box) > 0.3
+
+
+def test_head_angles_follow_the_facing_direction():
+    frontal = np.zeros((468, 3))
+    frontal[263], frontal[33], frontal[152], frontal[10] = (1, 0, 0), (-1, 0, 0), (0, 1, 0), (0, -1, 0)
+    f = facing_direction(frontal)
+    np.testing.assert_allclose(f, [0, 0, -1], atol=1e-12)
+    assert head_angles(f) == pytest.approx((0.0, 0.0))
+    # turn the face towards image left (the person's right): their left eye comes nearer; yaw positive
+    turned = frontal.copy()
+    a = math.radians(30)
+    turned[263], turned[33] = (math.cos(a), 0, -math.sin(a)), (-math.cos(a), 0, math.sin(a))
+    yaw, pitch = head_angles(facing_direction(turned))
+    assert yaw == pytest.approx(a, abs=1e-9) and pitch == pytest.approx(0.0, abs=1e-9)
+
+
+def _pose_points(wrist, elbow, shoulder=(100.0, 100.0), other_shoulder=(160.0, 100.0)):
+    pts = np.zeros((33, 2))
+    pts[11], pts[12] = shoulder, other_shoulder
+    pts[13], pts[15] = elbow, wrist
+    return pts, np.ones(33)
+
+
+def test_arm_reading_tells_pointing_from_hanging_and_raising():
+    straight_out = read_arm("left", *_pose_points(wrist=(-20.0, 120.0), elbow=(40.0, 110.0)))
+    hanging = read_arm("left", *_pose_points(wrist=(100.0, 230.0), elbow=(100.0, 165.0)))
+    raised_bent = read_arm("left", *_pose_points(wrist=(80.0, 20.0), elbow=(70.0, 80.0)))
+    assert straight_out.extended and not straight_out.raised
+    assert not hanging.extended
+    assert raised_bent.raised and not raised_bent.extended
+    np.testing.assert_allclose(np.linalg.norm(straight_out.direction), 1.0)
+
+
+def test_colour_names_of_plain_colours():
+    def px(rgb):
+        return np.tile(np.array(rgb, np.uint8), (50, 1))
+
+    assert colour_name(px((200, 30, 35))) == "red"
+    assert colour_name(px((30, 70, 200))) == "blue"
+    assert colour_name(px((40, 160, 60))) == "green"
+    assert colour_name(px((240, 240, 240))) == "white"
+    assert colour_name(px((10, 10, 10))) == "black"
+
+
+def test_objects_from_depth_on_the_sample_table(sample):
+    depth = depth_to_metres(sample.depth_raw, sample.depth_scale)
+    detector = DepthObjectDetector()
+    # the person's pixels are left out as the pipeline does: their box, minus what is well in front of them
+    x0, y0, x1, y1 = sample.person_box_px
+    person = np.zeros(depth.shape, dtype=bool)
+    person[y0:y1, x0:x1] = True
+    person &= ~(depth < sample.person_depth_m - 0.25)
+    found = detector.detect(sample.rgb, depth, sample.camera, person)
+    plane = detector.last_plane
+    assert plane is not None and abs(plane.offset - (-0.30)) < 0.01 and plane.normal[2] > 0.99
+    colours = sorted(o.colour for o in found)
+    assert colours == ["blue", "green", "red"], [o.label for o in found]
+    for obj in found:
+        truth = next(b for b in sample.boxes if b.label.startswith(obj.colour))
+        assert obj.size_m == pytest.approx(max(truth.size_m), abs=0.03)
+        assert obj.label.endswith(f"{obj.colour} object")
+
+
+def test_no_objects_without_depth(sample):
+    assert DepthObjectDetector().detect(sample.rgb, None, sample.camera, None) == []
+
+
+def test_pipeline_on_sample_frame(sample):
+    pipeline = FramePipeline(ModelSettings())
+    depth = depth_to_metres(sample.depth_raw, sample.depth_scale)
+    for i in range(3):
+        result = pipeline.people(sample.rgb, i * 100_000_000, i)
+    result = pipeline.finish(result, sample.rgb, depth, sample.camera)
+    pipeline.close()
+    assert [p.track_id for p in result.people] == ["P1"]
+    person = result.people[0]
+    assert person.landmarks is not None
+    x0, y0, x1, y1 = sample.person_box_px
+    mask_rows, mask_cols = np.nonzero(person.mask)
+    assert mask_cols.min() >= x0 - 2 and mask_cols.max() <= x1 + 2 and mask_rows.max() <= y1 + 2
+    assert len(result.objects) == 3
+    # no object is made of the person's pixels
+    for obj in result.objects:
+        assert np.count_nonzero(obj.detection.mask & person.mask) < 0.05 * np.count_nonzero(obj.detection.mask)
+    for role in ("faces", "landmarks", "pose", "masks", "objects"):
+        assert result.timings.ms[role] > 0
