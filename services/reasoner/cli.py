@@ -1,0 +1,102 @@
+"""Commands of the reasoner package: eval reasoning, bench reasoning, dataset reasoning-suite / simulate."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+DEFAULT_SUITE = Path(__file__).resolve().parent / "suite"
+
+
+def register(cli) -> None:
+    p = cli.add("reasoning", "score a reasoner on an H1-H4 scenario suite (the paper's Table I)", cmd_eval, group="eval")
+    p.add_argument("--suite", default=str(DEFAULT_SUITE), help="folder of scenario YAML files (default: the public suite)")
+    p.add_argument("--reasoner", choices=["rules", "vlm"], default="rules")
+    p.add_argument("--seed", type=int, default=0, help="noise seed (default 0)")
+    p.add_argument("--noise", choices=["default", "none", "heavy"], default="default", help="simulator noise preset")
+    p.add_argument("--json", action="store_true", help="print the JSON table on stdout (Table I goes to stderr)")
+    p.add_argument("--out", help="also write per-trial details to this JSON file")
+    _vlm_flags(p)
+
+    p = cli.add("reasoning", "per-cycle reasoner overhead beyond the VLM call (JSON file)", cmd_bench, group="bench")
+    p.add_argument("--suite", default=str(DEFAULT_SUITE))
+    p.add_argument("--per", type=int, default=6, help="scenarios per regularity (default 6)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--out", default="out/bench/reasoning.json")
+
+    p = cli.add("reasoning-suite", "write the seeded public H1-H4 scenario suite", cmd_suite, group="dataset")
+    p.add_argument("--out", default=str(DEFAULT_SUITE), help="output folder (default: the shipped suite)")
+    p.add_argument("--seed", type=int, default=6)
+    p.add_argument("--per", type=int, default=24, help="scenarios per regularity (default 24)")
+
+    p = cli.add("simulate", "print the SceneObservations the simulator makes of a scenario (JSON lines)",
+                cmd_simulate, group="dataset")
+    p.add_argument("scenario", help="scenario YAML file")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--noise", choices=["default", "none", "heavy"], default="default")
+
+
+def _vlm_flags(p: argparse.ArgumentParser) -> None:
+    g = p.add_argument_group("VLM (for --reasoner vlm; also config section 'reasoner' and RGS_REASONER_*)")
+    g.add_argument("--preset", help="doubao, openai, qwen, vllm, ollama, llamacpp")
+    g.add_argument("--base-url")
+    g.add_argument("--model")
+    g.add_argument("--api-key-env", help="environment variable holding the API key")
+    g.add_argument("--budget-s", type=float)
+    g.add_argument("--template")
+
+
+def cmd_eval(args: argparse.Namespace) -> int:
+    from common.config import load_settings
+    from common.scenario import load_suite
+    from services.cli import file_config
+    from services.reasoner.core import Reasoner, ReasonerSettings
+    from services.reasoner.evaluate import evaluate, format_table, write_details
+    from services.reasoner.simulator import NoiseConfig
+
+    flags = {k: v for k, v in vars(args).items() if k not in ("reasoner", "seed", "json", "out", "suite", "noise")}
+    settings = load_settings(ReasonerSettings, "reasoner", file_config(args), {**flags, "backend": args.reasoner})
+    probe = Reasoner(settings)  # fails early on a bad VLM config
+    probe.close()
+    scenarios = load_suite(args.suite)
+    result = evaluate(scenarios, lambda: Reasoner(settings), NoiseConfig.preset(args.noise), args.seed,
+                      render=args.reasoner == "vlm")
+    table = result.table()
+    title = f"Gaze-target selection, reasoner={args.reasoner}, suite={args.suite}, noise={args.noise}, seed={args.seed}"
+    print(format_table(table, title), file=sys.stderr if args.json else sys.stdout)
+    if args.json:
+        print(json.dumps(table))
+    if args.out:
+        write_details(result, args.out, {"reasoner": args.reasoner, "suite": str(args.suite), "seed": args.seed,
+                                          "noise": args.noise, "model": settings.model})
+    return 0
+
+
+def cmd_bench(args: argparse.Namespace) -> int:
+    from services.reasoner.bench import format_bench, run_bench
+
+    result = run_bench(Path(args.suite), Path(args.out), args.per, args.seed)
+    print(format_bench(result))
+    print(f"wrote {args.out}")
+    return 0
+
+
+def cmd_suite(args: argparse.Namespace) -> int:
+    from services.reasoner.suite_gen import write_suite
+
+    paths = write_suite(args.out, args.seed, args.per)
+    print(f"wrote {len(paths)} scenarios to {args.out}")
+    return 0
+
+
+def cmd_simulate(args: argparse.Namespace) -> int:
+    from common.messages import to_plain
+    from common.scenario import load_scenario
+    from services.cli import _json_default
+    from services.reasoner.simulator import NoiseConfig, simulate
+
+    for sim in simulate(load_scenario(args.scenario), NoiseConfig.preset(args.noise), args.seed):
+        print(json.dumps({"scene": to_plain(sim.scene), "truth": sim.truth}, default=lambda v: _json_default(v, False)))
+    return 0

@@ -1,0 +1,101 @@
+"""``rgs run reasoner``: perception/scene (+ memory/history) -> gaze/target, once per cycle.
+
+The Zenoh callback only drops the scene into a one-slot mailbox (the newest scene wins; a
+scene replaced before it was reasoned about is counted as skipped); a worker thread fetches the
+history with a short timeout (going on without it), reasons and publishes.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import threading
+import time
+from collections.abc import Callable
+
+log = logging.getLogger(__name__)
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--backend", choices=["auto", "rules", "vlm"], help="default auto: the VLM when an endpoint is set")
+    parser.add_argument("--preset", help="VLM endpoint preset (doubao, openai, qwen, vllm, ollama, llamacpp)")
+    parser.add_argument("--base-url", help="OpenAI-compatible base URL, e.g. http://127.0.0.1:8000/v1")
+    parser.add_argument("--model", help="model name")
+    parser.add_argument("--api-key-env", help="environment variable holding the API key")
+    parser.add_argument("--budget-s", type=float, help="VLM time budget per cycle (default 1.0)")
+    parser.add_argument("--template", help="prompt template version (default gaze-v1)")
+
+
+class Mailbox:
+    """One slot: ``put`` replaces what is there; ``take`` blocks until something arrives or stop."""
+
+    def __init__(self) -> None:
+        self._cond = threading.Condition()
+        self._item = None
+        self.skipped = 0
+
+    def put(self, item) -> None:
+        with self._cond:
+            if self._item is not None:
+                self.skipped += 1
+            self._item = item
+            self._cond.notify()
+
+    def take(self, stopped: Callable[[], bool], poll_s: float = 0.2):
+        with self._cond:
+            while self._item is None and not stopped():
+                self._cond.wait(poll_s)
+            item, self._item = self._item, None
+            return item
+
+
+def serve(node, reasoner, history_timeout_s: float = 0.15) -> threading.Thread:
+    """Wire a Reasoner to a Node; returns the worker thread (it ends when the node stops)."""
+    from common.messages import GazeTarget, InteractionHistory, SceneObservation
+
+    box = Mailbox()
+    pub = node.publisher("target", GazeTarget)
+    node.subscribe("scene", SceneObservation, lambda scene, key: box.put((scene, time.monotonic())))
+
+    def cycle(scene: SceneObservation, arrived: float) -> None:
+        history = node.get("history", InteractionHistory, timeout_s=history_timeout_s, parameters=f"before={scene.cycle}")
+        if history is None:
+            reasoner.stats["no_history"] += 1
+        target = reasoner.reason(scene, history, started=arrived)
+        pub.put(target)
+        log.info("cycle %d -> %s (%s, %s) %.0f ms: %s", scene.cycle, target.mark, target.source, target.regularity,
+                 1000 * target.latency_s, target.reason)
+
+    def work() -> None:
+        while not node.stopped:
+            item = box.take(lambda: node.stopped)
+            if item is None:
+                continue
+            try:
+                cycle(*item)
+            except Exception:  # the service goes on with the next scene
+                log.exception("reasoning failed for cycle %d", item[0].cycle)
+
+    thread = threading.Thread(target=work, name="reasoner", daemon=True)
+    thread.start()
+    return thread
+
+
+def main(args: argparse.Namespace) -> int:
+    from common.bus import open_node
+    from common.config import load_settings
+    from services.cli import bus_config, file_config
+    from services.reasoner.core import Reasoner, ReasonerSettings
+
+    settings = load_settings(ReasonerSettings, "reasoner", file_config(args), vars(args))
+    reasoner = Reasoner(settings)
+    try:
+        with open_node(bus_config(args), "reasoner") as node:
+            thread = serve(node, reasoner, reasoner.settings.history_timeout_s)
+            log.info("reasoner up (%s)", "VLM " + str(reasoner.settings.model) if reasoner.client else "rules")
+            node.wait_until_stopped()
+            thread.join(timeout=2.0)
+    finally:
+        reasoner.close()
+        log.info("reasoner stats: %s", dict(reasoner.stats))
+    return 0

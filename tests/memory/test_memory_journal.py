@@ -1,0 +1,88 @@
+from __future__ import annotations
+
+import importlib.util
+import pathlib
+
+from services.memory.journal import read_frames
+from services.memory.store import MemorySettings, MemoryStore
+
+_spec = importlib.util.spec_from_file_location("memory_helpers", pathlib.Path(__file__).with_name("helpers.py"))
+H = importlib.util.module_from_spec(_spec)
+_spec.loader.exec_module(H)
+
+
+def store(path, **kw) -> MemoryStore:
+    return MemoryStore(MemorySettings(log_path=str(path), **kw))
+
+
+def test_restart_resumes_the_history(tmp_path):
+    log = tmp_path / "mem" / "history.log"
+    first = store(log, k=4)
+    for c in range(7):
+        first.add(H.scene(c, text=f"hi {c}"))
+        first.add(H.target(c))
+    before = first.history(images=True)
+    first.close()
+    second = store(log, k=4)
+    after = second.history(images=True)
+    assert second.resumed > 0
+    assert after.model_dump(exclude={"stamp_ns"}) == before.model_dump(exclude={"stamp_ns"})
+    assert after.previous_scene.image == b"\xff\xd8jpeg"
+    second.close()
+
+
+def test_a_torn_tail_is_cut_and_the_rest_kept(tmp_path):
+    log = tmp_path / "history.log"
+    s = store(log, k=5)
+    for c in range(3):
+        s.add(H.scene(c))
+    s.close()
+    good_size = log.stat().st_size
+    with open(log, "ab") as f:
+        f.write(b"\x00\x00\x01\x00garbage")  # a frame header promising more than is there
+    messages, good = read_frames(log)
+    assert good == good_size and [m.cycle for m in messages] == [0, 1, 2]
+    resumed = store(log, k=5)
+    assert resumed.history().last_cycle == 2
+    assert log.stat().st_size == good_size  # the corrupt tail was cut before appending
+    resumed.add(H.scene(3))
+    resumed.close()
+    assert [m.cycle for m in read_frames(log)[0]] == [0, 1, 2, 3]
+
+
+def test_a_corrupt_frame_stops_the_read_there(tmp_path):
+    log = tmp_path / "history.log"
+    s = store(log, k=5)
+    for c in range(3):
+        s.add(H.scene(c))
+    s.close()
+    data = bytearray(log.read_bytes())
+    data[-3] ^= 0xFF  # flip bits in the last frame: CRC mismatch
+    log.write_bytes(bytes(data))
+    assert [m.cycle for m in read_frames(log)[0]] == [0, 1]
+
+
+def test_compaction_keeps_the_log_to_the_window(tmp_path):
+    log = tmp_path / "history.log"
+    s = store(log, k=3, compact_every=5)
+    for c in range(40):
+        s.add(H.scene(c))
+    s.close()
+    cycles = [m.cycle for m in read_frames(log)[0]]
+    assert len(cycles) < 10 and cycles[-1] == 39
+    assert store(log, k=3).history().last_cycle == 39
+
+
+def test_images_can_be_left_out_of_the_log(tmp_path):
+    log = tmp_path / "history.log"
+    s = store(log, k=3, log_images=False)
+    s.add(H.scene(0))
+    assert s.history(images=True).previous_scene.image == b"\xff\xd8jpeg"  # kept in memory
+    s.close()
+    assert read_frames(log)[0][0].image is None
+
+
+def test_no_log_path_keeps_nothing_on_disk(tmp_path):
+    s = MemoryStore(MemorySettings(log_path=None))
+    s.add(H.scene(0))
+    assert s.journal is None and s.history().last_cycle == 0
