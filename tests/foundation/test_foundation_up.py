@@ -1,0 +1,44 @@
+"""``rgs up``: a profile's services start as separate processes and all stop on Ctrl-C."""
+
+from __future__ import annotations
+
+import signal
+import subprocess
+import sys
+
+import pytest
+
+from common.bus import open_session, wait_for_service
+from common.config import BusConfig
+from common.keys import Keys
+from services.cli import PROFILES
+
+
+@pytest.mark.slow
+def test_up_local_profile_starts_every_service_and_stops_them_all(tmp_path, free_endpoint):
+    endpoint = free_endpoint()
+    log = tmp_path / "up.log"
+    config = tmp_path / "rgs.yaml"
+    config.write_text(
+        "capture: {source: scenario, realtime: true}\n"
+        "actuator: {backend: sim}\n"
+        f"memory: {{log_path: {tmp_path / 'memory.log'}}}\n"
+    )
+    proc = subprocess.Popen([sys.executable, "-m", "services", "up", "--profile", "local", "--listen", endpoint,
+                             "--config", str(config)], stdout=subprocess.PIPE, stderr=log.open("w"), text=True)
+    try:
+        assert "listening on" in proc.stdout.readline()
+        session = open_session(BusConfig(connect=[endpoint]))
+        try:
+            for name in PROFILES["local"]:
+                assert wait_for_service(session, Keys(), name, 120), f"{name} did not come up"
+        finally:
+            session.close()
+        proc.send_signal(signal.SIGINT)
+        out, _ = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 0
+    assert "all services stopped" in out
+    assert "Traceback" not in out + log.read_text()
