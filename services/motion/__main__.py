@@ -1,0 +1,5 @@
+import sys
+
+from services.cli import main
+
+raise SystemExit(main(["run", "motion", *sys.argv[1:]]))

@@ -1,0 +1,234 @@
+"""(eye, head, target) → GazeShift: the motion model as a plain in-process API.
+
+The service (``services.motion.node``) and the demo both use ``MotionGenerator``::
+
+    gen = MotionGenerator.from_checkpoint(load_default(), load_robot("head"))
+    shift = gen.shift((0.0, 0.0), (0.0, 0.087, 0.0), (1.0, 0.4, 0.1))
+
+Eye (yaw, pitch) is relative to the head, head (yaw, pitch, roll) in the base frame, radians;
+the target is metres in the base frame. The result keeps θ_final = θ + Δθ exactly, after the
+joint limits (and the optional eye refinement) have been applied.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Literal
+
+import numpy as np
+import torch
+from pydantic import BaseModel, ConfigDict, Field
+
+from torch import nn
+
+from common.errors import RejectedInput
+from common.geometry import aim_eyes, direction_angles, head_rotation
+from common.messages import EyePose, GazeShift, HeadPose
+from common.robot import JOINTS, RobotModel
+from services.motion.model import Checkpoint, MotionModel
+from services.motion.pose import REFINE_PASSES, limits_tensor
+
+log = logging.getLogger(__name__)
+Mode = Literal["sample", "argmax"]
+
+
+class ShiftSettings(BaseModel):
+    """How codes are chosen and results post-processed."""
+
+    model_config = ConfigDict(extra="forbid")
+    mode: Mode = "sample"  # sample a code from the prior, or take the arg-max (deterministic)
+    temperature: float = Field(1.0, gt=0.0)  # on top of the prior's calibrated temperature
+    refine_eyes: bool = True  # re-aim the eyes so the gaze lands exactly on the target
+    seed: int | None = None  # seed of the code sampler (None: from the OS)
+    min_distance_m: float = Field(0.15, gt=0.0)  # closer to the head's rotation centre = inside the head
+
+
+class NumpyMLP:
+    """A torch ``mlp`` (Linear/SiLU Sequential) evaluated in float64 numpy: fast at batch 1."""
+
+    def __init__(self, seq: nn.Sequential):
+        self.layers: list[tuple[np.ndarray, np.ndarray, bool]] = []
+        modules = list(seq)
+        for i, m in enumerate(modules):
+            if isinstance(m, nn.Linear):
+                act = i + 1 < len(modules) and isinstance(modules[i + 1], nn.SiLU)
+                self.layers.append((m.weight.detach().double().numpy().T.copy(), m.bias.detach().double().numpy().copy(), act))
+
+    def __call__(self, x: np.ndarray) -> np.ndarray:
+        for w, b, act in self.layers:
+            x = x @ w + b
+            if act:
+                x = x / (1.0 + np.exp(-x))
+        return x
+
+
+def numpy_features(eye: np.ndarray, head: np.ndarray, target: np.ndarray, eye_offset: np.ndarray,
+                   mean: np.ndarray, std: np.ndarray) -> np.ndarray:
+    """numpy twin of ``ConditionFeatures`` for one condition (float64)."""
+    R = head_rotation(*head)
+    local = R.T @ (target - R @ eye_offset)
+    motor = np.array(direction_angles(local))
+    raw = np.concatenate([eye, head, target, motor, motor - eye, [math.log(max(float(np.linalg.norm(local)), 1e-3))]])
+    return (raw - mean) / std
+
+
+class NumpyMotion:
+    """The inference path of a MotionModel in numpy (same numbers as the torch model, float64)."""
+
+    def __init__(self, model: MotionModel):
+        buf = lambda t: t.detach().double().numpy().copy()  # noqa: E731
+        self.eye_offset = buf(model.features.eye_offset)
+        self.f_mean, self.f_std = buf(model.features.mean), buf(model.features.std)
+        self.y_mean, self.y_std = buf(model.scaler.mean), buf(model.scaler.std)
+        self.temperature = float(model.prior.temperature)
+        self.codebook = buf(model.vq.codebook)
+        self.cond_encoder = NumpyMLP(model.vq.cond_encoder)
+        self.dec_fusion = NumpyMLP(model.vq.dec_fusion)
+        self.decoder = NumpyMLP(model.vq.decoder)
+        self.prior = NumpyMLP(model.prior.net)
+
+    def features(self, eye: np.ndarray, head: np.ndarray, target: np.ndarray) -> np.ndarray:
+        return numpy_features(eye, head, target, self.eye_offset, self.f_mean, self.f_std)
+
+    def probs(self, f: np.ndarray) -> np.ndarray:
+        logits = self.prior(f) / self.temperature
+        e = np.exp(logits - logits.max())
+        return e / e.sum()
+
+    def decode(self, f: np.ndarray, code: int) -> np.ndarray:
+        """Δθ = [Δeye, Δhead] (rad) of one code."""
+        h_c = self.cond_encoder(f)
+        return self.decoder(self.dec_fusion(np.concatenate([self.codebook[code], h_c]))) * self.y_std + self.y_mean
+
+
+def final_pose_np(eye: np.ndarray, head: np.ndarray, target: np.ndarray, y: np.ndarray, limits: np.ndarray,
+                  eye_offset: np.ndarray, refine: bool) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """numpy twin of ``services.motion.pose.final_pose`` for one sample."""
+    head_f = np.clip(head + y[2:], limits[2:, 0], limits[2:, 1])
+    head_mask = np.abs(head_f - (head + y[2:])) > 1e-9
+    eye_f = eye + y[:2]
+    if refine:
+        for _ in range(REFINE_PASSES):
+            eye_f = np.array(aim_eyes(head_f, target, eye_offset))
+            excess = eye_f - np.clip(eye_f, limits[:2, 0], limits[:2, 1])
+            wanted = head_f + np.array([excess[0], excess[1], 0.0])
+            head_f = np.clip(wanted, limits[2:, 0], limits[2:, 1])
+            head_mask = np.abs(head_f - wanted) > 1e-9
+        eye_f = np.array(aim_eyes(head_f, target, eye_offset))
+    held = np.clip(eye_f, limits[:2, 0], limits[:2, 1])
+    return held, head_f, np.concatenate([np.abs(held - eye_f) > 1e-9, head_mask])
+
+
+@dataclass
+class Decoded:
+    """One decoded shift before it becomes a message: code, probabilities and final pose."""
+
+    code: int
+    probs: np.ndarray
+    eye_final: np.ndarray
+    head_final: np.ndarray
+    clamped: list[str]
+
+
+def _finite(name: str, values: Sequence[float], size: int) -> np.ndarray:
+    arr = np.asarray(values, dtype=np.float64).reshape(-1)
+    if arr.shape != (size,):
+        raise RejectedInput(f"{name} must have {size} values, got {arr.shape[0]}")
+    if not np.all(np.isfinite(arr)):
+        raise RejectedInput(f"{name} contains NaN or infinity: {arr.tolist()}")
+    return arr
+
+
+class MotionGenerator:
+    """Samples and decodes gaze shifts for one robot."""
+
+    def __init__(self, model: MotionModel, robot: RobotModel, settings: ShiftSettings | None = None):
+        self.model = model.eval()
+        self.robot = robot
+        self.settings = settings or ShiftSettings()
+        self.limits = limits_tensor(robot).double().numpy()
+        self.eye_offset = np.asarray(robot.eye_offset_m, dtype=np.float64)
+        self.fast = NumpyMotion(model)
+        self.rng = np.random.default_rng(self.settings.seed)
+        self._reach = self._reach_deg()
+        if not np.allclose(model.features.eye_offset.numpy(), robot.eye_offset_m, atol=1e-6):
+            log.warning("checkpoint was trained for eye offset %s m, robot %r has %s m: motions follow the checkpoint's geometry, refinement the robot's",
+                        model.features.eye_offset.tolist(), robot.name, list(robot.eye_offset_m))
+
+    @classmethod
+    def from_checkpoint(cls, checkpoint: Checkpoint, robot: RobotModel, settings: ShiftSettings | None = None) -> "MotionGenerator":
+        return cls(checkpoint.model, robot, settings)
+
+    # ----------------------------------------------------------------- validation
+    def _reach_deg(self) -> dict[str, tuple[float, float]]:
+        """Gaze reach (deg) of head + eyes: azimuth (right, left) and elevation (up, down) limits."""
+        lim = {j: tuple(math.degrees(v) for v in self.robot.limits_rad(j)) for j in JOINTS}
+        return {"azimuth": (lim["head_yaw"][0] + lim["eye_yaw"][0], lim["head_yaw"][1] + lim["eye_yaw"][1]),
+                "pitch": (lim["head_pitch"][0] + lim["eye_pitch"][0], lim["head_pitch"][1] + lim["eye_pitch"][1])}
+
+    def check_target(self, target: Sequence[float]) -> np.ndarray:
+        """The target as an array, or RejectedInput when it is NaN, inside the head or out of reach."""
+        t = _finite("target", target, 3)
+        distance = float(np.linalg.norm(t))
+        if distance < self.settings.min_distance_m:
+            raise RejectedInput(f"target {t.round(3).tolist()} m is inside the head: {distance:.3f} m from its rotation centre "
+                                f"(minimum {self.settings.min_distance_m} m)")
+        azimuth = math.degrees(math.atan2(t[1], t[0]))
+        pitch = math.degrees(math.atan2(-t[2], math.hypot(t[0], t[1])))
+        lo, hi = self._reach["azimuth"]
+        if not lo <= azimuth <= hi:
+            raise RejectedInput(f"target {t.round(3).tolist()} m is behind the head: azimuth {azimuth:.0f} deg is outside "
+                                f"the reach of head and eyes [{lo:.0f}, {hi:.0f}] deg")
+        lo, hi = self._reach["pitch"]
+        if not lo <= pitch <= hi:
+            raise RejectedInput(f"target {t.round(3).tolist()} m is out of reach: pitch {pitch:.0f} deg (down-positive) "
+                                f"is outside [{lo:.0f}, {hi:.0f}] deg")
+        return t
+
+    # ----------------------------------------------------------------- inference
+    def choose(self, probs: np.ndarray) -> int:
+        """A code: the arg-max, or a draw from probs^(1/T) (renormalised)."""
+        if self.settings.mode == "argmax":
+            return int(np.argmax(probs))
+        p = probs ** (1.0 / self.settings.temperature) if self.settings.temperature != 1.0 else probs
+        cdf = np.cumsum(p)
+        return int(min(np.searchsorted(cdf, self.rng.random() * cdf[-1], side="right"), len(p) - 1))
+
+    def decode(self, eye: np.ndarray, head: np.ndarray, target: np.ndarray) -> Decoded:
+        """Prior → code → decoder → limits (→ refinement) for one condition (numpy path)."""
+        f = self.fast.features(eye, head, target)
+        probs = self.fast.probs(f)
+        code = self.choose(probs)
+        y = self.fast.decode(f, code)
+        eye_f, head_f, mask = final_pose_np(eye, head, target, y, self.limits, self.eye_offset, self.settings.refine_eyes)
+        return Decoded(code, probs, eye_f, head_f, [j for j, m in zip(JOINTS, mask) if m])
+
+    def shift(self, eye: Sequence[float], head: Sequence[float], target: Sequence[float], cycle: int = 0,
+              rest_pose_assumed: bool = False) -> GazeShift:
+        """The GazeShift for one target; RejectedInput for NaN or unreachable input."""
+        start = time.perf_counter()
+        eye_a, head_a = _finite("eye pose", eye, 2), _finite("head pose", head, 3)
+        target_a = self.check_target(target)
+        d = self.decode(eye_a, head_a, target_a)
+        d_eye, d_head = d.eye_final - eye_a, d.head_final - head_a
+        return GazeShift(
+            cycle=cycle, target_point=tuple(target_a.tolist()),
+            eye_start=EyePose(yaw=eye_a[0], pitch=eye_a[1]), head_start=HeadPose(yaw=head_a[0], pitch=head_a[1], roll=head_a[2]),
+            d_eye=EyePose(yaw=d_eye[0], pitch=d_eye[1]), d_head=HeadPose(yaw=d_head[0], pitch=d_head[1], roll=d_head[2]),
+            eye_final=EyePose(yaw=d.eye_final[0], pitch=d.eye_final[1]),
+            head_final=HeadPose(yaw=d.head_final[0], pitch=d.head_final[1], roll=d.head_final[2]),
+            code=d.code, code_probs=d.probs.tolist(), refined=self.settings.refine_eyes, clamped=d.clamped,
+            rest_pose_assumed=rest_pose_assumed, latency_s=time.perf_counter() - start,
+        )
+
+    @torch.inference_mode()
+    def all_codes(self, eye: Sequence[float], head: Sequence[float], target: Sequence[float]) -> tuple[np.ndarray, np.ndarray]:
+        """(probs (K,), raw decoded increments (K, 5) rad) of every code for one condition."""
+        e, h, t = (torch.as_tensor(np.asarray(a, dtype=np.float64), dtype=torch.float32).unsqueeze(0) for a in (eye, head, target))
+        f = self.model.features(e, h, t)
+        probs = torch.softmax(self.model.prior(f), dim=-1)[0]
+        return probs.double().numpy(), self.model.decode_all(f)[0].double().numpy()
