@@ -110,28 +110,30 @@ def run_demo(args: argparse.Namespace) -> int:
                     raise RgsError(f"{name} did not come up in {args.start_timeout} s (see {out / 'logs' / (name + '.log')})")
             print("[demo] services up: " + ", ".join(ORDER), flush=True)
             procs["capture"] = _start(_service_command("capture", endpoint, args, out), out / "logs" / "capture.log")
-            _wait_for_end(procs["capture"], record, scenario.cycles, scenario.cycles * scenario.cycle_s + args.grace)
+            _wait_for_end(procs["capture"], record, scenario.cycles, scenario.cycles * scenario.cycle_s + args.grace,
+                          quiet_s=scenario.cycle_s + 2.0)
     finally:
         _stop(procs)
     write_report(out, scenario, record)
     return 0
 
 
-def _wait_for_end(capture: subprocess.Popen, record: Recording, cycles: int, timeout_s: float) -> None:
-    """Until the capture ends and the last scene's shift arrived (or the timeout)."""
+def _wait_for_end(capture: subprocess.Popen, record: Recording, cycles: int, timeout_s: float, quiet_s: float) -> None:
+    """Until every cycle has its target, or the capture has ended and nothing new came for
+    ``quiet_s`` (the last window still closes and is reasoned about), or the timeout."""
     deadline = time.monotonic() + timeout_s
+    last_count, last_change = -1, time.monotonic()
     while time.monotonic() < deadline:
         with record.lock:
-            done = len(record.targets) >= cycles or (capture.poll() is not None and _settled(record))
-        if done:
+            count = len(record.scenes) + len(record.targets) + len(record.shifts)
+            if len(record.targets) >= cycles:
+                return
+        if count != last_count:
+            last_count, last_change = count, time.monotonic()
+        elif capture.poll() is not None and time.monotonic() - last_change > quiet_s:
             return
-        time.sleep(0.2)
+        time.sleep(0.1)
     log.warning("demo timed out after %.0f s", timeout_s)
-
-
-def _settled(record: Recording) -> bool:
-    last = max(record.scenes, default=-1)
-    return last < 0 or last in record.targets
 
 
 # --------------------------------------------------------------------------- report
