@@ -12,7 +12,7 @@ from typing import Any, TypeVar
 import msgpack
 import pydantic
 
-from common.errors import DecodeError
+from common.errors import DecodeError, describe_validation
 from common.messages import BY_KIND, Message, kind_of, to_plain
 
 M = TypeVar("M", bound=Message)
@@ -41,14 +41,6 @@ def unpack(payload: bytes | bytearray | memoryview) -> dict[str, Any]:
     return data
 
 
-def _describe(exc: pydantic.ValidationError) -> str:
-    parts = []
-    for err in exc.errors()[:5]:
-        loc = ".".join(str(p) for p in err["loc"]) or "(message)"
-        parts.append(f"field '{loc}': {err['msg']}")
-    return "; ".join(parts)
-
-
 def from_plain(data: dict[str, Any], expected: type[M] | None = None, key: str | None = None) -> M:
     """Validate an unpacked map as the message its ``kind`` names (and ``expected``, if given)."""
     kind = data.get("kind")
@@ -64,7 +56,7 @@ def from_plain(data: dict[str, Any], expected: type[M] | None = None, key: str |
     try:
         return cls.model_validate(data)  # type: ignore[return-value]
     except pydantic.ValidationError as exc:
-        raise DecodeError(f"invalid {kind}: {_describe(exc)}", key) from None
+        raise DecodeError(f"invalid {kind}: {describe_validation(exc, limit=5)}", key) from None
 
 
 def decode(payload: bytes | bytearray | memoryview, expected: type[M] | None = None, key: str | None = None) -> M:

@@ -23,7 +23,7 @@ from typing import Any, Literal, TypeVar, get_args, get_origin
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
-from common.errors import ConfigError
+from common.errors import ConfigError, describe_validation
 from common.keys import DEFAULT_ROBOT
 
 S = TypeVar("S", bound=BaseModel)
@@ -120,6 +120,4 @@ def load_settings(
     try:
         return model.model_validate(values)
     except ValidationError as exc:
-        err = exc.errors()[0]
-        loc = ".".join(str(p) for p in err["loc"]) or "(section)"
-        raise ConfigError(f"config section '{section}', field '{loc}': {err['msg']}") from None
+        raise ConfigError(f"config section '{section}', {describe_validation(exc)}") from None

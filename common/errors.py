@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from typing import Any
+
 
 class RgsError(Exception):
     """Base class of all RGS errors."""
@@ -49,3 +51,12 @@ class ModelError(RgsError):
 
 class RejectedInput(RgsError):
     """An inbound request is well-formed but cannot be served (NaN, unreachable target...)."""
+
+
+def describe_validation(exc: Any, limit: int = 1) -> str:
+    """"field 'a.b': message" for the first ``limit`` errors of a pydantic ValidationError."""
+    parts = []
+    for err in exc.errors()[:limit]:
+        loc = ".".join(str(p) for p in err["loc"]) or "(top level)"
+        parts.append(f"field '{loc}': {err['msg']}")
+    return "; ".join(parts)

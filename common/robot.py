@@ -15,7 +15,7 @@ import numpy as np
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
-from common.errors import RobotModelError
+from common.errors import RobotModelError, describe_validation
 from common.geometry import camera_pose
 from common.keys import check_name
 
@@ -175,6 +175,4 @@ def load_robot(name_or_path: str = "head") -> RobotModel:
     try:
         return RobotModel.model_validate(data)
     except ValidationError as exc:
-        first = exc.errors()[0]
-        loc = ".".join(str(p) for p in first["loc"]) or "(top level)"
-        raise RobotModelError(f"{path}: field '{loc}': {first['msg']}") from None
+        raise RobotModelError(f"{path}: {describe_validation(exc)}") from None

@@ -29,7 +29,7 @@ from typing import Literal
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
-from common.errors import ConfigError
+from common.errors import ConfigError, describe_validation
 
 Action = Literal["enter", "leave", "speak", "point", "look", "wave"]
 TARGETED = ("point", "look")
@@ -156,9 +156,7 @@ def parse_scenario(data: object, origin: str = "<scenario>") -> Scenario:
     try:
         return Scenario.model_validate(data)
     except ValidationError as exc:
-        err = exc.errors()[0]
-        loc = ".".join(str(p) for p in err["loc"]) or "(scenario)"
-        raise ConfigError(f"{origin}: field '{loc}': {err['msg']}") from None
+        raise ConfigError(f"{origin}: {describe_validation(exc)}") from None
 
 
 def load_scenario(path: str | Path) -> Scenario:

@@ -275,7 +275,8 @@ def cmd_up(args: argparse.Namespace) -> int:
                 print(f"started {name} (pid {procs[name].pid})", flush=True)
             _supervise(procs, stop)
     finally:
-        _stop_all(procs)
+        stop_all(procs)
+        print("all services stopped", flush=True)
     return 0
 
 
@@ -290,7 +291,8 @@ def _supervise(procs: dict[str, subprocess.Popen], stop: threading.Event) -> Non
             return
 
 
-def _stop_all(procs: dict[str, subprocess.Popen]) -> None:
+def stop_all(procs: dict[str, subprocess.Popen]) -> None:
+    """SIGTERM every child (last started first), then wait; kill what does not stop in 10 s."""
     for proc in reversed(list(procs.values())):
         if proc.poll() is None:
             proc.terminate()
@@ -299,7 +301,6 @@ def _stop_all(procs: dict[str, subprocess.Popen]) -> None:
             proc.wait(timeout=10)
         except subprocess.TimeoutExpired:
             proc.kill()
-    print("all services stopped", flush=True)
 
 
 # --------------------------------------------------------------------------- parser

@@ -74,21 +74,10 @@ def _start(cmd: list[str], log_file: Path) -> subprocess.Popen:
     return subprocess.Popen(cmd, stdout=handle, stderr=subprocess.STDOUT)
 
 
-def _stop(procs: dict[str, subprocess.Popen]) -> None:
-    for proc in reversed(list(procs.values())):
-        if proc.poll() is None:
-            proc.terminate()
-    for proc in procs.values():
-        try:
-            proc.wait(timeout=10)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-
-
 def run_demo(args: argparse.Namespace) -> int:
     from common.bus import free_local_endpoint, open_node, wait_for_service
     from common.scenario import load_scenario
-    from services.cli import start_child
+    from services.cli import start_child, stop_all
 
     scenario = load_scenario(args.scenario)
     out = Path(args.out)
@@ -113,7 +102,7 @@ def run_demo(args: argparse.Namespace) -> int:
             _wait_for_end(procs["capture"], record, scenario.cycles, scenario.cycles * scenario.cycle_s + args.grace,
                           quiet_s=scenario.cycle_s + 2.0)
     finally:
-        _stop(procs)
+        stop_all(procs)
     write_report(out, scenario, record)
     return 0
 
