@@ -8,6 +8,7 @@ import sys
 from pathlib import Path
 
 DEFAULT_SUITE = Path(__file__).resolve().parent / "suite"
+NOISE_CHOICES = ["default", "none", "heavy", "perception"]  # services.reasoner.simulator.NOISE_PRESETS
 
 
 def register(cli) -> None:
@@ -15,9 +16,11 @@ def register(cli) -> None:
     p.add_argument("--suite", default=str(DEFAULT_SUITE), help="folder of scenario YAML files (default: the public suite)")
     p.add_argument("--reasoner", choices=["rules", "vlm"], default="rules")
     p.add_argument("--seed", type=int, default=0, help="noise seed (default 0)")
-    p.add_argument("--noise", choices=["default", "none", "heavy"], default="default", help="simulator noise preset")
+    p.add_argument("--seeds", help="sweep several noise seeds ('0-9', '0,3,5'): per-seed tables and min/median/max")
+    p.add_argument("--noise", choices=NOISE_CHOICES, default="default",
+                   help="simulator noise preset (perception: default noise, perception-style labels and speech timing)")
     p.add_argument("--json", action="store_true", help="print the JSON table on stdout (Table I goes to stderr)")
-    p.add_argument("--out", help="also write per-trial details to this JSON file")
+    p.add_argument("--out", help="also write per-trial details (with --seeds: per-seed tables and the summary) to this JSON file")
     _vlm_flags(p)
 
     p = cli.add("reasoning", "per-cycle reasoner overhead beyond the VLM call (JSON file)", cmd_bench, group="bench")
@@ -35,7 +38,7 @@ def register(cli) -> None:
                 cmd_simulate, group="dataset")
     p.add_argument("scenario", help="scenario YAML file")
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--noise", choices=["default", "none", "heavy"], default="default")
+    p.add_argument("--noise", choices=NOISE_CHOICES, default="default")
 
 
 def _vlm_flags(p: argparse.ArgumentParser) -> None:
@@ -61,6 +64,8 @@ def cmd_eval(args: argparse.Namespace) -> int:
     probe = Reasoner(settings)  # fails early on a bad VLM config
     probe.close()
     scenarios = load_suite(args.suite)
+    if args.seeds:
+        return _sweep(args, scenarios, settings)
     result = evaluate(scenarios, lambda: Reasoner(settings), NoiseConfig.preset(args.noise), args.seed,
                       render=args.reasoner == "vlm")
     table = result.table()
@@ -71,6 +76,37 @@ def cmd_eval(args: argparse.Namespace) -> int:
     if args.out:
         write_details(result, args.out, {"reasoner": args.reasoner, "suite": str(args.suite), "seed": args.seed,
                                           "noise": args.noise, "model": settings.model})
+    return 0
+
+
+def _sweep(args: argparse.Namespace, scenarios, settings) -> int:
+    from services.reasoner.core import Reasoner
+    from services.reasoner.evaluate import evaluate, format_sweep, format_table, parse_seeds, sweep_summary
+    from services.reasoner.simulator import NoiseConfig
+
+    try:
+        seeds = parse_seeds(args.seeds)
+    except ValueError as exc:
+        print(f"rgs eval reasoning: {exc}", file=sys.stderr)
+        return 2
+    log = sys.stderr if args.json else sys.stdout
+    tables = {}
+    for seed in seeds:
+        result = evaluate(scenarios, lambda: Reasoner(settings), NoiseConfig.preset(args.noise), seed,
+                          render=args.reasoner == "vlm")
+        tables[seed] = result.table()
+        print(format_table(tables[seed], f"seed {seed}"), file=log)
+    summary = sweep_summary(tables)
+    title = (f"Gaze-target selection over seeds {args.seeds}, reasoner={args.reasoner}, suite={args.suite}, "
+             f"noise={args.noise}")
+    print(format_sweep(summary, title), file=log)
+    data = {"seeds": seeds, "noise": args.noise, "reasoner": args.reasoner, "suite": str(args.suite),
+            "per_seed": {str(k): v for k, v in tables.items()}, "summary": summary}
+    if args.json:
+        print(json.dumps(data))
+    if args.out:
+        Path(args.out).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.out).write_text(json.dumps(data, indent=1) + "\n")
     return 0
 
 

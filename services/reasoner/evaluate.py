@@ -97,6 +97,45 @@ def evaluate(scenarios: Iterable[Scenario], make_reasoner: Callable[[], Reasoner
     return result
 
 
+def parse_seeds(text: str) -> list[int]:
+    """'0-9' or '0,3,5' or '2' -> the seeds (a range includes both ends)."""
+    seeds: list[int] = []
+    for part in text.split(","):
+        part = part.strip()
+        lo, sep, hi = part.partition("-")
+        if not lo.isdigit() or (sep and not hi.isdigit()):
+            raise ValueError(f"bad seed list {text!r}: use e.g. 0-9 or 0,3,5")
+        seeds += list(range(int(lo), int(hi) + 1)) if sep else [int(lo)]
+    if not seeds:
+        raise ValueError(f"bad seed list {text!r}: no seeds")
+    return seeds
+
+
+def sweep_summary(tables: dict[int, dict[str, dict[str, float | int]]]) -> dict[str, dict[str, float | int]]:
+    """Per regularity over seeds: trials, correct, pooled rate, min / median / max of the per-seed rates."""
+    import statistics
+
+    out: dict[str, dict[str, float | int]] = {}
+    for reg in sorted({r for t in tables.values() for r in t}):
+        rows = [t[reg] for t in tables.values() if reg in t]
+        rates = [float(r["rate"]) for r in rows]
+        clips, correct = sum(int(r["clips"]) for r in rows), sum(int(r["correct"]) for r in rows)
+        out[reg] = {"seeds": len(rows), "clips": clips, "correct": correct, "rate": round(correct / clips, 4),
+                    "min": min(rates), "median": round(statistics.median(rates), 4), "max": max(rates)}
+    return out
+
+
+def format_sweep(summary: dict[str, dict[str, float | int]], title: str = "") -> str:
+    lines = [title] if title else []
+    lines.append(f"{'Regularity':<40} {'Trials':>6} {'Rate (%)':>9} {'Min (%)':>8} {'Median (%)':>10} {'Max (%)':>8}")
+    lines.append("-" * 86)
+    for reg, row in summary.items():
+        name = REGULARITY_NAMES.get(reg, reg)
+        lines.append(f"{name:<40} {row['clips']:>6} {100 * row['rate']:>9.1f} {100 * row['min']:>8.1f} "
+                     f"{100 * row['median']:>10.1f} {100 * row['max']:>8.1f}")
+    return "\n".join(lines)
+
+
 def format_table(table: dict[str, dict[str, float | int]], title: str = "") -> str:
     """The paper's Table I layout: regularity, clips, correct, success rate (%)."""
     lines = [title] if title else []

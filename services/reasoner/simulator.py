@@ -8,8 +8,30 @@ outside the field of view is not a candidate. Marks are re-assigned every cycle,
 does; track ids are stable (unless the tracker switches, one of the noise sources).
 
 Noise (``NoiseConfig``) is seeded and documented field by field; ``NoiseConfig.preset`` gives
-``none``, ``default`` and ``heavy``. The simulator also keeps the ground truth, the scenario id
-behind each track, so an evaluation can score the chosen track.
+``none``, ``default``, ``heavy`` and ``perception``. The simulator also keeps the ground truth,
+the scenario id behind each track, so an evaluation can score the chosen track.
+
+Label styles (``NoiseConfig.label_style``):
+
+* ``scenario`` (default): objects carry their scenario labels ("red cup"), people their ids
+  (when ``names_known``), as a detector with class names and enrolled face recognition would.
+* ``perception``: what the perception service's models produce. Objects are named by the depth
+  segmenter, by size and colour: ``"<small|medium|large> <colour> object"`` (size from
+  ``size_m`` with a relative measurement error ``size_noise``, bins below 0.08 m and above
+  0.20 m; colour from the object's ``color``, else the first colour word of its label, else the
+  colour the scenario renderer draws that kind in, else grey). People are named by the colour
+  of their clothes: ``"person in <colour>"``, from a colour word in ``appearance``, else the
+  suit colour the renderer gives the person (orange, blue, green, purple by the appearance
+  variant or the person's index). Each cycle a colour is misnamed as a neighbouring one with
+  ``colour_confusion``. Spurious detections are ``"person"`` and ``"<size> <colour> object"``.
+
+Speech timing like the perception service's (both off in ``default``, on in ``perception``):
+``transcript_late``: the words of a cycle are recognised after the window closes, so the
+speaking event comes without text and the text arrives in the next cycle, on a speaking event
+of the same person; ``speaker_unknown``: the words come without any speaking event (no
+speaker decided), in the transcript only. These draws (and the label noise) use a random
+stream of their own, so a ``perception`` run sees the same base noise as a ``default`` run of
+the same seed.
 """
 
 from __future__ import annotations
@@ -18,6 +40,7 @@ import hashlib
 import math
 import random
 from dataclasses import dataclass, field
+from typing import Literal
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
@@ -35,6 +58,22 @@ BODY_BELOW_M = 0.65  # body box bottom below the face centre
 MIN_DEPTH_M = 0.15
 
 SPURIOUS_LABELS = ("bottle", "chair", "bag", "plant", "box", "lamp", "cup", "book")
+# perception-style labels: the colour words of perception's colour namer and its likely confusions
+COLOUR_NEIGHBOURS = {
+    "red": ("orange", "pink", "brown"), "orange": ("red", "yellow", "brown"), "yellow": ("orange", "green"),
+    "green": ("cyan", "yellow"), "cyan": ("blue", "green"), "blue": ("cyan", "purple"), "purple": ("pink", "blue"),
+    "pink": ("red", "purple"), "white": ("grey",), "grey": ("white", "black"), "black": ("grey", "brown"),
+    "brown": ("orange", "red", "black"),
+}
+COLOUR_SYNONYMS = {"gray": "grey", "violet": "purple", "gold": "yellow", "silver": "grey", "beige": "white"}
+# colour the scenario renderer draws a kind of object in when its label names no colour
+KIND_COLOURS = {
+    "cup": "red", "mug": "red", "coffee": "red", "glass": "white", "book": "blue", "notebook": "green",
+    "bottle": "green", "ball": "orange", "apple": "red", "orange": "orange", "box": "brown", "block": "yellow",
+    "cube": "yellow", "phone": "black",
+}
+SUIT_COLOURS = ("orange", "blue", "green", "purple")  # the renderer's person variants, by index
+SMALL_M, LARGE_M = 0.08, 0.20  # perception's size bins (largest extent)
 FILLERS = ("uh", "um", "the", "a", "and", "so")
 CONFUSIONS = ("it", "at", "the", "that", "then", "a", "on", "in", "and", "this", "is", "see", "sea", "you")
 
@@ -64,10 +103,18 @@ class NoiseConfig(BaseModel):
     object_confidence: tuple[float, float] = (0.55, 0.95)
     spurious_confidence: tuple[float, float] = (0.25, 0.65)
     names_known: bool = Field(True, description="person candidates carry their names (face recognition of enrolled people)")
+    label_style: Literal["scenario", "perception"] = Field(
+        "scenario", description="scenario labels and names, or perception's colour/size and clothing-colour labels")
+    colour_confusion: float = Field(
+        0.05, ge=0, le=1, description="perception style: a colour is named as a neighbouring one (per entity and cycle)")
+    size_noise: float = Field(0.15, ge=0, description="perception style: relative error of an object's measured size")
+    transcript_late: float = Field(0.0, ge=0, le=1, description="words arrive one cycle after their speaking event")
+    speaker_unknown: float = Field(0.0, ge=0, le=1, description="words arrive without a speaking event (transcript only)")
 
     @classmethod
     def preset(cls, name: str) -> "NoiseConfig":
-        """``none`` (perfect perception), ``default`` or ``heavy`` (every rate doubled)."""
+        """``none`` (perfect perception), ``default``, ``heavy`` (every rate doubled) or ``perception``
+        (the default noise with perception-style labels and speech timing)."""
         return NOISE_PRESETS[name]()
 
 
@@ -83,7 +130,12 @@ def _heavy_noise() -> NoiseConfig:
     return NoiseConfig(**rates)
 
 
-NOISE_PRESETS = {"none": _no_noise, "default": NoiseConfig, "heavy": _heavy_noise}
+def _perception_noise() -> NoiseConfig:
+    """The default noise with perception-style labels and speech timing."""
+    return NoiseConfig(label_style="perception", names_known=False, transcript_late=0.25, speaker_unknown=0.10)
+
+
+NOISE_PRESETS = {"none": _no_noise, "default": NoiseConfig, "heavy": _heavy_noise, "perception": _perception_noise}
 
 
 def scenario_seed(seed: int, name: str) -> int:
@@ -113,6 +165,7 @@ class _View:
     face_box: tuple[float, float, float, float] | None
     confidence: float
     track: str = ""
+    size_m: float = 0.0
 
 
 @dataclass
@@ -148,6 +201,7 @@ class Simulator:
         self.scenario = scenario
         self.noise = noise or NoiseConfig()
         self.rng = random.Random(scenario_seed(seed, scenario.name))
+        self.prng = random.Random(scenario_seed(seed, scenario.name + ":perception"))  # label and speech timing noise
         self.robot = robot or load_robot("head")
         self.render = render
         self.start_ns = start_ns
@@ -157,6 +211,9 @@ class Simulator:
         self._delays = {id(ev): self._delay() for ev in scenario.events}
         self._entry_delay = {p.id: self._delay() for p in scenario.people}
         self._seen_people: set[str] = set()
+        self._late: list[tuple[int, str, str]] = []  # (cycle due, track, text) recognised after their window
+        self._unattributed: list[str] = []  # this cycle's words without a speaking event
+        self._colours = self._entity_colours()
 
     # ------------------------------------------------------------------ public
     def run(self) -> list[SimCycle]:
@@ -172,7 +229,10 @@ class Simulator:
         events = self._entries(cycle, views, candidates) + self._exits(cycle)
         events += self._events(cycle, by_entity, candidates)
         events += self._spurious_looks(cycle, by_entity, candidates)
-        transcript = " ".join(e.text for e in sorted(events, key=lambda e: e.onset_s) if e.type == "speaking" and e.text)
+        events = self._late_words(cycle, events)
+        heard = [e.text for e in sorted(events, key=lambda e: e.onset_s) if e.type == "speaking" and e.text]
+        transcript = " ".join(heard + self._unattributed)
+        self._unattributed = []
         scene = self._scene(cycle, candidates, events, transcript, views)
         return SimCycle(scene, dict(self._tracks.truth))
 
@@ -226,7 +286,8 @@ class Simulator:
             return None
         (u, v), z = seen
         half = self.robot.camera.fx * size_m / 2 / z
-        return _View(oid, "object", label, pos, (u, v), self._clip_box(u - half, v - half, u + half, v + half), None, conf)
+        box = self._clip_box(u - half, v - half, u + half, v + half)
+        return _View(oid, "object", label, pos, (u, v), box, None, conf, size_m=size_m)
 
     # ------------------------------------------------------------------ candidates
     def _present(self, pid: str, cycle: int) -> bool:
@@ -253,6 +314,34 @@ class Simulator:
         for view in views:
             view.track = self._track_of(view.entity, view.category)
         return views
+
+    # ------------------------------------------------------------------ perception-style labels
+    def _entity_colours(self) -> dict[str, str]:
+        """Clothing colour of each person and colour of each object, as perception would see them."""
+        out = {}
+        for index, person in enumerate(self.scenario.people):
+            hint = _colour_word(person.appearance or "")
+            variant = index
+            if person.appearance and person.appearance.rsplit("-", 1)[-1].isdigit():
+                variant = int(person.appearance.rsplit("-", 1)[-1])
+            out[person.id] = hint or SUIT_COLOURS[variant % len(SUIT_COLOURS)]
+        for obj in self.scenario.objects:
+            kind = next((KIND_COLOURS[w] for w in reversed(obj.label.lower().split()) if w in KIND_COLOURS), "grey")
+            out[obj.id] = _colour_word(obj.color or "") or _colour_word(obj.label) or kind
+        return out
+
+    def _seen_colour(self, colour: str) -> str:
+        if self.prng.random() < self.noise.colour_confusion:
+            return self.prng.choice(COLOUR_NEIGHBOURS.get(colour, ("grey",)))
+        return colour
+
+    def _perception_label(self, v: _View) -> str:
+        if v.category == "person":
+            return f"person in {self._seen_colour(self._colours[v.entity])}" if v.entity else "person"
+        colour = self._colours.get(v.entity) or self.prng.choice(sorted(COLOUR_NEIGHBOURS))
+        size = max(0.0, v.size_m * (1.0 + self.prng.gauss(0.0, self.noise.size_noise)))
+        word = "small" if size < SMALL_M else "large" if size > LARGE_M else "medium"
+        return f"{word} {self._seen_colour(colour)} object"
 
     def _track_of(self, entity: str, category: str) -> str:
         track = self._tracks.current.get(entity)
@@ -294,11 +383,12 @@ class Simulator:
             point_3d = tuple(float(c) * scale for c in v.point_3d)  # range error along the ray from the head
         anchor = v.face_box or v.box
         point_2d = ((anchor[0] + anchor[2]) / 2, (anchor[1] + anchor[3]) / 2)
+        label = self._perception_label(v) if n.label_style == "perception" else v.label
         return Candidate(
             mark=mark,
             category=v.category,  # type: ignore[arg-type]
             track_id=v.track,
-            label=v.label,
+            label=label,
             box=v.box,
             face_box=v.face_box,
             point_2d=point_2d,
@@ -384,8 +474,38 @@ class Simulator:
         if track is None:
             return None
         text = " ".join(self._asr(part))
-        return SceneEvent(type="speaking", actor=track, actor_mark=actor.mark if actor else None, text=text or None,
-                          onset_s=self._onset(), confidence=round(self.rng.uniform(0.7, 0.98), 3))
+        event = SceneEvent(type="speaking", actor=track, actor_mark=actor.mark if actor else None, text=text or None,
+                           onset_s=self._onset(), confidence=round(self.rng.uniform(0.7, 0.98), 3))
+        return self._speech_timing(event, ev.cycle + step)
+
+    def _speech_timing(self, event: SceneEvent, cycle: int) -> SceneEvent | None:
+        """Perception's speech timing: words recognised a cycle late, or without a speaker."""
+        n = self.noise
+        if not event.text or (n.transcript_late <= 0 and n.speaker_unknown <= 0):
+            return event
+        if self.prng.random() < n.transcript_late:
+            self._late.append((cycle + 1, event.actor, event.text))
+            return event.model_copy(update={"text": None})
+        if self.prng.random() < n.speaker_unknown:
+            self._unattributed.append(event.text)
+            return None
+        return event
+
+    def _late_words(self, cycle: int, events: list[SceneEvent]) -> list[SceneEvent]:
+        """Deliver words recognised after their window: on the speaker's speaking event of this cycle (or a new
+        one), or, with ``speaker_unknown``, in the transcript only."""
+        due = [(track, text) for c, track, text in self._late if c <= cycle]
+        self._late = [item for item in self._late if item[0] > cycle]
+        for track, text in due:
+            if self.prng.random() < self.noise.speaker_unknown:
+                self._unattributed.insert(0, text)
+                continue
+            same = next((e for e in events if e.type == "speaking" and e.actor == track), None)
+            if same is not None:
+                events[events.index(same)] = same.model_copy(update={"text": " ".join(filter(None, (text, same.text)))})
+            else:
+                events.append(SceneEvent(type="speaking", actor=track, text=text, onset_s=0.0, confidence=0.8))
+        return events
 
     def _asr(self, words: list[str]) -> list[str]:
         """Word errors at rate ``asr_wer``: substitutions by a near sound-alike, deletions, insertions."""
@@ -446,3 +566,12 @@ def simulate(scenario: Scenario, noise: NoiseConfig | None = None, seed: int = 0
              robot: RobotModel | None = None) -> list[SimCycle]:
     """All cycles of a scenario (deterministic for a given scenario, noise and seed)."""
     return Simulator(scenario, noise, seed, robot=robot, render=render).run()
+
+
+def _colour_word(text: str) -> str | None:
+    """The first colour word of a text, in perception's colour vocabulary, or None."""
+    for word in text.lower().replace("-", " ").split():
+        word = COLOUR_SYNONYMS.get(word, word)
+        if word in COLOUR_NEIGHBOURS:
+            return word
+    return None

@@ -43,3 +43,21 @@ def test_memory_dump(tmp_path, capsys):
     store.close()
     assert main(["memory", "dump", "--log", str(log)]) == 0
     assert json.loads(capsys.readouterr().out.strip())["cycle"] == 3
+
+
+def test_eval_reasoning_sweeps_seeds_into_a_summary(capsys, tmp_path):
+    out = tmp_path / "sweep.json"
+    assert main(["eval", "reasoning", "--reasoner", "rules", "--noise", "none", "--seeds", "0-1", "--json",
+                 "--out", str(out)]) == 0
+    data = json.loads(capsys.readouterr().out)
+    assert data["seeds"] == [0, 1] and set(data["per_seed"]) == {"0", "1"}
+    for row in data["summary"].values():
+        assert row["seeds"] == 2 and row["min"] == row["median"] == row["rate"] == 1.0
+    assert json.loads(out.read_text())["summary"] == data["summary"]
+    assert main(["eval", "reasoning", "--seeds", "x-1"]) == 2
+
+
+def test_parse_seeds():
+    from services.reasoner.evaluate import parse_seeds
+
+    assert parse_seeds("0-3") == [0, 1, 2, 3] and parse_seeds("1,4") == [1, 4] and parse_seeds("7") == [7]
