@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import signal
 import subprocess
 import sys
@@ -25,7 +26,8 @@ def test_up_local_profile_starts_every_service_and_stops_them_all(tmp_path, free
         f"memory: {{log_path: {tmp_path / 'memory.log'}}}\n"
     )
     proc = subprocess.Popen([sys.executable, "-m", "services", "up", "--profile", "local", "--listen", endpoint,
-                             "--config", str(config)], stdout=subprocess.PIPE, stderr=log.open("w"), text=True)
+                             "--config", str(config)], stdout=subprocess.PIPE, stderr=log.open("w"), text=True,
+                            start_new_session=True)
     try:
         assert "listening on" in proc.stdout.readline()
         session = open_session(BusConfig(connect=[endpoint]))
@@ -37,8 +39,8 @@ def test_up_local_profile_starts_every_service_and_stops_them_all(tmp_path, free
         proc.send_signal(signal.SIGINT)
         out, _ = proc.communicate(timeout=60)
     finally:
-        if proc.poll() is None:
-            proc.kill()
+        if proc.poll() is None:  # a failed test leaves no orphaned services behind
+            os.killpg(proc.pid, signal.SIGKILL)
     assert proc.returncode == 0
     assert "all services stopped" in out
     assert "Traceback" not in out + log.read_text()
