@@ -1,4 +1,5 @@
-"""Perception commands: ``rgs perceive`` (one image or one WAV file) and ``rgs bench perception``.
+"""Perception commands: ``rgs perceive`` (one image or one WAV file), ``rgs eval perception``
+(rendered scenarios, detection rate per cue) and ``rgs bench perception``.
 
 Heavy imports stay inside the handlers so that ``rgs --help`` stays fast.
 """
@@ -42,6 +43,14 @@ def register(cli: Any) -> None:
     b.add_argument("--cycles", type=int, default=6, help="cycles for the window-close latency (default 6)")
     b.add_argument("--out", default="out/bench/perception.json", help="JSON file (default out/bench/perception.json)")
 
+    e = cli.add("perception", "render scenarios offline, run perception on them, detection rate per cue (JSON file)", cmd_eval, group="eval")
+    e.add_argument("--suite", required=True, help="folder of scenario YAML files (searched recursively)")
+    e.add_argument("--limit", type=int, help="at most N scenarios per regularity (first by file name)")
+    e.add_argument("--fps", type=float, default=10.0, help="rendered frames per second (default 10)")
+    e.add_argument("--seed", type=int, default=0, help="renderer noise seed (default 0)")
+    e.add_argument("--out", default="out/eval/perception.json", help="JSON file (default out/eval/perception.json)")
+    e.add_argument("--json", action="store_true", help="print the JSON report instead of the table")
+
     if importlib.util.find_spec("services.perception.capture.cli") is not None:
         importlib.import_module("services.perception.capture.cli").register(cli)
 
@@ -73,6 +82,32 @@ def _perceive_audio(args: argparse.Namespace) -> int:
         for start, end in result["segments"]:
             print(f"voice {start:.2f}-{end:.2f} s")
         print(f'transcript: "{result["transcript"]}"')
+    return 0
+
+
+# --------------------------------------------------------------------------- rgs eval perception
+
+
+def cmd_eval(args: argparse.Namespace) -> int:
+    from services.perception.evaluate import evaluate, format_report, pick
+
+    scenarios = pick(args.suite, args.limit)
+    if not scenarios:
+        print(f"no scenarios in {args.suite}", file=sys.stderr)
+        return 2
+
+    def progress(n: int, total: int, name: str, tallies: dict) -> None:
+        got = ", ".join(f"{cue} {t.hits}/{t.cues}" for cue, t in tallies.items() if t.cues)
+        print(f"[{n}/{total}] {name}: {got or 'no cues'}", file=sys.stderr)
+
+    report = evaluate(scenarios, fps=args.fps, seed=args.seed, progress=progress)
+    report["suite"] = str(args.suite)
+    report["limit"] = args.limit
+    out = Path(args.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(json.dumps(report, indent=2) + "\n")
+    print(json.dumps(report, indent=2) if args.json else format_report(report))
+    print(f"wrote {out}", file=sys.stderr)
     return 0
 
 

@@ -460,10 +460,14 @@ class CycleBuilder:
 
     @staticmethod
     def _vocabulary(candidates: list[Candidate]) -> list[str]:
-        """Object names worth favouring in recognition: a detector's class names ("cup"), not
-        the depth segmenter's colour-and-size descriptions ("small red object"), which are not
-        what people say. The configured vocabulary is added by the speech tracker."""
-        return sorted({c.label for c in candidates if c.category == "object" and c.label and not c.label.endswith(" object")})
+        """Words of this scene worth favouring in recognition: a detector's class names ("cup")
+        whole, and the colour and size words of the depth segmenter's descriptions and of the
+        people's labels ("small red object", "person in blue" → small, red, blue). The
+        configured vocabulary and everyday object names are added by the speech tracker."""
+        from services.perception.audio.asr import scene_words
+
+        named = {c.label for c in candidates if c.category == "object" and c.label and not c.label.endswith(" object")}
+        return sorted(named | set(scene_words(c.label for c in candidates if c.label)))
 
     def close(self) -> None:
         self.speech.close()

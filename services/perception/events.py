@@ -59,11 +59,31 @@ def face_origin(person: PersonObs, fx: float, fy: float, cx: float, cy: float, z
     return np.array([(u - cx) * z / fx, (v - cy) * z / fy, z])
 
 
+def along_ray(facing_crop: np.ndarray, origin: np.ndarray) -> np.ndarray:
+    """A facing direction read from a face crop, turned into the optical frame.
+
+    A face mesh sees a crop as if the camera looked straight at it: a face off the optical
+    axis that looks frontal in its crop faces back along the viewing ray, not along −z. The
+    reading is therefore rotated by the rotation that takes +z onto the ray through the face.
+    """
+    ray = np.asarray(origin, dtype=np.float64)
+    ray = ray / max(float(np.linalg.norm(ray)), 1e-9)
+    z = np.array([0.0, 0.0, 1.0])
+    axis = np.cross(z, ray)
+    s, c = float(np.linalg.norm(axis)), float(ray[2])
+    if s < 1e-9:
+        return np.asarray(facing_crop, dtype=np.float64)
+    k = axis / s
+    K = np.array([[0.0, -k[2], k[1]], [k[2], 0.0, -k[0]], [-k[1], k[0], 0.0]])
+    R = np.eye(3) + s * K + (1.0 - c) * (K @ K)
+    return R @ np.asarray(facing_crop, dtype=np.float64)
+
+
 def looked_at(person: PersonObs, origin: np.ndarray, targets: list[Target], max_deg: float) -> Target | None:
-    """The target nearest the person's facing direction, within ``max_deg``."""
+    """The target nearest the person's facing direction (corrected for the viewing ray), within ``max_deg``."""
     if person.landmarks is None:
         return None
-    facing = person.landmarks.facing_cam
+    facing = along_ray(person.landmarks.facing_cam, origin)
     best, best_angle = None, max_deg
     for target in targets:
         if target.track_id == person.track_id or target.point_cam is None:

@@ -1,24 +1,37 @@
-"""Speech over cycles: who is speaking in each window, and what was said, without stalling it.
+"""Speech over cycles: who is speaking in each window and what was said in it, in time.
 
-Speech recognition is slower than the cycle's 200 ms publishing budget (pocketsphinx runs at
-about 0.3× real time), so it runs on its own thread: when a window closes, voice activity is
-found over the window (plus the part of an utterance still open from earlier windows); each
-utterance that has ended is sent to the recogniser; one still going on stays open. The
-transcript of an utterance joins the first scene that closes after recognition finishes,
-waiting at most ``asr_wait_s`` for it — so a long sentence is reported as 'speaking' while it
-lasts and its text comes with the cycle in which it ends (or the next).
+Recognition streams: audio chunks go to a worker thread that feeds a streaming recogniser
+(pocketsphinx searches as it is fed), opening a stream when the sound rises above the room's
+noise floor (with a short pre-roll) and keeping it open across windows while the voice goes
+on. When a window closes, voice activity is found over it (plus the part of an utterance
+still open from earlier windows); the worker is asked for the words recognised up to the
+window's end, waiting at most ``asr_wait_s`` (the worker is normally only a chunk behind,
+so this costs a few milliseconds); words that ended inside the window and lie in its voiced
+audio are the window's transcript. A sentence spoken across two windows is therefore split
+between their scenes, each part in the scene of the cycle in which it was said. When a window
+ends in silence the stream is finished (final hypothesis) and its last words go to that
+window; the next stream starts with the vocabulary of the latest scene.
+
+Vocabulary: by default (``language_model: both``) every stream is decoded twice, with the
+recogniser's general language model and with a scene language model, and the hypothesis
+that scores higher is taken (``asr.DualStream``). The scene LM holds the configured
+``vocabulary``, perception's own colour and size words of this scene's objects and people
+("small red object" → small, red), everyday object names (``HOUSEHOLD_OBJECTS``) and the
+common words and deictic phrases of the setting ("look at", "this", "that", "here").
 
 The speaker is the visible person whose mouth moves while the voice is active, more than
 when it is not (``services.perception.audio.active_speaker``; a single microphone gives no
-direction), decided when the utterance or window closes.
+direction), decided per voiced segment.
 """
 
 from __future__ import annotations
 
 import logging
+import queue
+import threading
 import time
 from collections import deque
-from concurrent.futures import Future, ThreadPoolExecutor, wait
+from concurrent.futures import Future
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -28,6 +41,7 @@ from common.messages import AudioChunk
 
 log = logging.getLogger(__name__)
 MouthSeries = dict[str, list[tuple[int, float]]]  # track id -> [(stamp_ns, mouth openness)]
+S = 1_000_000_000
 
 
 class SpeechSettings(BaseModel):
@@ -37,7 +51,10 @@ class SpeechSettings(BaseModel):
     asr: str = "pocketsphinx"  # speech recogniser backend; "none" = voice activity only
     asr_model: str | None = None  # model directory of a better recogniser, if it needs one
     vocabulary: list[str] = Field(default_factory=list)  # words to favour (object labels are added)
-    asr_wait_s: float = Field(0.08, ge=0)
+    language_model: str = "both"  # both | scene | general (see services.perception.audio.asr.open_stream)
+    asr_wait_s: float = Field(0.08, ge=0)  # longest wait at a window close for the recogniser to catch up
+    word_guard_s: float = Field(0.05, ge=0)  # a word must end this long before the window's end to count in it
+    gate_db: float = Field(6.0, ge=0)  # a stream opens when a chunk is this far above the noise floor
     hangover_s: float = Field(0.3, ge=0)  # silence after which an utterance has ended
     max_utterance_s: float = Field(8.0, gt=0)
     pre_roll_s: float = Field(0.15, ge=0)
@@ -83,13 +100,6 @@ class AudioBuffer:
 
 
 @dataclass
-class Utterance:
-    start_ns: int
-    end_ns: int
-    speaker: str | None
-
-
-@dataclass
 class SpeechResult:
     """What one window heard: voiced intervals (ns), the speaker then, and finished transcripts."""
 
@@ -116,8 +126,119 @@ def choose_speaker(series: MouthSeries, intervals: list[tuple[int, int]]) -> str
     return None if speaker is None else str(speaker)
 
 
+class EnergyGate:
+    """Opens on a chunk louder than the running noise floor (10th percentile of the last
+    ``keep`` chunk levels) by ``margin_db``; keeps ``pre_roll`` chunks to feed first."""
+
+    def __init__(self, margin_db: float = 6.0, keep: int = 375, pre_roll: int = 8, min_level_db: float = -65.0):
+        self.margin_db, self.min_level_db = margin_db, min_level_db
+        self.levels: deque[float] = deque(maxlen=keep)
+        self.recent: deque[tuple[int, np.ndarray]] = deque(maxlen=pre_roll)
+
+    def push(self, stamp_ns: int, pcm: np.ndarray) -> list[tuple[int, np.ndarray]] | None:
+        """None while closed; the pre-roll and this chunk when it opens."""
+        x = pcm.astype(np.float64) / 32768.0
+        level = 10.0 * np.log10(float(np.mean(x * x)) + 1e-12) if len(x) else -120.0
+        floor = float(np.percentile(self.levels, 10)) if len(self.levels) >= 5 else level
+        self.levels.append(level)
+        self.recent.append((stamp_ns, pcm))
+        if level >= floor + self.margin_db and level >= self.min_level_db:
+            out = list(self.recent)
+            self.recent.clear()
+            return out
+        return None
+
+
+@dataclass
+class _Stream:
+    stream: object
+    start_ns: int
+    fed_ns: int  # stamp just past the last fed sample
+
+
+class StreamWorker:
+    """The recogniser's thread: feeds chunks to a stream, answers 'words up to now' requests."""
+
+    def __init__(self, make_stream, gate: EnergyGate, max_gap_s: float = 0.5):
+        self.make_stream, self.gate = make_stream, gate
+        self.vocabulary: list[str] = []
+        self.max_gap_ns = int(max_gap_s * S)
+        self.current: _Stream | None = None
+        self.queue: queue.Queue = queue.Queue()
+        self.thread = threading.Thread(target=self._run, name="asr", daemon=True)
+        self.thread.start()
+
+    def audio(self, stamp_ns: int, pcm: np.ndarray, rate: int) -> None:
+        self.queue.put(("audio", stamp_ns, pcm, rate))
+
+    def request(self, finish: bool, vocabulary: list[str]) -> Future:
+        future: Future = Future()
+        self.queue.put(("words", finish, vocabulary, future))
+        return future
+
+    def stop(self) -> None:
+        self.queue.put(None)
+
+    def _run(self) -> None:
+        while True:
+            item = self.queue.get()
+            if item is None:
+                return
+            try:
+                if item[0] == "audio":
+                    self._audio(item[1], item[2], item[3])
+                else:
+                    self._words(item[1], item[2], item[3])
+            except Exception as exc:  # a recogniser failure costs words, never the cycle
+                log.exception("speech recognition failed")
+                if item[0] == "words" and not item[3].done():
+                    item[3].set_exception(exc)
+                self.current = None
+
+    def _audio(self, stamp_ns: int, pcm: np.ndarray, rate: int) -> None:
+        from services.perception.audio.wav import BUS_RATE, resample
+
+        if rate != BUS_RATE:  # the recognisers decode 16 kHz
+            pcm, rate = resample(pcm, rate, BUS_RATE), BUS_RATE
+        cur = self.current
+        if cur is not None and stamp_ns - cur.fed_ns > self.max_gap_ns:
+            log.debug("audio gap of %.2f s: recognition stream restarted", (stamp_ns - cur.fed_ns) / S)
+            cur = self.current = None
+        if cur is None:
+            opened = self.gate.push(stamp_ns, pcm)
+            if opened is None:
+                return
+            cur = self.current = _Stream(self.make_stream(self.vocabulary), opened[0][0], opened[0][0])
+            chunks = opened
+        else:
+            self.gate.push(stamp_ns, pcm)
+            chunks = [(stamp_ns, pcm)]
+        for stamp, samples in chunks:
+            end = stamp + len(samples) * S // rate
+            if end <= cur.fed_ns:
+                continue  # already fed
+            gap = int((stamp - cur.fed_ns) * rate // S)
+            if gap > 0:
+                cur.stream.feed(np.zeros(gap, dtype=np.int16))  # type: ignore[attr-defined]  # a short gap: silence
+            elif gap < 0:
+                samples = samples[-gap:]  # the part not fed yet
+            cur.stream.feed(samples)  # type: ignore[attr-defined]
+            cur.fed_ns = end
+
+    def _words(self, finish: bool, vocabulary: list[str], future: Future) -> None:
+        self.vocabulary = vocabulary
+        cur = self.current
+        if cur is None:
+            future.set_result([])
+            return
+        words = cur.stream.finish() if finish else cur.stream.words()  # type: ignore[attr-defined]
+        if finish:
+            self.current = None
+        future.set_result([(w, cur.start_ns + int(a * S), cur.start_ns + int(b * S)) for w, a, b in words])
+
+
 class SpeechTracker:
-    """Voice activity per window and recognition on a worker thread (see module doc)."""
+    """Voice activity per window and streaming recognition on a worker thread (see module doc)."""
 
     def __init__(self, settings: SpeechSettings | None = None):
         self.settings = settings or SpeechSettings()
@@ -126,8 +247,11 @@ class SpeechTracker:
         self._asr = None
         self._disabled_reason: str | None = None if self.settings.enabled else "disabled in config"
         self._open_start_ns: int | None = None
-        self._pending: list[tuple[Future, Utterance]] = []
-        self._executor: ThreadPoolExecutor | None = None
+        self._worker: StreamWorker | None = None
+        self._reported_until_ns = 0  # words ending before this were reported
+        self._held: list[tuple[str, int, int]] = []  # finished words not yet reported (they end after a window)
+        self._vocabulary: list[str] = self._words_for([])
+        self._late: list[Future] = []  # finishing requests that timed out; their words are kept
 
     def _load(self) -> bool:
         if self._disabled_reason is not None:
@@ -152,20 +276,41 @@ class SpeechTracker:
         kwargs = {"model_dir": self.settings.asr_model} if self.settings.asr_model else {}
         return make_recognizer(self.settings.asr, **kwargs)
 
+    def _words_for(self, scene_vocabulary: list[str]) -> list[str]:
+        """The recogniser's vocabulary: configured + the scene's words (+ everyday objects with the scene LM)."""
+        from services.perception.audio.asr import HOUSEHOLD_OBJECTS
+
+        extra = list(HOUSEHOLD_OBJECTS) if self.settings.language_model != "general" else []
+        return sorted({*self.settings.vocabulary, *scene_vocabulary, *extra})
+
+    def _stream(self, vocabulary: list[str]):
+        from services.perception.audio.asr import open_stream
+
+        return open_stream(self._asr, vocabulary or None, self.settings.language_model)
+
     @property
     def active(self) -> bool:
         return self._load()
 
     def warm_up(self) -> None:
-        """Load the voice activity detector and the recogniser now (not in the first cycle)."""
+        """Load the voice activity detector and the recogniser (and its first scene LM) now."""
         if self._load() and self._asr is not None:
-            self._asr.transcribe(np.zeros(1600, dtype=np.int16), 16000, [])
+            stream = self._stream(self._vocabulary)
+            stream.feed(np.zeros(1600, dtype=np.int16))
+            stream.finish()
 
     def add(self, chunk: AudioChunk) -> None:
-        self.buffer.add(chunk)
+        if not self.buffer.add(chunk) or not self._load() or self._asr is None:
+            return
+        if self._worker is None:
+            chunk_s = max(len(chunk.data) // 2, 1) / chunk.sample_rate
+            pre = int(np.ceil(max(self.settings.pre_roll_s, 0.3) / chunk_s))
+            self._worker = StreamWorker(self._stream, EnergyGate(self.settings.gate_db, keep=int(15.0 / chunk_s), pre_roll=pre))
+            self._worker.vocabulary = self._vocabulary
+        self._worker.audio(chunk.stamp_ns, np.frombuffer(chunk.data, dtype="<i2").astype(np.int16), chunk.sample_rate)
 
     def close_window(self, start_ns: int, end_ns: int, mouths: MouthSeries, vocabulary: list[str]) -> SpeechResult:
-        """Voice activity of [start_ns, end_ns), utterances sent to recognition, transcripts done."""
+        """Voice activity of [start_ns, end_ns) and the words recognised in it (see module doc)."""
         result = SpeechResult()
         if not self._load() or self.buffer.sample_rate is None:
             return result
@@ -175,57 +320,71 @@ class SpeechTracker:
         pcm = self.buffer.between(buf_start, end_ns)
         segments = [(buf_start + int(a * 1e9), buf_start + int(b * 1e9)) for a, b in self._vad.segments(pcm, sr)]
         result.timings_ms["vad"] = (time.perf_counter() - t0) * 1e3
-        self._open_start_ns = None
-        submitted = []
         hang = int(self.settings.hangover_s * 1e9)
-        for a, b in segments:
-            ongoing = b >= end_ns - hang and (end_ns - a) < self.settings.max_utterance_s * 1e9
-            if ongoing:
-                self._open_start_ns = a
-            else:
-                submitted.append(self._submit(Utterance(a, min(b, end_ns), choose_speaker(mouths, [(a, b)])), vocabulary, sr))
+        ongoing = [a for a, b in segments if b >= end_ns - hang and (end_ns - a) < self.settings.max_utterance_s * 1e9]
+        self._open_start_ns = ongoing[0] if ongoing else None
         result.voiced = [(max(a, start_ns), min(b, end_ns)) for a, b in segments if b > start_ns and a < end_ns]
         result.speaker = choose_speaker(mouths, result.voiced) if result.voiced else None
+        self._vocabulary = self._words_for(vocabulary)
         t1 = time.perf_counter()
-        result.texts = self._collect([f for f in submitted if f is not None])
+        words, late = self._recognised(finish=not ongoing, wait_s=self.settings.asr_wait_s)
         result.timings_ms["asr_wait"] = (time.perf_counter() - t1) * 1e3
+        result.texts = self._attribute(words, late, segments, start_ns, end_ns, mouths, final=not ongoing)
         return result
 
-    def _submit(self, utt: Utterance, vocabulary: list[str], sr: int) -> Future | None:
-        if self._asr is None:
-            return None
-        pre = int(self.settings.pre_roll_s * 1e9)
-        pcm = self.buffer.between(utt.start_ns - pre, utt.end_ns)
-        words = sorted({*self.settings.vocabulary, *vocabulary})
-        if self._executor is None:
-            self._executor = ThreadPoolExecutor(max_workers=1, thread_name_prefix="asr")
-        future = self._executor.submit(self._transcribe, pcm, sr, words)
-        self._pending.append((future, utt))
-        return future
+    def _recognised(self, finish: bool, wait_s: float) -> tuple[list[tuple[str, int, int]], list[tuple[str, int, int]]]:
+        """(words of the open stream (finished when ``finish``), words of finished streams
+        that came too late for an earlier window), waiting at most ``wait_s``."""
+        late_words: list[tuple[str, int, int]] = []
+        if self._worker is None:
+            return list(self._held), late_words
+        future = self._worker.request(finish, self._vocabulary)
+        try:
+            words = future.result(timeout=wait_s)
+        except TimeoutError:
+            log.debug("recogniser %.0f ms behind: this window's words come with a later scene", wait_s * 1e3)
+            if finish:
+                self._late.append(future)
+            words = []
+        except Exception:  # logged by the worker
+            words = []
+        for late in [f for f in self._late if f is not future and f.done()]:
+            self._late.remove(late)
+            if late.exception() is None:
+                late_words += late.result()
+        return self._held + words, late_words
 
-    def _transcribe(self, pcm: np.ndarray, sr: int, vocabulary: list[str]) -> str:
-        out = self._asr.transcribe(pcm, sr, vocabulary)
-        return str(getattr(out, "text", out) or "").strip()
-
-    def _collect(self, fresh: list[Future]) -> list[tuple[str, str | None, int]]:
-        if fresh:
-            wait(fresh, timeout=self.settings.asr_wait_s)
-        texts, still = [], []
-        for future, utt in self._pending:
-            if not future.done():
-                still.append((future, utt))
+    def _attribute(self, words, late, segments, start_ns: int, end_ns: int, mouths: MouthSeries, final: bool):
+        """(text, speaker, start_ns) per voiced segment of the words said in this window
+        (``late``: words of an earlier window whose recognition finished only now)."""
+        pad = int(0.2 * S)
+        cutoff = end_ns if final else end_ns - int(self.settings.word_guard_s * S)
+        said, held = [], []
+        for w, a, b in words:
+            if (a + b) // 2 <= self._reported_until_ns:
+                continue  # reported in an earlier window (a final hypothesis may move its end a little)
+            if b > cutoff:
+                held.append((w, a, b))
                 continue
-            try:
-                text = future.result()
-            except Exception:  # a recogniser failure costs one utterance, not the cycle
-                log.exception("speech recognition failed for an utterance of %.2f s", (utt.end_ns - utt.start_ns) / 1e9)
-                continue
-            if text:
-                texts.append((text, utt.speaker, utt.start_ns))
-        self._pending = still
+            mid = (a + b) // 2
+            seg = next((sg for sg in segments if sg[0] - pad <= mid <= sg[1] + pad), None)
+            if seg is not None:
+                said.append((w, a, b, seg))
+        late_said = [(w, a, b, (a, b)) for w, a, b in late if (a + b) // 2 > self._reported_until_ns]
+        if late_said:  # one segment for the late words of each earlier stream
+            first, last = min(a for _, a, _, _ in late_said), max(b for _, _, b, _ in late_said)
+            late_said = [(w, a, b, (first, last)) for w, a, b, _ in late_said]
+        said = late_said + said
+        self._held = held if final else []  # a finished stream's later words wait for their window
+        if said:
+            self._reported_until_ns = max(self._reported_until_ns, max(b for _, _, b, _ in said))
+        texts: list[tuple[str, str | None, int]] = []
+        for seg in dict.fromkeys(sg for *_, sg in said):
+            part = [w for w, _, _, sg in said if sg == seg]
+            texts.append((" ".join(part), choose_speaker(mouths, [seg]), seg[0]))
         return texts
 
     def close(self) -> None:
-        if self._executor is not None:
-            self._executor.shutdown(wait=False, cancel_futures=True)
-            self._executor = None
+        if self._worker is not None:
+            self._worker.stop()
+            self._worker = None

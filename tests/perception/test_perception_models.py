@@ -10,7 +10,7 @@ import pytest
 from services.perception.anchors import depth_to_metres
 from services.perception.models.base import box_iou
 from services.perception.models.faces import FACE_DETECTORS
-from services.perception.models.landmarks import MediapipeFaceMesh, facing_direction, head_angles
+from services.perception.models.landmarks import FRONTAL_PITCH_DEG, MediapipeFaceMesh, facing_direction, head_angles
 from services.perception.models.objects import DepthObjectDetector, colour_name
 from services.perception.models.pipeline import FramePipeline, ModelSettings
 from services.perception.models.pose import read_arm
@@ -45,15 +45,18 @@ def test_landmarks_of_astronaut_face_the_camera(astronaut_640):
 def test_head_angles_follow_the_facing_direction():
     frontal = np.zeros((468, 3))
     frontal[263], frontal[33], frontal[152], frontal[10] = (1, 0, 0), (-1, 0, 0), (0, 1, 0), (0, -1, 0)
-    f = facing_direction(frontal)
+    f = facing_direction(frontal, pitch_offset_deg=0.0)
     np.testing.assert_allclose(f, [0, 0, -1], atol=1e-12)
     assert head_angles(f) == pytest.approx((0.0, 0.0))
     # turn the face towards image left (the person's right): their left eye comes nearer; yaw positive
     turned = frontal.copy()
     a = math.radians(30)
     turned[263], turned[33] = (math.cos(a), 0, -math.sin(a)), (-math.cos(a), 0, math.sin(a))
-    yaw, pitch = head_angles(facing_direction(turned))
+    yaw, pitch = head_angles(facing_direction(turned, pitch_offset_deg=0.0))
     assert yaw == pytest.approx(a, abs=1e-9) and pitch == pytest.approx(0.0, abs=1e-9)
+    # the default reading is tilted up by the frontal calibration, about the face's own right axis
+    yaw, pitch = head_angles(facing_direction(turned))
+    assert yaw == pytest.approx(a, abs=1e-9) and pitch == pytest.approx(-math.radians(FRONTAL_PITCH_DEG), abs=1e-9)
 
 
 def _pose_points(wrist, elbow, shoulder=(100.0, 100.0), other_shoulder=(160.0, 100.0)):
@@ -126,3 +129,79 @@ def test_pipeline_on_sample_frame(sample):
         assert np.count_nonzero(obj.detection.mask & person.mask) < 0.05 * np.count_nonzero(obj.detection.mask)
     for role in ("faces", "landmarks", "pose", "masks", "objects"):
         assert result.timings.ms[role] > 0
+
+
+def test_person_mask_keeps_the_piece_under_the_face_without_specks():
+    """A body blob plus scattered low-confidence specks (as the segmenter leaves on a table):
+    after cleaning, the person is one connected piece under their face and no speck is left."""
+    import cv2
+
+    from services.perception.models.masks import clean, main_piece, split_person_mask
+
+    rng = np.random.default_rng(0)
+    mask = np.zeros((480, 640), bool)
+    cv2.ellipse(mask.view(np.uint8), (320, 200), (90, 150), 0, 0, 360, 1, -1)
+    specks = rng.random((480, 640)) < 0.01
+    specks[:, 200:440] = False  # specks away from the body
+    mask |= specks
+    face = (290.0, 60.0, 350.0, 120.0)
+    person = split_person_mask(clean(mask), [face], [None])[0]
+    assert cv2.connectedComponents(person.astype(np.uint8))[0] == 2  # background + one piece
+    assert person[90, 320] and not (person & specks).any()
+    # a second, larger blob elsewhere is not the person's: the piece under the face wins
+    other = np.zeros_like(mask)
+    other[300:480, 450:640] = True
+    assert not main_piece(person | other, face)[400, 500]
+
+
+def test_table_pixels_leave_a_person_mask():
+    """Mask pixels on (or below) the support plane are table, not person."""
+    from services.perception.models.base import Intrinsics
+    from services.perception.models.objects import Plane
+    from services.perception.models.pipeline import trim_by_plane
+
+    cam = Intrinsics(64, 48, 50.0, 50.0, 32.0, 24.0)  # optical frame = base frame here: z forward
+    depth = np.full((48, 64), 1.0, np.float32)
+    mask = np.ones((48, 64), bool)
+    plane = Plane(np.array([0.0, 0.0, 1.0]), 0.999, 1000)  # the plane z = 0.999 in the base frame: everything at z = 1 is on it
+    assert not trim_by_plane(mask, depth, cam, plane).any()
+    plane = Plane(np.array([0.0, 0.0, 1.0]), 0.5, 1000)  # half a metre below: all kept
+    assert trim_by_plane(mask, depth, cam, plane).all()
+
+
+def test_facing_read_in_a_crop_is_turned_onto_the_viewing_ray():
+    from services.perception.events import along_ray
+
+    origin = np.array([0.6, -0.3, 1.2])  # a face right of and above the optical axis
+    frontal = along_ray(np.array([0.0, 0.0, -1.0]), origin)  # looks frontal in its crop
+    np.testing.assert_allclose(frontal, -origin / np.linalg.norm(origin), atol=1e-9)  # it faces the camera
+    np.testing.assert_allclose(along_ray(np.array([0.0, 0.0, -1.0]), np.array([0.0, 0.0, 2.0])), [0, 0, -1], atol=1e-12)
+
+
+def test_a_missed_face_is_kept_by_the_landmark_model(astronaut_640):
+    """When the detector misses a confirmed person for a few frames, the face mesh at the
+    track's last box keeps the person (same track id, box on the face)."""
+    from services.perception.models.faces import MediapipeFaceDetector
+
+    class Flicker:  # the real detector, missing every face on frames 3-5 (as it does on small faces)
+        name = "flicker"
+
+        def __init__(self):
+            self.real, self.n = MediapipeFaceDetector(), 0
+
+        def detect(self, rgb):
+            self.n += 1
+            return [] if 3 <= self.n <= 5 else self.real.detect(rgb)
+
+    pipe = FramePipeline(ModelSettings(pose="none"))
+    pipe.faces = Flicker()
+    try:
+        ids = []
+        for k in range(7):
+            result = pipe.people(astronaut_640, k * 100_000_000, k)
+            assert len(result.people) == 1, k
+            ids.append(result.people[0].track_id)
+            assert box_iou(result.people[0].face.box, ASTRONAUT_FACE) > 0.3
+        assert len(set(ids)) == 1
+    finally:
+        pipe.close()

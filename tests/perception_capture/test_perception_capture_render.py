@@ -1,5 +1,6 @@
 """The scenario renderer on real pixels: depth consistent with positions, determinism,
-presence, mouth motion, pointing, turning, and audio where the speak events are."""
+presence, mouth motion, pointing and head turns that the real models read, and audio where
+the speak events are."""
 
 from __future__ import annotations
 
@@ -132,18 +133,85 @@ def test_pointing_arm_reaches_towards_the_target(clean) -> None:
     assert (us.mean() - head_u) * (cup_u - head_u) > 0  # the arm lies on the cup's side
 
 
-def test_looking_turns_the_person_plane(clean) -> None:
+def _mesh_facing(frame, renderer, pid):
+    """Facing direction (optical frame, corrected for the viewing ray) read by the real face
+    mesh on a close-up of the person's face, and the face's optical-frame position."""
+    from common.geometry import invert_transform, transform_points
+    from services.perception.events import along_ray
+    from services.perception.models.landmarks import MediapipeFaceMesh
+
+    head = transform_points(invert_transform(renderer.camera.T_base_cam), np.asarray(renderer.scenario.person(pid).head))
+    u, v, _ = renderer.camera.project(np.asarray(renderer.scenario.person(pid).head))
+    half = 0.09 * renderer.camera.fx / head[2]  # a face box ~18 cm across
+    mesh = MediapipeFaceMesh()
+    try:
+        lm = mesh.landmarks(frame.color, pid, (u - half, v - half, u + half, v + half))
+    finally:
+        mesh.close()
+    assert lm is not None, "the face mesh finds no face"
+    return along_ray(lm.facing_cam, head), head
+
+
+def _angle(a, b) -> float:
+    return float(np.degrees(np.arccos(np.clip(np.dot(a, b) / np.linalg.norm(a) / np.linalg.norm(b), -1, 1))))
+
+
+def test_looking_turns_the_head_so_a_face_mesh_reads_the_target(clean, scene) -> None:
+    """The real face mesh reads a rendered head turn: at rest alice faces the camera; looking
+    at the book (within the renderer's 50° limit) it reads her facing the book within 12°;
+    looking at bob (beside her, ~95° away) it reads her turned towards him by the 50° limit."""
+    from common.geometry import invert_transform, transform_points
+    from services.perception.render import ScenarioRenderer
+
+    to_cam = invert_transform(clean.camera.T_base_cam)
+    rest, head = _mesh_facing(at(clean, 0.5), clean, "alice")
+    assert _angle(rest, -head) < 10.0
+    bob = transform_points(to_cam, np.asarray(scene.person("bob").head))
+    turned, _ = _mesh_facing(at(clean, 4.5), clean, "alice")
+    assert _angle(rest, bob - head) - _angle(turned, bob - head) > 35.0
+    data = scene.model_dump()
+    data["events"] = [{"cycle": 1, "actor": "alice", "action": "look", "target": "book"}]
+    at_book = ScenarioRenderer(type(scene).model_validate(data), settings=clean.settings)
+    book = transform_points(to_cam, np.asarray(scene.obj("book").position))
+    looking, _ = _mesh_facing(at(at_book, 1.5), at_book, "alice")
+    assert _angle(looking, book - head) < 12.0 < _angle(rest, book - head)
     alice = clean.label_ids.index("alice")
-    width = lambda m: np.ptp(np.nonzero(m)[1])  # noqa: E731
-    facing, turned = at(clean, 0.5).labels == alice, at(clean, 4.5).labels == alice
-    assert width(turned) < 0.9 * width(facing)
+    assert np.array_equal(at(clean, 0.5).labels == alice, at(clean, 0.9).labels == alice)  # the body does not turn
+
+
+def test_pointing_arm_is_an_arm_to_the_pose_model(clean) -> None:
+    """The drawn arm (sleeve photo texture, hand with an index finger) is read by mediapipe
+    Pose as a straight arm whose shoulder→wrist ray passes the cup."""
+    from services.perception.events import _angle as angle2
+    from services.perception.models.faces import MediapipeFaceDetector
+    from services.perception.models.pose import MediapipePose
+
+    frame = at(clean, 3.5)
+    faces = MediapipeFaceDetector(model_selection=1).detect(frame.color)
+    u_alice = clean.camera.project(np.asarray(clean.scenario.person("alice").head))[0]
+    face = min(faces, key=lambda f: abs((f.box[0] + f.box[2]) / 2 - u_alice))
+    pose = MediapipePose()
+    try:
+        body = pose.estimate(frame.color, "alice", face.box, [f.box for f in faces if f is not face])
+    finally:
+        pose.close()
+    assert body is not None
+    arms = [a for a in body.arms if a.extended]
+    assert arms, body.arms
+    cup = clean.camera.project(np.asarray(clean.scenario.obj("cup").position))[:2]
+    assert min(angle2(a.direction, cup - a.shoulder) for a in arms) < 15.0
 
 
 def test_waving_raises_an_arm_that_swings(clean) -> None:
     bob = clean.label_ids.index("bob")
     a, b = at(clean, 2.8).labels == bob, at(clean, 2.9).labels == bob
-    top = lambda m: np.nonzero(m)[0].min()  # noqa: E731
-    assert top(a) < top(at(clean, 3.5).labels == bob)  # the hand is above the head while waving
+    still = at(clean, 3.5).labels == bob
+    raised = a & ~still
+    assert raised.sum() > 500  # an arm that is not there when bob is not waving
+    u_head, v_head, _ = clean.camera.project(np.asarray(clean.scenario.person("bob").head))
+    rows = np.nonzero(raised)[0]
+    assert rows.min() < v_head  # the hand is up at head height
+    assert 0 < rows.min() and np.nonzero(raised)[1].max() < clean.camera.width - 1  # and inside the image
     assert np.sum(a ^ b) > 200  # and it moves between frames
 
 

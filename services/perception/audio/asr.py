@@ -43,6 +43,24 @@ COMMON_WORDS = tuple(
     red green blue yellow orange purple pink white black brown grey gray cup book bottle ball box
     table phone glass mug""".split()
 )
+# Everyday things people name at a table: the 80 COCO object categories (a standard list of
+# common objects) plus a few small tabletop things. The scene LM always holds them, so a
+# scene whose objects are known only by colour and size still decodes "banana" or "remote".
+HOUSEHOLD_OBJECTS = tuple(
+    """person, bicycle, car, motorcycle, airplane, bus, train, truck, boat, traffic light, fire hydrant,
+    stop sign, parking meter, bench, bird, cat, dog, horse, sheep, cow, elephant, bear, zebra, giraffe,
+    backpack, umbrella, handbag, tie, suitcase, frisbee, skis, snowboard, sports ball, kite, baseball bat,
+    baseball glove, skateboard, surfboard, tennis racket, bottle, wine glass, cup, fork, knife, spoon, bowl,
+    banana, apple, sandwich, orange, broccoli, carrot, hot dog, pizza, donut, cake, chair, couch,
+    potted plant, bed, dining table, toilet, tv, laptop, mouse, remote, keyboard, cell phone, microwave,
+    oven, toaster, sink, refrigerator, book, clock, vase, scissors, teddy bear, hair drier, toothbrush,
+    lamp, pen, pencil, plate, mug, notebook, box, block, cube, toy, keys, wallet, paper, tablet, camera,
+    glasses, ball, phone, glass""".split(",")
+)
+HOUSEHOLD_OBJECTS = tuple(" ".join(item.split()) for item in HOUSEHOLD_OBJECTS)
+SIZE_WORDS = ("small", "medium", "large", "little", "big", "tall", "short")
+FILLERS = frozenset({"<s>", "</s>", "<sil>", "[noise]", "<unk>"})
+Word = tuple[str, float, float]  # (word, start_s, end_s) from the start of a stream
 _WORD = re.compile(r"[a-z']+")
 
 
@@ -52,6 +70,99 @@ class SpeechRecognizer(Protocol):
     name: str
 
     def transcribe(self, pcm: np.ndarray, sample_rate: int, vocabulary: list[str] | None = None) -> str: ...
+
+
+class RecognitionStream(Protocol):
+    """Incremental recognition of one stretch of audio (16 kHz int16, fed in order)."""
+
+    def feed(self, pcm: np.ndarray) -> None: ...
+
+    def words(self) -> list[Word]:
+        """The words recognised so far (best path; later audio may still change the last ones)."""
+        ...
+
+    def finish(self) -> list[Word]:
+        """End the stretch; the final words."""
+        ...
+
+
+class BufferedStream:
+    """A stream for recognisers that only transcribe whole utterances: words come at ``finish``,
+    as one item spanning the stretch."""
+
+    def __init__(self, recognizer: SpeechRecognizer, vocabulary: list[str] | None = None):
+        self.recognizer, self.vocabulary = recognizer, vocabulary
+        self.parts: list[np.ndarray] = []
+
+    def feed(self, pcm: np.ndarray) -> None:
+        self.parts.append(np.asarray(pcm, dtype=np.int16))
+
+    def words(self) -> list[Word]:
+        return []
+
+    def finish(self) -> list[Word]:
+        pcm = np.concatenate(self.parts) if self.parts else np.zeros(0, np.int16)
+        text = self.recognizer.transcribe(pcm, BUS_RATE, self.vocabulary)
+        return [(text, 0.0, len(pcm) / BUS_RATE)] if text else []
+
+
+class DualStream:
+    """Two streams on the same audio, one with the scene LM and one with the general LM; the
+    words come from the one whose current hypothesis scores higher (``score()``).
+
+    The scene LM decodes referring speech ("look at the red cup") far better and forces
+    everything else onto scene words; the general LM is the reverse. On espeak-ng speech of
+    the reasoner suite's 55 sentences plus referring phrases the higher score picked the
+    better of the two in most sentences (docs/perception-capture.md).
+    """
+
+    def __init__(self, scene: RecognitionStream, general: RecognitionStream):
+        self.streams = (scene, general)
+
+    def feed(self, pcm: np.ndarray) -> None:
+        for st in self.streams:
+            st.feed(pcm)
+
+    def _best(self) -> RecognitionStream:
+        return max(self.streams, key=lambda st: st.score())  # type: ignore[attr-defined]
+
+    def words(self) -> list[Word]:
+        return self._best().words()
+
+    def finish(self) -> list[Word]:
+        done = [st.finish() for st in self.streams]
+        best = max(range(2), key=lambda i: self.streams[i].score())  # type: ignore[attr-defined]
+        return done[best]
+
+
+LANGUAGE_MODELS = ("both", "scene", "general")
+
+
+def open_stream(recognizer: SpeechRecognizer, vocabulary: list[str] | None = None, language_model: str = "both") -> RecognitionStream:
+    """A recognition stream of ``recognizer`` (its own when it has one, else a BufferedStream).
+
+    ``language_model``: "scene" (the vocabulary's scene LM), "general" (the recogniser's own
+    LM, vocabulary ignored) or "both" (a DualStream; needs a vocabulary and a streaming
+    recogniser with scores, else the scene LM alone).
+    """
+    if language_model not in LANGUAGE_MODELS:
+        raise ConfigError(f"unknown language model {language_model!r}; known: {list(LANGUAGE_MODELS)}")
+    make = getattr(recognizer, "stream", None)
+    if make is None:
+        return BufferedStream(recognizer, None if language_model == "general" else vocabulary)
+    if language_model == "general" or not vocabulary:
+        return make(None)
+    scene = make(vocabulary)
+    if language_model == "both" and hasattr(scene, "score"):
+        return DualStream(scene, make(None))
+    return scene
+
+
+def scene_words(labels: Iterable[str]) -> list[str]:
+    """Words worth favouring from perception's own labels: colours, sizes and names of things
+    ("small red object" → small, red), not the generic nouns "object" and "person"."""
+    generic = {"object", "person", "in", "a", "the", "of"}
+    return [w for w in words_of(labels) if w not in generic]
 
 
 def words_of(phrases: Iterable[str]) -> list[str]:
@@ -119,6 +230,52 @@ def _check_pcm(pcm: np.ndarray) -> np.ndarray:
     return x
 
 
+class PocketSphinxStream:
+    """Streaming decoding with pocketsphinx: audio is searched as it is fed; ``words`` reads
+    the current best path with word times (10 ms frames)."""
+
+    def __init__(self, decoder: object, lock: threading.Lock):
+        self._decoder, self._lock = decoder, lock
+        with self._lock:
+            decoder.start_utt()  # type: ignore[attr-defined]
+        self._open = True
+        self._score = float("-inf")
+
+    def score(self) -> float:
+        """pocketsphinx's score of the current best hypothesis (``Hypothesis.score``), -inf without one."""
+        with self._lock:
+            hyp = self._decoder.hyp()  # type: ignore[attr-defined]
+        return float(hyp.score) if hyp is not None else self._score
+
+    def feed(self, pcm: np.ndarray) -> None:
+        x = _check_pcm(np.asarray(pcm))
+        if self._open and len(x):
+            with self._lock:
+                self._decoder.process_raw(x.tobytes(), False, False)  # type: ignore[attr-defined]
+
+    def _words(self) -> list[Word]:
+        out = []
+        for seg in self._decoder.seg():  # type: ignore[attr-defined]
+            word = seg.word.split("(")[0].lower()
+            if word not in FILLERS and not word.startswith("["):
+                out.append((word, seg.start_frame / 100.0, (seg.end_frame + 1) / 100.0))
+        return out
+
+    def words(self) -> list[Word]:
+        with self._lock:
+            return self._words() if self._open else []
+
+    def finish(self) -> list[Word]:
+        with self._lock:
+            if not self._open:
+                return []
+            self._decoder.end_utt()  # type: ignore[attr-defined]
+            self._open = False
+            hyp = self._decoder.hyp()  # type: ignore[attr-defined]
+            self._score = float(hyp.score) if hyp is not None else float("-inf")
+            return self._words()
+
+
 class PocketSphinxRecognizer:
     """Embedded CMU PocketSphinx 5 (English model from the wheel).
 
@@ -135,7 +292,10 @@ class PocketSphinxRecognizer:
         self._common = list(common_words)
         self._pad = np.random.default_rng(0).normal(0.0, 20.0, int(pad_s * BUS_RATE)).astype(np.int16)
         self._scene: dict[str, object] = {}
+        self._stream_scene: dict[str, object] = {}
+        self._stream_default: object | None = None
         self._lock = threading.Lock()
+        self._stream_lock = threading.Lock()
 
     def known(self, word: str) -> bool:
         """Whether the pronunciation dictionary has ``word``."""
@@ -149,7 +309,7 @@ class PocketSphinxRecognizer:
             n += 1
         return lines
 
-    def _scene_decoder(self, vocabulary: list[str]) -> object:
+    def _scene_decoder(self, vocabulary: list[str], cache: dict[str, object] | None = None) -> object:
         """A decoder on the scene LM of ``vocabulary`` with a dictionary of its words only.
 
         Loading an LM into the full 130k-word dictionary takes seconds; a small dictionary
@@ -161,9 +321,10 @@ class PocketSphinxRecognizer:
         known = [v for v in vocabulary if all(self.known(w) for w in words_of([v]))]
         words = [w for w in words_of([*known, *self._common]) if self.known(w)]
         key = hashlib.sha1(("|".join(sorted(known)) + "#" + " ".join(sorted(words))).encode()).hexdigest()
-        if key in self._scene:
-            self._scene[key] = self._scene.pop(key)  # most recently used last
-            return self._scene[key]
+        scene = self._scene if cache is None else cache
+        if key in scene:
+            scene[key] = scene.pop(key)  # most recently used last
+            return scene[key]
         with tempfile.TemporaryDirectory(prefix="rgs-scene-lm-") as tmp:
             lm, dic = os.path.join(tmp, "scene.lm"), os.path.join(tmp, "scene.dict")
             with open(lm, "w") as f:
@@ -171,10 +332,22 @@ class PocketSphinxRecognizer:
             with open(dic, "w") as f:
                 f.write("\n".join(line for w in words for line in self.pronunciations(w)) + "\n")
             decoder = self._ps.Decoder(samprate=BUS_RATE, loglevel="FATAL", lm=lm, dict=dic, maxhmmpf=self._maxhmmpf)
-        self._scene[key] = decoder
-        while len(self._scene) > self.max_cached:
-            self._scene.pop(next(iter(self._scene)))
+        scene[key] = decoder
+        while len(scene) > self.max_cached:
+            scene.pop(next(iter(scene)))
         return decoder
+
+    def stream(self, vocabulary: list[str] | None = None) -> PocketSphinxStream:
+        """A streaming decoder (scene LM when a vocabulary is given). It has its own decoder,
+        so ``transcribe`` may run beside it; one stream at a time per recogniser."""
+        if vocabulary:
+            with self._lock:
+                decoder = self._scene_decoder(vocabulary, cache=self._stream_scene)
+        else:
+            if self._stream_default is None:
+                self._stream_default = self._ps.Decoder(samprate=BUS_RATE, loglevel="FATAL", maxhmmpf=self._maxhmmpf)
+            decoder = self._stream_default
+        return PocketSphinxStream(decoder, self._stream_lock)
 
     def transcribe(self, pcm: np.ndarray, sample_rate: int, vocabulary: list[str] | None = None) -> str:
         x = resample(_check_pcm(pcm), sample_rate, BUS_RATE)

@@ -23,6 +23,10 @@ from services.perception.models.base import Box, FaceLandmarks
 UPPER_LIP, LOWER_LIP, MOUTH_LEFT, MOUTH_RIGHT = 13, 14, 308, 78
 RIGHT_EYE_OUTER, LEFT_EYE_OUTER = 33, 263  # the person's own right/left
 FOREHEAD, CHIN = 10, 152
+# Raw pitch (down) of the forehead-chin normal on faces looking into the camera: 10.9° on
+# scikit-image's astronaut portrait, 5.6° on matplotlib's Grace Hopper portrait; their mean
+# is taken off every reading.
+FRONTAL_PITCH_DEG = 8.3
 
 
 class LandmarkModel(Protocol):
@@ -51,13 +55,24 @@ def mouth_openness(points: np.ndarray) -> float:
     return gap / width if width > 1e-6 else 0.0
 
 
-def facing_direction(points: np.ndarray) -> np.ndarray:
-    """Unit vector out of the face in the optical frame ((0, 0, -1) faces the camera)."""
+def facing_direction(points: np.ndarray, pitch_offset_deg: float = FRONTAL_PITCH_DEG) -> np.ndarray:
+    """Unit vector out of the face in the crop's frame ((0, 0, -1) faces the camera).
+
+    The forehead→chin axis leans forward at the chin, so the raw normal of a face looking
+    straight at the camera points down by a few degrees; it is tilted up by
+    ``pitch_offset_deg`` about the face's right axis.
+    """
     right = points[LEFT_EYE_OUTER] - points[RIGHT_EYE_OUTER]
     down = points[CHIN] - points[FOREHEAD]
     out = np.cross(down, right)
     n = float(np.linalg.norm(out))
-    return out / n if n > 1e-9 else np.array([0.0, 0.0, -1.0])
+    if n <= 1e-9:
+        return np.array([0.0, 0.0, -1.0])
+    out = out / n
+    k = right / max(float(np.linalg.norm(right)), 1e-9)
+    a = -math.radians(pitch_offset_deg)
+    out = out * math.cos(a) + np.cross(k, out) * math.sin(a) + k * float(k @ out) * (1.0 - math.cos(a))
+    return out / max(float(np.linalg.norm(out)), 1e-9)
 
 
 def head_angles(facing_cam: np.ndarray) -> tuple[float, float]:

@@ -1,8 +1,11 @@
 """Person masks: mediapipe Selfie Segmentation (one mask for everyone), split per person.
 
-The model gives one soft mask of all people. It is thresholded and split into instances by
-its connected components; a component holding several faces is divided between them by the
-nearest face centre (horizontally weighted, since people stand side by side). A person whose
+The model gives one soft mask of all people. It is thresholded at ``threshold`` (0.6), opened
+and closed (5-pixel ellipse: specks and pinholes go) and split into instances by its
+connected components; a component holding several faces is divided between them by the
+nearest face centre (horizontally weighted, since people stand side by side). Each person
+keeps only the connected piece under their face (else their largest piece): the scattered
+low-confidence dots the model leaves on a table or wall never join a person. A person whose
 face lies on no mask pixel gets the face box as mask.
 """
 
@@ -30,9 +33,10 @@ class MediapipeSelfieSegmenter:
 
     name = "mediapipe"
 
-    def __init__(self, threshold: float = 0.5, model_selection: int = 1):
+    def __init__(self, threshold: float = 0.6, model_selection: int = 1, open_px: int = 5):
         self.threshold = threshold
         self.model_selection = model_selection
+        self.open_px = open_px
         self._model = None
 
     def _load(self):
@@ -43,7 +47,7 @@ class MediapipeSelfieSegmenter:
 
     def mask(self, rgb: np.ndarray) -> np.ndarray:
         result = self._load().process(np.ascontiguousarray(rgb))
-        return np.asarray(result.segmentation_mask) >= self.threshold
+        return clean(np.asarray(result.segmentation_mask) >= self.threshold, self.open_px)
 
     def close(self) -> None:
         if self._model is not None:
@@ -66,6 +70,31 @@ class BoxSegmenter:
         pass
 
 
+def clean(mask: np.ndarray, size_px: int = 5) -> np.ndarray:
+    """Morphological opening then closing with an ellipse of ``size_px`` (0: unchanged)."""
+    import cv2
+
+    if size_px <= 1 or not mask.any():
+        return mask
+    kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (size_px, size_px))
+    m = cv2.morphologyEx(mask.astype(np.uint8), cv2.MORPH_OPEN, kernel)
+    return cv2.morphologyEx(m, cv2.MORPH_CLOSE, kernel).astype(bool)
+
+
+def main_piece(mask: np.ndarray, face: Box) -> np.ndarray:
+    """The connected piece of ``mask`` with most pixels inside the face box, else its largest piece."""
+    import cv2
+
+    n, labels, stats, _ = cv2.connectedComponentsWithStats(mask.astype(np.uint8), connectivity=8)
+    if n <= 2:
+        return mask
+    x0, y0, x1, y1 = (int(round(v)) for v in face)
+    patch = labels[max(0, y0) : max(0, y1), max(0, x0) : max(0, x1)]
+    values, counts = np.unique(patch[patch > 0], return_counts=True)
+    keep = int(values[np.argmax(counts)]) if len(values) else 1 + int(np.argmax(stats[1:, cv2.CC_STAT_AREA]))
+    return labels == keep
+
+
 def _face_centre(box: Box) -> tuple[int, int]:
     return int((box[0] + box[2]) / 2), int((box[1] + box[3]) / 2)
 
@@ -86,7 +115,6 @@ def split_person_mask(people_mask: np.ndarray, face_boxes: list[Box], body_boxes
 
     h, w = people_mask.shape
     n_labels, labels = cv2.connectedComponents(people_mask.astype(np.uint8), connectivity=8)
-    masks: list[np.ndarray] = []
     owners: dict[int, list[int]] = {}
     for i, box in enumerate(face_boxes):
         u, v = _face_centre(box)
@@ -110,8 +138,7 @@ def split_person_mask(people_mask: np.ndarray, face_boxes: list[Box], body_boxes
         nearest = np.argmin(d, axis=-1)
         for k, i in enumerate(idx):
             result[i] = component & (nearest == k)
-    masks = [m if m is not None else _box_mask((h, w), face_boxes[i]) for i, m in enumerate(result)]
-    return masks
+    return [main_piece(m, face_boxes[i]) if m is not None else _box_mask((h, w), face_boxes[i]) for i, m in enumerate(result)]
 
 
 SEGMENTERS: dict[str, Callable[..., PersonSegmenter]] = {

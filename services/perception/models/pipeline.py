@@ -19,18 +19,21 @@ from services.perception.models.base import (
     Intrinsics,
     ObjectDetection,
     Timings,
+    box_iou,
     clip_box,
     mask_box,
 )
 from services.perception.models.faces import FACE_DETECTORS
 from services.perception.models.landmarks import LANDMARK_MODELS
-from services.perception.models.masks import SEGMENTERS, split_person_mask
+from services.perception.models.masks import SEGMENTERS, clean, main_piece, split_person_mask
 from services.perception.models.objects import OBJECT_DETECTORS
 from services.perception.models.pose import POSE_MODELS
 from services.perception.tracker import Tracker
 
 log = logging.getLogger(__name__)
-PERSON_DEPTH_BAND_M = 0.25  # a person's mask pixel nearer than face depth minus this is not theirs
+PERSON_DEPTH_BAND_M = 0.15  # a person's mask pixel nearer than face depth minus this is not theirs (a torso is ~0.1 m deep)
+BRIDGE_SCORE = 0.5  # confidence given to a face kept by the landmark model when the detector missed it
+SUPPORT_CLEARANCE_M = 0.025  # mask pixels this close to the table plane (or below it) are table, not person
 
 
 class ModelSettings(BaseModel):
@@ -135,22 +138,49 @@ class FramePipeline:
         result = FrameAnalysis(stamp_ns, index, w, h)
         with result.timings.measure("faces"):
             faces = sorted(self.faces.detect(rgb), key=lambda f: -f.score)[: self.settings.max_people]
+        bridged = self._bridge(rgb, faces, stamp_ns, result.timings)
+        faces += [face for face, _ in bridged]
         ids = self.people_tracker.update([f.box for f in faces], stamp_ns)
         result.people = [PersonObs(tid, face) for face, tid in zip(faces, ids)]
+        known = {id(face): lm for face, lm in bridged}
         if self.landmarks is not None:
             with result.timings.measure("landmarks"):
                 for person in result.people:
-                    person.landmarks = self.landmarks.landmarks(rgb, person.track_id, person.face.box)
+                    person.landmarks = known.get(id(person.face)) or self.landmarks.landmarks(rgb, person.track_id, person.face.box)
                 self.landmarks.forget(set(self.people_tracker.tracks))
         if self.pose is not None:
             with result.timings.measure("pose"):
                 for person in result.people:
-                    person.pose = self.pose.estimate(rgb, person.track_id, person.face.box)
+                    others = [p.face.box for p in result.people if p is not person]
+                    person.pose = self.pose.estimate(rgb, person.track_id, person.face.box, others)
                 self.pose.forget(set(self.people_tracker.tracks))
         for person in result.people:
             pose_box = person.pose.box() if person.pose is not None else None
             person.body_box = _union(pose_box, person.face.box) if pose_box else body_box_from_face(person.face.box, w, h)
         return result
+
+    def _bridge(self, rgb: np.ndarray, faces: list[FaceDetection], stamp_ns: int, timings: Timings) -> list[tuple[FaceDetection, FaceLandmarks]]:
+        """Faces the detector missed this frame, found by the landmark model at a confirmed
+        track's last box (small or cut-off faces make the detector flicker; the mesh on a
+        close-up crop keeps them). Score ``BRIDGE_SCORE``; the mesh's extent is the box."""
+        if self.landmarks is None:
+            return []
+        out = []
+        with timings.measure("bridge"):
+            for track in list(self.people_tracker.tracks.values()):
+                if track.hits < self.people_tracker.min_hits or track.age_s(stamp_ns) > self.settings.person_max_age_s:
+                    continue
+                if any(box_iou(track.box, f.box) > 0.2 for f in faces) or len(faces) + len(out) >= self.settings.max_people:
+                    continue
+                lm = self.landmarks.landmarks(rgb, track.id, track.box)
+                if lm is None:
+                    continue
+                w = track.box[2] - track.box[0]
+                x0, y0, x1, y1 = lm.box
+                cx, cy = (x0 + x1) / 2, (y0 + y1) / 2 + 0.05 * (y1 - y0)  # the detector's box sits a little lower
+                half = max(0.5 * max(x1 - x0, y1 - y0), 0.3 * w)
+                out.append((FaceDetection((cx - half, cy - half, cx + half, cy + half), BRIDGE_SCORE), lm))
+        return out
 
     # ------------------------------------------------------------------ the final frame of a cycle
     def finish(self, result: FrameAnalysis, rgb: np.ndarray, depth_m: np.ndarray | None, camera: Intrinsics) -> FrameAnalysis:
@@ -161,8 +191,10 @@ class FramePipeline:
             with result.timings.measure("masks"):
                 people_mask = self.masks.mask(rgb)
                 split = split_person_mask(people_mask, [p.face.box for p in result.people], [p.body_box for p in result.people])
+                plane = getattr(self.objects, "last_plane", None)  # the table, from the last cycle
                 for person, mask in zip(result.people, split):
-                    person.mask = trim_by_depth(mask, depth_m, person)
+                    trimmed = trim_by_plane(trim_by_depth(mask, depth_m, person), depth_m, camera, plane)
+                    person.mask = main_piece(clean(trimmed), person.face.box) if trimmed.any() else trimmed
         exclude = people_exclusion(result.people, depth_m, (h, w))
         detections: list[ObjectDetection] = []
         if self.objects is not None:
@@ -210,6 +242,22 @@ def trim_by_depth(mask: np.ndarray, depth_m: np.ndarray | None, person: PersonOb
         return mask
     with np.errstate(invalid="ignore"):
         return mask & ~(depth_m < z - PERSON_DEPTH_BAND_M)
+
+
+def trim_by_plane(mask: np.ndarray, depth_m: np.ndarray | None, camera: Intrinsics, plane) -> np.ndarray:  # noqa: ANN001
+    """A person's mask without the pixels on or below the support plane (the table top and
+    the table's front: the segmenter often takes a table in front of a person for their body)."""
+    if depth_m is None or plane is None or not mask.any():
+        return mask
+    v, u = np.nonzero(mask & np.isfinite(depth_m))
+    z = depth_m[v, u].astype(np.float64)
+    cam = np.stack([(u - camera.cx) * z / camera.fx, (v - camera.cy) * z / camera.fy, z], axis=-1)
+    T = camera.T_base_cam
+    height = (cam @ T[:3, :3].T + T[:3, 3]) @ plane.normal - plane.offset
+    out = mask.copy()
+    low = height < SUPPORT_CLEARANCE_M
+    out[v[low], u[low]] = False
+    return out
 
 
 def people_exclusion(people: list[PersonObs], depth_m: np.ndarray | None, shape: tuple[int, int]) -> np.ndarray | None:

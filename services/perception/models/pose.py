@@ -1,8 +1,13 @@
 """Body pose (mediapipe Pose, 33 landmarks, model_complexity=1) and the arms read from it.
 
-mediapipe Pose follows one person, so each tracked person gets its own Pose instance run on
-a crop around that person (from the face box down to the bottom of the frame); instances of
-tracks that are gone are closed. ``model_complexity`` 0 and 2 are not offered: their weights
+mediapipe Pose finds one person, so each tracked person gets its own Pose instance run on a
+crop around that person: ±5.5 face widths sideways (an adult's outstretched arm reaches about
+4–5 face widths from the face centre) and from 1.5 face heights above the face (a raised
+hand) to 7 below; instances of tracks that are gone are closed. Other people's faces inside
+the crop are greyed out first, so the pose detector (which starts from a face) finds this
+person. Each frame is detected afresh (``static_image_mode``): in tracking mode mediapipe
+crops the next frame around the last landmarks, so an arm that rises quickly stays outside
+that region and is never seen. ``model_complexity`` 0 and 2 are not offered: their weights
 are not in the wheel and mediapipe would try to download them.
 """
 
@@ -29,8 +34,9 @@ RAISED_UP_DEG = 25.0  # an arm within this angle of straight up is a raised hand
 class PoseModel(Protocol):
     name: str
 
-    def estimate(self, rgb: np.ndarray, key: str, face_box: Box) -> BodyPose | None:
-        """Pose of the person whose face is ``face_box``; ``key`` (a track id) selects its tracker."""
+    def estimate(self, rgb: np.ndarray, key: str, face_box: Box, others: list[Box] | None = None) -> BodyPose | None:
+        """Pose of the person whose face is ``face_box`` (``others``: the other faces in the
+        frame); ``key`` (a track id) selects its model instance."""
         ...
 
     def forget(self, keep: set[str]) -> None:
@@ -39,14 +45,29 @@ class PoseModel(Protocol):
 
 
 def person_crop(face_box: Box, width: int, height: int) -> tuple[int, int, int, int]:
-    """Region (x0, y0, x1, y1) that holds a person's upper body given the face box."""
+    """Region (x0, y0, x1, y1) that holds a person's upper body and arms given the face box."""
     fw, fh = face_box[2] - face_box[0], face_box[3] - face_box[1]
     cx = (face_box[0] + face_box[2]) / 2
-    x0 = int(max(0, cx - 3.0 * fw))
-    x1 = int(min(width, cx + 3.0 * fw))
-    y0 = int(max(0, face_box[1] - 1.0 * fh))
+    x0 = int(max(0, cx - 5.5 * fw))
+    x1 = int(min(width, cx + 5.5 * fw))
+    y0 = int(max(0, face_box[1] - 1.5 * fh))
     y1 = int(min(height, face_box[3] + 7.0 * fh))
     return x0, y0, x1, y1
+
+
+def hide_faces(crop: np.ndarray, origin: tuple[int, int], others: list[Box]) -> np.ndarray:
+    """The crop with other people's faces (boxes in frame pixels) filled with the crop's mean colour."""
+    if not others:
+        return crop
+    out = crop.copy()
+    fill = crop.reshape(-1, 3).mean(axis=0).astype(np.uint8)
+    h, w = crop.shape[:2]
+    for b in others:
+        bw, bh = b[2] - b[0], b[3] - b[1]
+        x0, y0 = int(b[0] - 0.15 * bw) - origin[0], int(b[1] - 0.3 * bh) - origin[1]
+        x1, y1 = int(b[2] + 0.15 * bw) - origin[0], int(b[3] + 0.15 * bh) - origin[1]
+        out[max(0, y0) : max(0, min(h, y1)), max(0, x0) : max(0, min(w, x1))] = fill
+    return out
 
 
 def _angle_deg(a: np.ndarray, b: np.ndarray) -> float:
@@ -99,9 +120,9 @@ class MediapipePose:
             _, old = self._models.popitem(last=False)
             old.close()
         model = mp.solutions.pose.Pose(
-            static_image_mode=False,
+            static_image_mode=True,
             model_complexity=1,
-            smooth_landmarks=True,
+            smooth_landmarks=False,
             enable_segmentation=False,
             min_detection_confidence=self.min_score,
             min_tracking_confidence=self.min_score,
@@ -109,12 +130,13 @@ class MediapipePose:
         self._models[key] = model
         return model
 
-    def estimate(self, rgb: np.ndarray, key: str, face_box: Box) -> BodyPose | None:
+    def estimate(self, rgb: np.ndarray, key: str, face_box: Box, others: list[Box] | None = None) -> BodyPose | None:
         h, w = rgb.shape[:2]
         x0, y0, x1, y1 = person_crop(face_box, w, h)
         if x1 - x0 < 16 or y1 - y0 < 16:
             return None
-        crop = np.ascontiguousarray(rgb[y0:y1, x0:x1])
+        near = [b for b in (others or []) if b[2] > x0 and b[0] < x1 and b[3] > y0 and b[1] < y1]
+        crop = np.ascontiguousarray(hide_faces(rgb[y0:y1, x0:x1], (x0, y0), near))
         result = self._model(key).process(crop)
         if result.pose_landmarks is None:
             return None
@@ -122,6 +144,11 @@ class MediapipePose:
         lms = result.pose_landmarks.landmark
         points = np.array([(p.x * cw + x0, p.y * ch + y0) for p in lms], dtype=np.float64)
         visibility = np.array([p.visibility for p in lms], dtype=np.float64)
+        outside = (points[:, 0] < 0) | (points[:, 0] >= w) | (points[:, 1] < 0) | (points[:, 1] >= h)
+        visibility[outside] = 0.0  # guessed beyond the frame's edge, not seen
+        fw = face_box[2] - face_box[0]
+        if not face_box[0] - 0.5 * fw <= points[0, 0] <= face_box[2] + 0.5 * fw:
+            return None  # the nose is not on this face: the model found someone else
         return read_pose(points, visibility)
 
     def forget(self, keep: set[str]) -> None:

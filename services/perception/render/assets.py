@@ -40,6 +40,8 @@ class Sprite:
     shoulders_px: dict[str, Px] = field(default_factory=dict)  # "image_left" / "image_right"
     skin_rgb: tuple[int, int, int] = (224, 172, 140)
     sleeve_rgb: tuple[int, int, int] = (200, 90, 40)
+    sleeve_texture: np.ndarray | None = None  # (h, w, 3) uint8 photo patch of a sleeve: along the arm × across
+    mesh: np.ndarray | None = None  # (468, 3) face mesh of the photo (render/head.py), None if not found
 
     @property
     def size_px(self) -> tuple[int, int]:
@@ -133,13 +135,18 @@ def person_sprite(variant: int = 0) -> Sprite:
     face, mouth = (225.6, 119.7), (223.3, 146.2)
     shoulders = {"image_left": (113.0, 240.0), "image_right": (306.0, 257.0)}
     sleeve = tuple(int(c) for c in img[300, 60])
+    sleeve_texture = np.ascontiguousarray(img[290:420, 40:110])  # the suit's sleeve at the photo's left
+    skin = tuple(int(c) for c in np.median(img[128:142, 182:198].reshape(-1, 3), axis=0))  # a cheek
     if variant % 2 == 1:
         w = img.shape[1]
         img, alpha = img[:, ::-1].copy(), alpha[:, ::-1].copy()
         face, mouth = (w - 1 - face[0], face[1]), (w - 1 - mouth[0], mouth[1])
         shoulders = {"image_left": (w - 1 - 306.0, 257.0), "image_right": (w - 1 - 113.0, 240.0)}
+    from services.perception.render.head import measure_mesh
+
     return Sprite(rgb=img, alpha=alpha, anchor_px=face, metres_per_px=INTEROCULAR_M / 62.1, mouth_px=mouth,
-                  mouth_width_px=44.1, shoulders_px=shoulders, sleeve_rgb=sleeve)  # type: ignore[arg-type]
+                  mouth_width_px=44.1, shoulders_px=shoulders, skin_rgb=skin, sleeve_rgb=sleeve,  # type: ignore[arg-type]
+                  sleeve_texture=sleeve_texture, mesh=measure_mesh(img))
 
 
 def color_of(label: str, hint: str | None, default: str) -> tuple[int, int, int]:

@@ -4,13 +4,16 @@ What it shows: people (the astronaut photo, suit colour and mirroring vary per p
 their ``head`` positions, facing the camera, walking in from the side on ``enter`` and out on
 ``leave``; objects standing upright on a wooden table, named by colour and kind; speech by
 espeak-ng for ``speak`` events with the speaker's mouth opening with the loudness of the
-speech; on ``look`` the person's photo plane turns towards the target (up to 50°), on
-``point`` an arm rises from the shoulder towards the target, on ``wave`` a raised forearm
-swings at 2 Hz. Depth is exact per pixel (planes) plus noise growing with Z² and holes.
+speech; on ``look`` the head turns inside the photo towards the target (a 3-D rotation of
+the photo's own face mesh, ``render/head.py``; yaw up to 50°, pitch up to 40°) while the body
+keeps facing the camera; on ``point`` an arm of adult proportions in the suit's photo texture
+with a pointing hand rises from the shoulder towards the target; on ``wave`` a raised
+forearm with an open hand swings at 2 Hz. Depth is exact per pixel (planes) plus noise
+growing with Z² and holes.
 
-What it cannot show: photos do not turn their eyes or head inside the image (the whole
-person plane turns); arms are drawn capsules, not photos; bodies are flat; there is no
-lighting or shadow; one person photo is reused (recoloured / mirrored).
+What it cannot show: eyes turning without the head; head turns past ~50° (no profile views);
+arms from a photograph (they are drawn, textured with a photo patch); bodies are flat; there
+is no lighting or shadow; one person photo is reused (recoloured / mirrored).
 
 Deterministic: the same scenario, camera, settings and seed give the same bytes; any frame
 can be rendered on its own (``frame(index)``).
@@ -20,21 +23,23 @@ from __future__ import annotations
 
 import logging
 import math
+from collections import OrderedDict
 from collections.abc import Iterator
 from dataclasses import dataclass
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
-from common.geometry import rot_z
 from common.scenario import Scenario
 from services.perception.audio.wav import BUS_RATE, float_to_int16
 from services.perception.render.assets import Sprite, object_sprite, person_sprite
+from services.perception.render.head import angles_of, turn_head
 from services.perception.render.scene import Billboard, Canvas, RenderCamera, background, draw_billboard, draw_capsule
 from services.perception.render.speech import envelope, pink_noise, synthesize
 
 log = logging.getLogger(__name__)
 UP = np.array([0.0, 0.0, 1.0])
+UPPER_ARM_M, FOREARM_M = 0.29, 0.25  # shoulder-elbow, elbow-wrist of an adult
 
 
 class RenderSettings(BaseModel):
@@ -55,7 +60,8 @@ class RenderSettings(BaseModel):
     speed_wpm: int = Field(165, gt=0)
     walk_s: float = Field(0.6, ge=0)
     turn_s: float = Field(0.3, ge=0)
-    max_turn_deg: float = 50.0
+    max_turn_deg: float = 50.0  # head yaw limit on look
+    max_tilt_deg: float = 40.0  # head pitch limit on look
     wall_x: float = 3.0
     floor_z: float = -1.0
     table_z: float | None = None  # default: the base of the lowest object, else -0.30
@@ -144,6 +150,7 @@ class ScenarioRenderer:
         self._background: Canvas | None = None
         self._audio: np.ndarray | None = None
         self._speech: list[SpeechSpan] | None = None
+        self._turned: OrderedDict[tuple[int, int, int], tuple[np.ndarray, np.ndarray]] = OrderedDict()
 
     # ------------------------------------------------------------------ scene layout
     def _default_table_z(self) -> float:
@@ -230,19 +237,43 @@ class ScenarioRenderer:
                 return ev, t - ev.cycle * cs, (ev.cycle + ev.duration) * cs - t
         return None
 
-    def _facing(self, head: np.ndarray, pid: str, t: float) -> np.ndarray:
-        """Unit horizontal normal of the person's plane (towards the camera, turned on ``look``)."""
-        n = _horizontal(self.camera_position - head)
+    def _head_turn(self, head: np.ndarray, board: Billboard, pid: str, t: float) -> tuple[float, float]:
+        """(yaw, pitch) radians of the head in its photo's view frame: 0 faces the camera; on
+        ``look`` it turns towards the target (yaw within ``max_turn_deg``, pitch within
+        ``max_tilt_deg``), easing in and out over ``turn_s``."""
         look = self._active(pid, "look", t)
         if look is None:
-            return n
+            return 0.0, 0.0
         ev, since, left = look
-        f = _horizontal(np.asarray(self.scenario.position_of(ev.target), float) - head)
-        angle = math.atan2(n[0] * f[1] - n[1] * f[0], float(n @ f))
-        limit = math.radians(self.settings.max_turn_deg)
-        turn = self.settings.turn_s
-        progress = min(_ease(since / turn) if turn else 1.0, _ease(left / turn) if turn else 1.0)
-        return rot_z(max(-limit, min(limit, angle)) * progress) @ n
+        away = _unit(head - self.camera_position)  # view z: from the camera through the face
+        right = _unit(board.right - float(board.right @ away) * away)
+        down = np.cross(away, right)
+        d = _unit(np.asarray(self.scenario.position_of(ev.target), float) - head)
+        yaw, pitch = angles_of(np.array([d @ right, d @ down, d @ away]))
+        s, turn = self.settings, self.settings.turn_s
+        progress = min(_ease(since / turn), _ease(left / turn)) if turn else 1.0
+        yaw = max(-math.radians(s.max_turn_deg), min(math.radians(s.max_turn_deg), yaw))
+        pitch = max(-math.radians(s.max_tilt_deg), min(math.radians(s.max_tilt_deg), pitch))
+        return yaw * progress, pitch * progress
+
+    def _face_pixels(self, variant: int, sprite: Sprite, openness: float, yaw: float, pitch: float) -> tuple[np.ndarray, np.ndarray | None]:
+        """The person photo (RGB, and alpha when it changed) with the mouth open by
+        ``openness`` and the head turned (the head's outline turns with it)."""
+        rgb = open_mouth(sprite, openness)
+        if sprite.mesh is None or (abs(yaw) < 1e-3 and abs(pitch) < 1e-3):
+            return rgb, None
+        key = (variant, round(math.degrees(yaw) * 2), round(math.degrees(pitch) * 2))  # 0.5° steps
+        if rgb is sprite.rgb and key in self._turned:
+            self._turned.move_to_end(key)
+            return self._turned[key]
+        rgba = np.dstack([rgb, np.round(sprite.alpha * 255).astype(np.uint8)])
+        turned = turn_head(rgba, sprite.mesh, math.radians(key[1] / 2), math.radians(key[2] / 2))
+        out = (np.ascontiguousarray(turned[..., :3]), turned[..., 3].astype(np.float32) / 255.0)
+        if rgb is sprite.rgb:  # a closed mouth: the turned photo can be reused
+            self._turned[key] = out
+            while len(self._turned) > 24:
+                self._turned.popitem(last=False)
+        return out
 
     def _draw_person(self, canvas: Canvas, index: int, t: float) -> None:
         person = self.scenario.people[index]
@@ -256,11 +287,13 @@ class ScenarioRenderer:
         if person.appearance and person.appearance.rsplit("-", 1)[-1].isdigit():
             variant = int(person.appearance.rsplit("-", 1)[-1])
         sprite = person_sprite(variant)
-        normal = self._facing(head, person.id, t)
+        normal = _horizontal(self.camera_position - head)  # the body faces the camera
         board = Billboard(sprite, head, np.cross(UP, normal))
         label = self._label[person.id]
         openness = max((sp.openness(t) for sp in self.speech if sp.actor == person.id), default=0.0)
-        draw_billboard(canvas, self.camera, board, label, open_mouth(sprite, openness))
+        yaw, pitch = self._head_turn(head, board, person.id, t)
+        rgb, alpha = self._face_pixels(variant, sprite, openness, yaw, pitch)
+        draw_billboard(canvas, self.camera, board, label, rgb, alpha)
         self._draw_arms(canvas, person.id, board, normal, label, t)
 
     def _shoulder(self, board: Billboard, normal: np.ndarray, which: str) -> np.ndarray:
@@ -277,25 +310,49 @@ class ScenarioRenderer:
             shoulder = self._shoulder(board, normal, which)
             p = min(_ease(since / turn), _ease(left / turn))
             direction = _unit((1 - p) * np.array([0.0, 0.0, -1.0]) + p * _unit(target - shoulder))
-            elbow, hand = shoulder + 0.28 * direction, shoulder + 0.55 * direction
-            self._limb(canvas, shoulder, elbow, hand, sprite, label)
-            draw_capsule(canvas, self.camera, hand, hand + 0.08 * direction, 0.012, 0.010, sprite.skin_rgb, label)
+            elbow, wrist = shoulder + UPPER_ARM_M * direction, shoulder + (UPPER_ARM_M + FOREARM_M) * direction
+            self._limb(canvas, shoulder, elbow, wrist, sprite, label)
+            self._pointing_hand(canvas, wrist, direction, board.right, sprite, label)
         wave = self._active(pid, "wave", t)
-        if wave is not None:  # elbow out and a little down, forearm up to head height, swinging
+        if wave is not None:  # elbow out and down beside the body, forearm up: the hand at head height, swinging
             _, since, _ = wave
             outer = -1.0 if self.camera.project(board.origin)[0] < self.camera.width / 2 else 1.0
-            which = "image_left" if outer < 0 else "image_right"
-            shoulder = self._shoulder(board, normal, which)
-            out = outer * board.right
-            elbow = shoulder + 0.25 * _unit(0.95 * out - 0.3 * UP)
+            for side in (outer, -outer):  # the outer arm, unless its hand would leave the image
+                which = "image_left" if side < 0 else "image_right"
+                shoulder = self._shoulder(board, normal, which)
+                out = side * board.right
+                elbow = shoulder + UPPER_ARM_M * _unit(0.75 * out - 0.65 * UP)
+                u = self.camera.project(elbow + (FOREARM_M + 0.1) * _unit(UP + 0.45 * out))[0]
+                if 0 <= u < self.camera.width:
+                    break
             swing = 0.45 * math.sin(2 * math.pi * 2.0 * since)
-            hand = elbow + 0.24 * _unit(math.cos(swing) * UP + math.sin(swing) * out)
-            self._limb(canvas, shoulder, elbow, hand, sprite, label)
+            along = _unit(math.cos(swing) * UP + math.sin(swing) * out)
+            wrist = elbow + FOREARM_M * along
+            self._limb(canvas, shoulder, elbow, wrist, sprite, label)
+            draw_capsule(canvas, self.camera, wrist, wrist + 0.09 * along, 0.032, 0.036, sprite.skin_rgb, label)  # open palm
+            for k in (-1.5, -0.5, 0.5, 1.5):  # fingers spread
+                base = wrist + 0.09 * along + 0.016 * k * board.right
+                draw_capsule(canvas, self.camera, base, base + 0.07 * _unit(along + 0.12 * k * board.right), 0.009, 0.008, sprite.skin_rgb, label)
 
-    def _limb(self, canvas: Canvas, shoulder: np.ndarray, elbow: np.ndarray, hand: np.ndarray, sprite: Sprite, label: int) -> None:
-        draw_capsule(canvas, self.camera, shoulder, elbow, 0.05, 0.042, sprite.sleeve_rgb, label)
-        draw_capsule(canvas, self.camera, elbow, hand, 0.042, 0.034, sprite.sleeve_rgb, label)
-        draw_capsule(canvas, self.camera, hand, hand, 0.04, 0.04, sprite.skin_rgb, label)
+    def _limb(self, canvas: Canvas, shoulder: np.ndarray, elbow: np.ndarray, wrist: np.ndarray, sprite: Sprite, label: int) -> None:
+        """Upper arm and forearm in the sleeve's photo texture, a skin-coloured wrist."""
+        tex, m = sprite.sleeve_texture, sprite.metres_per_px
+        draw_capsule(canvas, self.camera, shoulder, shoulder, 0.052, 0.052, sprite.sleeve_rgb, label, tex, m)  # the shoulder joint
+        draw_capsule(canvas, self.camera, shoulder, elbow, 0.055, 0.045, sprite.sleeve_rgb, label, tex, m)
+        draw_capsule(canvas, self.camera, elbow, wrist, 0.045, 0.034, sprite.sleeve_rgb, label, tex, m)
+        draw_capsule(canvas, self.camera, wrist - 0.02 * _unit(wrist - elbow), wrist, 0.026, 0.025, sprite.skin_rgb, label)
+
+    def _pointing_hand(self, canvas: Canvas, wrist: np.ndarray, direction: np.ndarray, right: np.ndarray, sprite: Sprite, label: int) -> None:
+        """A fist with the index finger out along ``direction`` and the thumb on top (human sizes, m)."""
+        skin, cam = sprite.skin_rgb, self.camera
+        side = _unit(np.cross(direction, UP)) if abs(float(direction @ UP)) < 0.95 else right
+        top = _unit(np.cross(side, direction))
+        knuckles = wrist + 0.075 * direction
+        draw_capsule(canvas, cam, wrist, knuckles, 0.03, 0.034, skin, label)  # palm and folded fingers
+        draw_capsule(canvas, cam, knuckles - 0.02 * top, knuckles - 0.02 * top, 0.025, 0.025, skin, label)
+        draw_capsule(canvas, cam, knuckles, knuckles + 0.075 * direction, 0.0095, 0.008, skin, label)  # index finger
+        thumb = wrist + 0.035 * direction + 0.02 * top
+        draw_capsule(canvas, cam, thumb, thumb + 0.045 * _unit(direction + 0.4 * side), 0.011, 0.009, skin, label)
 
     # ------------------------------------------------------------------ objects
     def _draw_object(self, canvas: Canvas, index: int) -> None:

@@ -133,8 +133,10 @@ class Billboard:
         return self.origin + (px[0] - ax) * m * self.right + (px[1] - ay) * m * np.array([0.0, 0.0, -1.0])
 
 
-def draw_billboard(canvas: Canvas, cam: RenderCamera, board: Billboard, label: int, rgb: np.ndarray | None = None) -> None:
-    """Warp the sprite onto the image through the homography of its plane, z-tested."""
+def draw_billboard(canvas: Canvas, cam: RenderCamera, board: Billboard, label: int, rgb: np.ndarray | None = None,
+                   alpha: np.ndarray | None = None) -> None:
+    """Warp the sprite (or ``rgb``/``alpha`` of its size in its place) onto the image through
+    the homography of its plane, z-tested."""
     import cv2
 
     corners = board.corners()
@@ -150,15 +152,21 @@ def draw_billboard(canvas: Canvas, cam: RenderCamera, board: Billboard, label: i
     H = cv2.getPerspectiveTransform(src, dst)
     size = (region[1].stop - region[1].start, region[0].stop - region[0].start)
     colour = cv2.warpPerspective(board.sprite.rgb if rgb is None else rgb, H, size, flags=cv2.INTER_LINEAR)
-    alpha = cv2.warpPerspective(board.sprite.alpha, H, size, flags=cv2.INTER_LINEAR)
+    alpha = cv2.warpPerspective(board.sprite.alpha if alpha is None else alpha, H, size, flags=cv2.INTER_LINEAR)
     normal = np.cross(board.right, [0.0, 0.0, 1.0])
     z = cam.plane_depth(normal, board.origin, cam.rays[region])
     canvas.put(region, colour.astype(np.float32), alpha, z, label)
 
 
 def draw_capsule(canvas: Canvas, cam: RenderCamera, p0: np.ndarray, p1: np.ndarray, r0_m: float, r1_m: float,
-                 rgb: tuple[int, int, int], label: int) -> None:
-    """A tapered limb from p0 to p1 (base, m), radii in metres, perspective-correct depth."""
+                 rgb: tuple[int, int, int], label: int, texture: np.ndarray | None = None,
+                 texture_m_per_px: float = 0.001) -> None:
+    """A tapered limb from p0 to p1 (base, m), radii in metres, perspective-correct depth.
+
+    With ``texture`` (an (h, w, 3) photo patch: rows along the limb, columns across it) the
+    limb is covered with that patch, tiled along its length at ``texture_m_per_px``;
+    otherwise it is the flat colour ``rgb``. Either way it is shaded like a cylinder.
+    """
     a, b = cam.project(np.asarray(p0)), cam.project(np.asarray(p1))
     if a[2] <= 0.05 or b[2] <= 0.05:
         return
@@ -170,13 +178,25 @@ def draw_capsule(canvas: Canvas, cam: RenderCamera, p0: np.ndarray, p1: np.ndarr
     vv, uu = np.mgrid[region[0], region[1]].astype(np.float64)
     d = b[:2] - a[:2]
     s = np.clip(((uu - a[0]) * d[0] + (vv - a[1]) * d[1]) / max(float(d @ d), 1e-9), 0.0, 1.0)
-    dist = np.hypot(uu - (a[0] + s * d[0]), vv - (a[1] + s * d[1]))
+    du, dv = uu - (a[0] + s * d[0]), vv - (a[1] + s * d[1])
+    dist = np.hypot(du, dv)
     radius = (1 - s) * ra + s * rb
     inside = dist < radius
     z = 1.0 / ((1 - s) / a[2] + s / b[2])
     z = np.where(inside, z - 0.7 * ((1 - s) * r0_m + s * r1_m) * np.sqrt(np.clip(1 - (dist / radius) ** 2, 0, 1)), np.inf)
-    shade = 1.0 - 0.35 * np.clip(dist / np.maximum(radius, 1e-6), 0, 1) ** 2
-    colour = np.asarray(rgb, np.float32)[None, None] * shade[..., None].astype(np.float32)
+    across = np.clip(dist / np.maximum(radius, 1e-6), 0, 1)
+    shade = (1.0 - 0.35 * across**2)[..., None].astype(np.float32)
+    if texture is None:
+        colour = np.asarray(rgb, np.float32)[None, None] * shade
+    else:
+        import cv2
+
+        side = np.sign(du * d[1] - dv * d[0])  # which side of the axis
+        th, tw = texture.shape[:2]
+        length_m = float(np.linalg.norm(np.asarray(p1) - np.asarray(p0)))
+        col = ((side * across + 1.0) / 2.0 * (tw - 1)).astype(np.float32)
+        row = np.mod(s * length_m / texture_m_per_px, th - 1).astype(np.float32)
+        colour = cv2.remap(texture, col, row, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REFLECT).astype(np.float32) * shade
     canvas.put(region, colour, inside.astype(np.float32), z, label)
 
 
