@@ -24,6 +24,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from common.config import BusConfig
 from common.errors import RgsError
 from common.messages import GazeShift, GazeTarget, JointState, SceneObservation
@@ -130,7 +132,6 @@ def _wait_for_end(capture: subprocess.Popen, record: Recording, cycles: int, tim
 
 def _frame(out: Path, scene: SceneObservation, target: GazeTarget | None) -> str | None:
     import cv2
-    import numpy as np
 
     if not scene.image:
         return None
@@ -193,15 +194,26 @@ def _plot_joints(out: Path, joints: list[JointState], cycle_s: float) -> None:
     plt.close(fig)
 
 
-def _expectation(scenario: Any, record: Recording) -> str:
+def _expectation(scenario: Any, record: Recording, tolerance_m: float = 0.25) -> str:
+    """Whether the expected entity was chosen at t0+1 or t0+2 (the paper's scoring).
+
+    Perception's track ids are its own, so a chosen target counts when its 3-D point lies
+    within ``tolerance_m`` of the expected entity's scenario position."""
     if scenario.expect is None:
         return "The scenario states no expectation."
     t0, want = scenario.expect.t0, scenario.expect.target
-    picked = {c: record.targets[c].track_id for c in (t0 + 1, t0 + 2) if c in record.targets}
-    labels = {c: record.targets[c].label for c in picked}
-    return (f"Expected target `{want}` at cycle {t0 + 1} or {t0 + 2}; chosen: "
-            + (", ".join(f"cycle {c}: `{labels[c] or picked[c]}`" for c in picked) or "nothing recorded")
-            + ". Perception's track ids are its own, so compare the labels and the marked frames.")
+    where = np.asarray(scenario.position_of(want))
+    parts, met = [], False
+    for cycle in (t0 + 1, t0 + 2):
+        target = record.targets.get(cycle)
+        if target is None or target.point_3d is None:
+            parts.append(f"cycle {cycle}: no 3-D target")
+            continue
+        off = float(np.linalg.norm(np.asarray(target.point_3d) - where))
+        met |= off <= tolerance_m
+        parts.append(f"cycle {cycle}: [{target.mark}] {target.label or target.track_id}, {off:.2f} m from `{want}`")
+    verdict = "MET" if met else "NOT MET"
+    return f"Expectation {verdict}: `{want}` at cycle {t0 + 1} or {t0 + 2} (within {tolerance_m} m); " + "; ".join(parts) + "."
 
 
 def write_report(out: Path, scenario: Any, record: Recording) -> None:
@@ -224,10 +236,12 @@ def write_report(out: Path, scenario: Any, record: Recording) -> None:
         tgt = row.get("target") or {}
         lines.append(f"| {row['cycle']} | {'<br>'.join(seen)} | [{tgt.get('mark')}] {tgt.get('label', '')} | "
                      f"{tgt.get('source', '')} | {tgt.get('reason', '')} | {(row.get('shift') or {}).get('code', '')} |")
-    lines += ["", _expectation(scenario, record), ""]
+    verdict = _expectation(scenario, record)
+    lines += ["", verdict, ""]
     (out / "summary.md").write_text("\n".join(lines))
     print(f"[demo] {len(record.scenes)} scenes, {len(record.targets)} gaze targets, {len(record.shifts)} shifts, "
           f"{len(record.joints)} joint states", flush=True)
+    print(f"[demo] {verdict}", flush=True)
     print(f"[demo] output written to {out.resolve()}/ (summary.md, timeline.jsonl, frames/, joints.png, logs/)", flush=True)
 
 
