@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -168,6 +169,40 @@ def project(points: np.ndarray, fx: float, fy: float, cx: float, cy: float) -> n
     """Optical-frame points (..., 3) with z > 0 → pixels (..., 2)."""
     p = np.asarray(points, dtype=np.float64)
     return np.stack([fx * p[..., 0] / p[..., 2] + cx, fy * p[..., 1] / p[..., 2] + cy], axis=-1)
+
+
+@dataclass
+class PinholeCamera:
+    """A pinhole camera: intrinsics in pixels and its pose T_base_cam (optical → base)."""
+
+    width: int
+    height: int
+    fx: float
+    fy: float
+    cx: float
+    cy: float
+    T_base_cam: np.ndarray = field(default_factory=lambda: np.eye(4))
+    depth_scale: float = 0.001  # metres per depth unit
+
+    def scaled(self, width: int, height: int) -> "PinholeCamera":
+        """The same camera for an image resized to ``width`` × ``height``."""
+        sx, sy = width / self.width, height / self.height
+        return replace(self, width=width, height=height, fx=self.fx * sx, fy=self.fy * sy,
+                       cx=self.cx * sx, cy=self.cy * sy)
+
+    def to_optical(self, p_base: np.ndarray) -> np.ndarray:
+        """Base-frame points (..., 3) → optical-frame points."""
+        return transform_points(invert_transform(self.T_base_cam), np.asarray(p_base, dtype=np.float64))
+
+    def project(self, p_base: np.ndarray) -> np.ndarray:
+        """Base-frame points (..., 3) → (u, v, Z) (..., 3), Z the optical depth in metres."""
+        p = self.to_optical(p_base)
+        uv = project(p, self.fx, self.fy, self.cx, self.cy)
+        return np.concatenate([uv, p[..., 2:3]], axis=-1)
+
+    def backproject(self, u: ArrayLike, v: ArrayLike, z: ArrayLike) -> np.ndarray:
+        """Pixels with optical depth Z (m) → base-frame points (..., 3)."""
+        return transform_points(self.T_base_cam, backproject(u, v, z, self.fx, self.fy, self.cx, self.cy))
 
 
 def wrap_angle(a: float) -> float:

@@ -16,7 +16,7 @@ import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
 from common.errors import RobotModelError, describe_validation
-from common.geometry import camera_pose
+from common.geometry import PinholeCamera, camera_pose
 from common.keys import check_name
 
 JOINTS: tuple[str, ...] = ("eye_yaw", "eye_pitch", "head_yaw", "head_pitch", "head_roll")
@@ -98,6 +98,11 @@ class CameraSpec(_Strict):
         return camera_pose(
             self.position_m, math.radians(self.yaw_deg), math.radians(self.pitch_deg), math.radians(self.roll_deg)
         )
+
+    def pinhole(self, width: int | None = None, height: int | None = None) -> PinholeCamera:
+        """The camera as a PinholeCamera, intrinsics scaled to ``width`` × ``height`` when given."""
+        cam = PinholeCamera(self.width, self.height, self.fx, self.fy, self.cx, self.cy, self.T_base_cam(), self.depth_scale)
+        return cam.scaled(width or self.width, height or self.height)
 
 
 class BusSpec(_Strict):

@@ -98,15 +98,15 @@ def decode_depth(frame: DepthFrame, width: int, height: int) -> np.ndarray:
 
 
 def intrinsics_from_info(info: CameraInfo) -> Intrinsics:
-    return Intrinsics(info.width, info.height, info.fx, info.fy, info.cx, info.cy, np.asarray(info.T_base_cam, dtype=np.float64))
+    return Intrinsics(info.width, info.height, info.fx, info.fy, info.cx, info.cy,
+                      np.asarray(info.T_base_cam, dtype=np.float64), info.depth_scale)
 
 
 def robot_camera() -> Intrinsics:
     """The robot model's camera, used until sensor/info answers."""
     from common.robot import load_robot
 
-    cam = load_robot("head").camera
-    return Intrinsics(cam.width, cam.height, cam.fx, cam.fy, cam.cx, cam.cy, cam.T_base_cam())
+    return load_robot("head").camera.pinhole()
 
 
 # --------------------------------------------------------------------------- the window

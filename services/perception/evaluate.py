@@ -105,7 +105,6 @@ def run_scenario(scenario: Scenario, fps: float = 10.0, seed: int = 0, perceptio
     import cv2
 
     from services.perception.cycle import CycleBuilder, PerceptionSettings
-    from services.perception.models.base import Intrinsics
     from services.perception.render import RenderSettings, ScenarioRenderer
 
     started = time.perf_counter()
@@ -114,7 +113,7 @@ def run_scenario(scenario: Scenario, fps: float = 10.0, seed: int = 0, perceptio
     settings = perception or PerceptionSettings()
     settings = settings.model_copy(deep=True)
     settings.speech.asr_wait_s = max(settings.speech.asr_wait_s, 30.0)  # offline: wait for recognition
-    builder = CycleBuilder(settings, camera=Intrinsics(cam.width, cam.height, cam.fx, cam.fy, cam.cx, cam.cy, cam.T_base_cam))
+    builder = CycleBuilder(settings, camera=cam.scaled(cam.width, cam.height))  # a plain copy of the camera
     t0_ns = 10 * S
     audio, chunk = renderer.audio, 640  # 40 ms at 16 kHz
     next_chunk = 0

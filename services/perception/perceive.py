@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import argparse
 from pathlib import Path
 from typing import Any
@@ -52,13 +54,9 @@ def camera_for(args: argparse.Namespace, width: int, height: int, default: Intri
     from services.perception.cycle import robot_camera
 
     cam = default or robot_camera()
-    cam = cam.scaled(width, height) if (cam.width, cam.height) != (width, height) else cam
-    return Intrinsics(
-        width, height,
-        args.fx or cam.fx, args.fy or args.fx or cam.fy,
-        args.cx if args.cx is not None else cam.cx, args.cy if args.cy is not None else cam.cy,
-        cam.T_base_cam,
-    )
+    cam = cam.scaled(width, height)
+    return replace(cam, fx=args.fx or cam.fx, fy=args.fy or args.fx or cam.fy,
+                   cx=args.cx if args.cx is not None else cam.cx, cy=args.cy if args.cy is not None else cam.cy)
 
 
 def scene_of_frame(builder: Any, color: ColorFrame, depth: DepthFrame | None) -> SceneObservation:

@@ -44,9 +44,7 @@ def default_camera(width: int = 640, height: int = 480) -> Intrinsics:
     """The robot model's camera (deploy/robots/head.yaml), scaled to ``width``×``height``."""
     from common.robot import load_robot
 
-    cam = load_robot("head").camera
-    intr = Intrinsics(cam.width, cam.height, cam.fx, cam.fy, cam.cx, cam.cy, cam.T_base_cam())
-    return intr.scaled(width, height) if (width, height) != (cam.width, cam.height) else intr
+    return load_robot("head").camera.pinhole(width, height)
 
 
 def default_boxes() -> list[SampleBox]:

@@ -81,3 +81,15 @@ def test_camera_pitch_looks_down():
     T = g.camera_pose((0, 0, 0), pitch=math.radians(10))
     axis = T[:3, :3] @ [0, 0, 1.0]
     assert axis[2] < 0
+
+
+def test_pinhole_camera_round_trip_in_the_base_frame():
+    from common.robot import load_robot
+
+    cam = load_robot("head").camera.pinhole()
+    points = np.array([[1.2, 0.3, 0.15], [0.6, -0.2, -0.25], [2.0, 0.0, 0.0]])
+    uvz = cam.project(points)
+    np.testing.assert_allclose(cam.backproject(uvz[:, 0], uvz[:, 1], uvz[:, 2]), points, atol=1e-12)
+    half = cam.scaled(cam.width // 2, cam.height // 2)
+    np.testing.assert_allclose(half.project(points)[:, :2], uvz[:, :2] / 2, atol=1e-9)
+    assert cam.project(np.array([2.0, 0.0, 0.0]))[0] == pytest.approx(cam.cx)  # straight ahead: image centre column

@@ -11,29 +11,17 @@ import time
 from collections import defaultdict
 from collections.abc import Iterator
 from contextlib import contextmanager
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
+
+from common.geometry import PinholeCamera
 
 Box = tuple[float, float, float, float]
 
 
-@dataclass
-class Intrinsics:
-    """Pinhole intrinsics in pixels, and the camera pose T_base_cam (optical → base)."""
-
-    width: int
-    height: int
-    fx: float
-    fy: float
-    cx: float
-    cy: float
-    T_base_cam: np.ndarray = field(default_factory=lambda: np.eye(4))
-
-    def scaled(self, width: int, height: int) -> "Intrinsics":
-        """The same camera for an image resized to ``width`` × ``height``."""
-        sx, sy = width / self.width, height / self.height
-        return Intrinsics(width, height, self.fx * sx, self.fy * sy, self.cx * sx, self.cy * sy, self.T_base_cam)
+# The camera model every perception model takes (intrinsics + T_base_cam).
+Intrinsics = PinholeCamera
 
 
 @dataclass

@@ -13,31 +13,21 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from common.geometry import invert_transform, transform_points
+from common.geometry import PinholeCamera, transform_points
 from services.perception.render.assets import Sprite
 
 
 @dataclass
-class RenderCamera:
-    """Pinhole camera with its pose T_base_cam (optical frame → base frame)."""
+class RenderCamera(PinholeCamera):
+    """The robot's pinhole camera with what rendering needs: per-pixel rays, plane depths."""
 
-    width: int
-    height: int
-    fx: float
-    fy: float
-    cx: float
-    cy: float
-    T_base_cam: np.ndarray
-    depth_scale: float = 0.001
     _rays: np.ndarray | None = field(default=None, init=False, repr=False)
 
     @classmethod
     def from_robot(cls, robot: object, width: int | None = None, height: int | None = None) -> "RenderCamera":
         """The robot model's camera, intrinsics scaled to ``width`` × ``height`` when given."""
-        spec = robot.camera  # type: ignore[attr-defined]
-        w, h = width or spec.width, height or spec.height
-        sx, sy = w / spec.width, h / spec.height
-        return cls(w, h, spec.fx * sx, spec.fy * sy, spec.cx * sx, spec.cy * sy, spec.T_base_cam(), spec.depth_scale)
+        cam = robot.camera.pinhole(width, height)  # type: ignore[attr-defined]
+        return cls(cam.width, cam.height, cam.fx, cam.fy, cam.cx, cam.cy, cam.T_base_cam, cam.depth_scale)
 
     @property
     def rays(self) -> np.ndarray:
@@ -46,15 +36,6 @@ class RenderCamera:
             v, u = np.mgrid[0 : self.height, 0 : self.width].astype(np.float64)
             self._rays = np.stack([(u - self.cx) / self.fx, (v - self.cy) / self.fy, np.ones_like(u)], axis=-1)
         return self._rays
-
-    def to_optical(self, p_base: np.ndarray) -> np.ndarray:
-        return transform_points(invert_transform(self.T_base_cam), np.asarray(p_base, dtype=np.float64))
-
-    def project(self, p_base: np.ndarray) -> np.ndarray:
-        """Base-frame points (..., 3) → (u, v, Z) (..., 3)."""
-        p = self.to_optical(p_base)
-        z = p[..., 2]
-        return np.stack([self.fx * p[..., 0] / z + self.cx, self.fy * p[..., 1] / z + self.cy, z], axis=-1)
 
     def plane_depth(self, normal_base: np.ndarray, point_base: np.ndarray, rays: np.ndarray | None = None) -> np.ndarray:
         """Z (m) where each pixel ray meets the plane through ``point_base`` with ``normal_base``.
