@@ -20,6 +20,13 @@ from common.geometry import PinholeCamera
 Box = tuple[float, float, float, float]
 
 
+def load_mediapipe():
+    """Import mediapipe (the legacy ``mp.solutions`` API), or say how to install it."""
+    from common.optional import require
+
+    return require("mediapipe", "pip install mediapipe==0.10.21 --no-deps")
+
+
 # The camera model every perception model takes (intrinsics + T_base_cam).
 Intrinsics = PinholeCamera
 

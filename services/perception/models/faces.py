@@ -11,8 +11,7 @@ from typing import Protocol
 
 import numpy as np
 
-from common.optional import require
-from services.perception.models.base import FaceDetection, clip_box
+from services.perception.models.base import FaceDetection, clip_box, load_mediapipe
 
 log = logging.getLogger(__name__)
 
@@ -41,7 +40,7 @@ class MediapipeFaceDetector:
 
     def _load(self):
         if self._model is None:
-            mp = require("mediapipe", "pip install mediapipe==0.10.21 --no-deps")
+            mp = load_mediapipe()
             self._model = mp.solutions.face_detection.FaceDetection(
                 model_selection=self.model_selection, min_detection_confidence=self.min_score
             )

@@ -16,8 +16,7 @@ from typing import Protocol
 
 import numpy as np
 
-from common.optional import require
-from services.perception.models.base import Box, FaceLandmarks
+from services.perception.models.base import Box, FaceLandmarks, load_mediapipe
 
 # mediapipe Face Mesh indices
 UPPER_LIP, LOWER_LIP, MOUTH_LEFT, MOUTH_RIGHT = 13, 14, 308, 78
@@ -103,7 +102,7 @@ class MediapipeFaceMesh:
         if key in self._models:
             self._models.move_to_end(key)
             return self._models[key]
-        mp = require("mediapipe", "pip install mediapipe==0.10.21 --no-deps")
+        mp = load_mediapipe()
         while len(self._models) >= self.max_faces:
             self._models.popitem(last=False)[1].close()
         model = mp.solutions.face_mesh.FaceMesh(

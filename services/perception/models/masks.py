@@ -16,8 +16,7 @@ from typing import Protocol
 
 import numpy as np
 
-from common.optional import require
-from services.perception.models.base import Box
+from services.perception.models.base import Box, load_mediapipe
 
 
 class PersonSegmenter(Protocol):
@@ -41,7 +40,7 @@ class MediapipeSelfieSegmenter:
 
     def _load(self):
         if self._model is None:
-            mp = require("mediapipe", "pip install mediapipe==0.10.21 --no-deps")
+            mp = load_mediapipe()
             self._model = mp.solutions.selfie_segmentation.SelfieSegmentation(model_selection=self.model_selection)
         return self._model
 

@@ -20,8 +20,7 @@ from typing import Protocol
 
 import numpy as np
 
-from common.optional import require
-from services.perception.models.base import Arm, Box, BodyPose
+from services.perception.models.base import Arm, Box, BodyPose, load_mediapipe
 
 # mediapipe Pose indices: (shoulder, elbow, wrist) per side of the person
 ARMS = {"left": (11, 13, 15), "right": (12, 14, 16)}
@@ -115,7 +114,7 @@ class MediapipePose:
         if key in self._models:
             self._models.move_to_end(key)
             return self._models[key]
-        mp = require("mediapipe", "pip install mediapipe==0.10.21 --no-deps")
+        mp = load_mediapipe()
         while len(self._models) >= self.max_people:
             _, old = self._models.popitem(last=False)
             old.close()

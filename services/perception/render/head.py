@@ -28,7 +28,9 @@ RING_SCALE = 3.0  # fixed points at this multiple: the warp fades out between sh
 
 def measure_mesh(rgb: np.ndarray) -> np.ndarray | None:
     """Face Mesh of the most prominent face of a photo: (468, 3) pixels (z scaled like x), or None."""
-    import mediapipe as mp
+    from services.perception.models.base import load_mediapipe
+
+    mp = load_mediapipe()
 
     h, w = rgb.shape[:2]
     with mp.solutions.face_mesh.FaceMesh(static_image_mode=True, max_num_faces=1, refine_landmarks=False) as fm:
