@@ -8,10 +8,11 @@ full frame; 2-D points are (u, v) pixels; 3-D vectors are in the camera optical 
 from __future__ import annotations
 
 import time
-from collections import defaultdict
-from collections.abc import Iterator
+from collections import OrderedDict, defaultdict
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -25,6 +26,30 @@ def load_mediapipe():
     from common.optional import require
 
     return require("mediapipe", "pip install mediapipe==0.10.21 --no-deps")
+
+
+class ModelPool:
+    """One model instance per key (a tracked face or person), at most ``capacity`` of them;
+    the least recently used is closed first. ``factory()`` makes a new instance."""
+
+    def __init__(self, factory: Callable[[], Any], capacity: int):
+        self._factory = factory
+        self._capacity = capacity
+        self._models: OrderedDict[str, Any] = OrderedDict()
+
+    def get(self, key: str) -> Any:
+        if key in self._models:
+            self._models.move_to_end(key)
+            return self._models[key]
+        while len(self._models) >= self._capacity:
+            self._models.popitem(last=False)[1].close()
+        model = self._models[key] = self._factory()
+        return model
+
+    def forget(self, keep: set[str]) -> None:
+        """Close the instances of keys not in ``keep``."""
+        for key in [k for k in self._models if k not in keep]:
+            self._models.pop(key).close()
 
 
 # The camera model every perception model takes (intrinsics + T_base_cam).

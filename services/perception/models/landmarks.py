@@ -10,13 +10,12 @@ It is a proxy for gaze: eyes can deviate from the head by up to ~15° without a 
 from __future__ import annotations
 
 import math
-from collections import OrderedDict
 from collections.abc import Callable
 from typing import Protocol
 
 import numpy as np
 
-from services.perception.models.base import Box, FaceLandmarks, load_mediapipe
+from services.perception.models.base import Box, FaceLandmarks, ModelPool, load_mediapipe
 
 # mediapipe Face Mesh indices
 UPPER_LIP, LOWER_LIP, MOUTH_LEFT, MOUTH_RIGHT = 13, 14, 308, 78
@@ -96,31 +95,23 @@ class MediapipeFaceMesh:
     def __init__(self, max_faces: int = 4, min_score: float = 0.5):
         self.max_faces = max_faces
         self.min_score = min_score
-        self._models: OrderedDict[str, object] = OrderedDict()
+        self._models = ModelPool(self._new_model, max_faces)
 
-    def _model(self, key: str):
-        if key in self._models:
-            self._models.move_to_end(key)
-            return self._models[key]
-        mp = load_mediapipe()
-        while len(self._models) >= self.max_faces:
-            self._models.popitem(last=False)[1].close()
-        model = mp.solutions.face_mesh.FaceMesh(
+    def _new_model(self):
+        return load_mediapipe().solutions.face_mesh.FaceMesh(
             static_image_mode=False,
             max_num_faces=1,
             refine_landmarks=False,
             min_detection_confidence=self.min_score,
             min_tracking_confidence=self.min_score,
         )
-        self._models[key] = model
-        return model
 
     def landmarks(self, rgb: np.ndarray, key: str, face_box: Box) -> FaceLandmarks | None:
         h, w = rgb.shape[:2]
         x0, y0, x1, y1 = face_crop(face_box, w, h)
         if x1 - x0 < 16 or y1 - y0 < 16:
             return None
-        result = self._model(key).process(np.ascontiguousarray(rgb[y0:y1, x0:x1]))
+        result = self._models.get(key).process(np.ascontiguousarray(rgb[y0:y1, x0:x1]))
         if not result.multi_face_landmarks:
             return None
         cw, ch = x1 - x0, y1 - y0
@@ -132,8 +123,7 @@ class MediapipeFaceMesh:
         return FaceLandmarks(pts, box, mouth_openness(pts), facing, yaw, pitch)
 
     def forget(self, keep: set[str]) -> None:
-        for key in [k for k in self._models if k not in keep]:
-            self._models.pop(key).close()
+        self._models.forget(keep)
 
     def close(self) -> None:
         self.forget(set())

@@ -14,13 +14,12 @@ are not in the wheel and mediapipe would try to download them.
 from __future__ import annotations
 
 import math
-from collections import OrderedDict
 from collections.abc import Callable
 from typing import Protocol
 
 import numpy as np
 
-from services.perception.models.base import Arm, Box, BodyPose, load_mediapipe
+from services.perception.models.base import Arm, BodyPose, Box, ModelPool, load_mediapipe
 
 # mediapipe Pose indices: (shoulder, elbow, wrist) per side of the person
 ARMS = {"left": (11, 13, 15), "right": (12, 14, 16)}
@@ -108,17 +107,10 @@ class MediapipePose:
     def __init__(self, max_people: int = 4, min_score: float = 0.5):
         self.max_people = max_people
         self.min_score = min_score
-        self._models: OrderedDict[str, object] = OrderedDict()
+        self._models = ModelPool(self._new_model, max_people)
 
-    def _model(self, key: str):
-        if key in self._models:
-            self._models.move_to_end(key)
-            return self._models[key]
-        mp = load_mediapipe()
-        while len(self._models) >= self.max_people:
-            _, old = self._models.popitem(last=False)
-            old.close()
-        model = mp.solutions.pose.Pose(
+    def _new_model(self):
+        return load_mediapipe().solutions.pose.Pose(
             static_image_mode=True,
             model_complexity=1,
             smooth_landmarks=False,
@@ -126,8 +118,6 @@ class MediapipePose:
             min_detection_confidence=self.min_score,
             min_tracking_confidence=self.min_score,
         )
-        self._models[key] = model
-        return model
 
     def estimate(self, rgb: np.ndarray, key: str, face_box: Box, others: list[Box] | None = None) -> BodyPose | None:
         h, w = rgb.shape[:2]
@@ -136,7 +126,7 @@ class MediapipePose:
             return None
         near = [b for b in (others or []) if b[2] > x0 and b[0] < x1 and b[3] > y0 and b[1] < y1]
         crop = np.ascontiguousarray(hide_faces(rgb[y0:y1, x0:x1], (x0, y0), near))
-        result = self._model(key).process(crop)
+        result = self._models.get(key).process(crop)
         if result.pose_landmarks is None:
             return None
         cw, ch = x1 - x0, y1 - y0
@@ -151,8 +141,7 @@ class MediapipePose:
         return read_pose(points, visibility)
 
     def forget(self, keep: set[str]) -> None:
-        for key in [k for k in self._models if k not in keep]:
-            self._models.pop(key).close()
+        self._models.forget(keep)
 
     def close(self) -> None:
         self.forget(set())
