@@ -44,6 +44,7 @@ PLUGINS = (
     "services.motion.cli",
     "services.actuator.cli",
     "services.demo",
+    "services.system_eval",
 )
 SERVICES: dict[str, str] = {
     "capture": "services.perception.capture_node",
