@@ -50,7 +50,13 @@ def test_liveliness_lists_alive_services(make_node):
     a = make_node("alpha")
     b = make_node("beta")
     assert wait_for_service(a.session, a.keys, "beta", 5)
-    assert {"alpha", "beta"} <= set(alive_services(a.session, a.keys))
+    # the subscriber may hear of the token before the router answers GETs with it: ask again
+    seen: set[str] = set()
+    for _ in range(10):
+        seen = set(alive_services(a.session, a.keys, timeout_s=0.5))
+        if {"alpha", "beta"} <= seen:
+            break
+    assert {"alpha", "beta"} <= seen
     b.close()
     assert wait_for_service(a.session, a.keys, "beta", 5, alive=False)
     assert "beta" not in alive_services(a.session, a.keys)
