@@ -27,7 +27,7 @@ from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from common.errors import ConfigError
+from common.errors import ConfigError, ProtocolError
 from services.actuator import dynamixel, feetech
 from services.actuator.bus import BROADCAST_ID
 from services.actuator.tables import TABLES, ControlTable
@@ -208,7 +208,7 @@ class _Feetech(_Protocol):
     def parse(self, frame: bytes) -> tuple[int, int, bytes] | None:
         try:
             packet = feetech.parse_packet(frame)
-        except Exception:
+        except ProtocolError:
             log.debug("feetech sim: dropped a corrupt packet %s", frame.hex(" "))
             return None  # STS servos ignore a packet with a bad checksum
         return packet.servo_id, packet.error, packet.params
@@ -227,7 +227,7 @@ class _Dynamixel(_Protocol):
     def parse(self, frame: bytes) -> tuple[int, int, bytes] | None:
         try:
             return dynamixel.parse_packet(frame)
-        except Exception:
+        except ProtocolError:
             log.debug("dynamixel sim: corrupt packet %s", frame.hex(" "))
             return (frame[4], -1, b"")  # instruction -1: answer with a CRC error
 
