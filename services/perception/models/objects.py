@@ -118,6 +118,25 @@ def fit_horizontal_plane(
     return _refine(points, best[1], best[2], tolerance_m)
 
 
+def table_plane(points: np.ndarray, rng: np.random.Generator, planes: int = 3, min_share: float = 0.2) -> Plane | None:
+    """The table: of up to ``planes`` near-horizontal planes found one after another (each
+    fit without the points near the ones before), the highest with at least ``min_share`` of
+    the inliers of the largest. From a head above a table the floor often fills more of the
+    view than the table top, seen at a grazing angle; objects stand on the table."""
+    found: list[Plane] = []
+    rest = points
+    for _ in range(planes):
+        plane = fit_horizontal_plane(rest, rng)
+        if plane is None:
+            break
+        found.append(plane)
+        rest = rest[np.abs(plane.height(rest)) > 0.03]
+    if not found:
+        return None
+    most = max(p.inliers for p in found)
+    return max((p for p in found if p.inliers >= min_share * most), key=lambda p: p.offset)
+
+
 def _refine(points: np.ndarray, n: np.ndarray, d: float, tolerance_m: float) -> Plane:
     """Least-squares plane through the inliers (SVD), normal kept pointing up."""
     inl = points[np.abs(points @ n - d) < tolerance_m]
@@ -198,7 +217,7 @@ class DepthObjectDetector:
         pts = base_points(depth_m, camera, step)
         sample = pts[:: self.stride // step or 1, :: self.stride // step or 1].reshape(-1, 3)
         sample = sample[np.isfinite(sample).all(axis=1)]
-        plane = fit_horizontal_plane(sample, self.rng)
+        plane = table_plane(sample, self.rng)
         self.last_plane = plane
         if plane is None:
             return []
@@ -223,8 +242,8 @@ class DepthObjectDetector:
                 return np.zeros(height.shape, dtype=bool)
             table = labels == 1 + int(np.argmax(stats[1:, cv2.CC_STAT_AREA]))
             xy_table = pts[table][:, :2]
-            lo = np.percentile(xy_table, 1, axis=0) - 0.02
-            hi = np.percentile(xy_table, 99, axis=0) + 0.02
+            lo = np.percentile(xy_table, 0.5, axis=0) - 0.04
+            hi = np.percentile(xy_table, 99.5, axis=0) + 0.04
             xy = pts[..., :2]
             over = np.all((xy >= lo) & (xy <= hi), axis=-1)
             return (height > self.min_height_m) & (height < self.max_height_m) & over

@@ -144,6 +144,7 @@ class ScenarioRenderer:
         self.camera = camera or RenderCamera.from_robot(load_robot("head"), s.width, s.height)
         self.duration_s = scenario.cycles * scenario.cycle_s
         self.n_frames = int(math.floor(self.duration_s * s.fps + 1e-9))
+        self._heights: dict[str, float] = {}
         self.table_z = s.table_z if s.table_z is not None else self._default_table_z()
         self.label_ids = ["background", "table", *[p.id for p in scenario.people], *[o.id for o in scenario.objects]]
         self._label = {name: i for i, name in enumerate(self.label_ids)}
@@ -159,8 +160,23 @@ class ScenarioRenderer:
         return min(o.position[2] - self._object_height(o) / 2 for o in self.scenario.objects)
 
     def _object_height(self, obj) -> float:  # noqa: ANN001 - a ScenarioObject
-        sprite = object_sprite(obj.label, obj.color, obj.size_m)
-        return sprite.size_px[1] * sprite.metres_per_px
+        if obj.id not in self._heights:
+            sprite = object_sprite(obj.label, obj.color, obj.size_m)
+            self._heights[obj.id] = sprite.size_px[1] * sprite.metres_per_px
+        return self._heights[obj.id]
+
+    def object_position(self, obj) -> np.ndarray:  # noqa: ANN001 - a ScenarioObject
+        """Where an object is drawn: at its x, y, standing on the table (its centre half its
+        height above ``table_z``), whatever the z of its scenario position."""
+        x, y, _ = obj.position
+        return np.array([x, y, self.table_z + self._object_height(obj) / 2], dtype=np.float64)
+
+    def target_position(self, entity_id: str) -> np.ndarray:
+        """What a look or point aims at: a person's face centre or an object's drawn centre."""
+        obj = next((o for o in self.scenario.objects if o.id == entity_id), None)
+        if obj is not None:
+            return self.object_position(obj)
+        return np.asarray(self.scenario.position_of(entity_id), dtype=np.float64)
 
     @property
     def camera_position(self) -> np.ndarray:
@@ -248,7 +264,7 @@ class ScenarioRenderer:
         away = _unit(head - self.camera_position)  # view z: from the camera through the face
         right = _unit(board.right - float(board.right @ away) * away)
         down = np.cross(away, right)
-        d = _unit(np.asarray(self.scenario.position_of(ev.target), float) - head)
+        d = _unit(self.target_position(ev.target) - head)
         yaw, pitch = angles_of(np.array([d @ right, d @ down, d @ away]))
         s, turn = self.settings, self.settings.turn_s
         progress = min(_ease(since / turn), _ease(left / turn)) if turn else 1.0
@@ -304,7 +320,7 @@ class ScenarioRenderer:
         point = self._active(pid, "point", t)
         if point is not None:
             ev, since, left = point
-            target = np.asarray(self.scenario.position_of(ev.target), dtype=np.float64)
+            target = self.target_position(ev.target)
             head_u = self.camera.project(board.origin)[0]
             which = "image_left" if self.camera.project(target)[0] < head_u else "image_right"
             shoulder = self._shoulder(board, normal, which)
@@ -358,7 +374,7 @@ class ScenarioRenderer:
     def _draw_object(self, canvas: Canvas, index: int) -> None:
         obj = self.scenario.objects[index]
         sprite = object_sprite(obj.label, obj.color, obj.size_m)
-        pos = np.asarray(obj.position, dtype=np.float64)
+        pos = self.object_position(obj)
         normal = _horizontal(self.camera_position - pos)
         draw_billboard(canvas, self.camera, Billboard(sprite, pos, np.cross(UP, normal)), self._label[obj.id])
 
@@ -369,7 +385,7 @@ class ScenarioRenderer:
         t = index / s.fps
         canvas = Canvas.copy_of(self.static_background())
         cam_pos = self.camera_position
-        items = [(float(np.linalg.norm(np.asarray(o.position) - cam_pos)), "object", i) for i, o in enumerate(self.scenario.objects)]
+        items = [(float(np.linalg.norm(self.object_position(o) - cam_pos)), "object", i) for i, o in enumerate(self.scenario.objects)]
         items += [(float(np.linalg.norm(np.asarray(p.head) - cam_pos)), "person", i) for i, p in enumerate(self.scenario.people)]
         for _, kind, i in sorted(items, reverse=True):  # far to near, so soft edges blend right
             self._draw_person(canvas, i, t) if kind == "person" else self._draw_object(canvas, i)
