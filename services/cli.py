@@ -165,11 +165,18 @@ def echo_line(key: str, payload: bytes, binary: bool = False) -> str:
 
 
 def cmd_echo(args: argparse.Namespace) -> int:
-    from common.bus import open_session
+    import zenoh
+
+    from common.bus import open_session, stop_on_signals
+    from common.errors import KeyError_
     from common.keys import Keys
 
     bus = bus_config(args)
     expr = args.keyexpr if args.keyexpr.startswith("rgs/") else f"{Keys(bus.robot).prefix}/{args.keyexpr}"
+    try:
+        zenoh.KeyExpr(expr)
+    except zenoh.ZError as exc:
+        raise KeyError_(f"invalid key expression {expr!r}: {exc}") from None
     done = threading.Event()
     lock = threading.Lock()
     count = 0
@@ -189,8 +196,6 @@ def cmd_echo(args: argparse.Namespace) -> int:
     try:
         sub = session.declare_subscriber(expr, on_sample)
         print(json.dumps({"subscribed": expr}), file=sys.stderr, flush=True)
-        from common.bus import stop_on_signals
-
         with stop_on_signals(done.set):
             done.wait(args.timeout)
         sub.undeclare()

@@ -81,3 +81,9 @@ def test_schema_writes_one_file_per_kind(tmp_path: Path):
         schema = json.loads((tmp_path / f"{kind_of(cls)}.schema.json").read_text())
         assert schema["properties"]["kind"]["const"] == kind_of(cls)
         assert "schema" in schema["properties"]
+
+
+def test_echo_rejects_an_invalid_key_expression_clearly(free_endpoint):
+    result = subprocess.run(RGS + ["echo", "rgs/head/a//b", "--timeout", "1", "--connect", free_endpoint()],
+                            capture_output=True, text=True, timeout=30)
+    assert result.returncode == 2 and "invalid key expression" in result.stderr
