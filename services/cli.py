@@ -12,7 +12,6 @@ from __future__ import annotations
 import argparse
 import base64
 import importlib
-import importlib.util
 import json
 import logging
 import os
@@ -108,11 +107,11 @@ class Cli:
     def __init__(self, root: argparse._SubParsersAction, groups: dict[str, argparse._SubParsersAction]):
         self._root = root
         self._groups = groups
-        self._parent = bus_flags()
+        self.bus_flags = bus_flags()  # parent parser of every command
 
     def add(self, name: str, help: str, handler: Handler, group: str | None = None) -> argparse.ArgumentParser:
         where = self._groups[group] if group else self._root
-        parser = where.add_parser(name, help=help, description=help, parents=[self._parent])
+        parser = where.add_parser(name, help=help, description=help, parents=[self.bus_flags])
         parser.set_defaults(func=handler)
         return parser
 
@@ -129,11 +128,6 @@ def cmd_router(args: argparse.Namespace) -> int:
         print(f"rgs router for robot {bus.robot!r} listening on {', '.join(listen)}", flush=True)
         node.wait_until_stopped()
     return 0
-
-
-def _present(module: str) -> bool:
-    """Whether a registered module exists in this installation (its import errors still raise)."""
-    return importlib.util.find_spec(module) is not None
 
 
 def _load_service(name: str) -> Any:
@@ -325,9 +319,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = cli.add("run", "run one service", cmd_run)
     services = p.add_subparsers(dest="service", required=True, metavar="SERVICE")
     for name in SERVICES:
-        if not _present(SERVICES[name]):
-            continue
-        sp = services.add_parser(name, help=f"the {name} service", parents=[cli._parent])
+        sp = services.add_parser(name, help=f"the {name} service", parents=[cli.bus_flags])
         _load_service(name).add_arguments(sp)
     p = cli.add("up", "start the services of a profile as processes (Ctrl-C stops all)", cmd_up)
     p.add_argument("--profile", choices=sorted(PROFILES), default="local")
@@ -344,8 +336,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", required=True, help="output folder")
 
     for module in PLUGINS:
-        if _present(module):
-            importlib.import_module(module).register(cli)
+        importlib.import_module(module).register(cli)
     return parser
 
 

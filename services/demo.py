@@ -72,8 +72,8 @@ def _service_command(name: str, endpoint: str, args: argparse.Namespace, out: Pa
 
 
 def _start(cmd: list[str], log_file: Path) -> subprocess.Popen:
-    handle = log_file.open("w")
-    return subprocess.Popen(cmd, stdout=handle, stderr=subprocess.STDOUT)
+    with log_file.open("w") as handle:  # the child keeps its own copy of the descriptor
+        return subprocess.Popen(cmd, stdout=handle, stderr=subprocess.STDOUT)
 
 
 def run_demo(args: argparse.Namespace) -> int:

@@ -34,6 +34,23 @@ def wait_for(states: queue.Queue, predicate, timeout_s: float = 5.0) -> JointSta
             return state
 
 
+def start_service(make_node, settings: ActuatorSettings):
+    """The actuator service on its own node in a thread, and a client node collecting its states."""
+    actuator = make_node("actuator")
+    client = make_node("motion")
+    states: queue.Queue = queue.Queue()
+    client.subscribe("joint_state", JointState, lambda msg, key: states.put(msg))
+    service = threading.Thread(target=serve, args=(settings, actuator), daemon=True)
+    service.start()
+    return actuator, client, states, service
+
+
+def stop_service(actuator, service: threading.Thread) -> None:
+    actuator.stop()  # as SIGTERM does
+    service.join(timeout=10.0)
+    assert not service.is_alive()
+
+
 @pytest.fixture(params=["sim", "feetech"])
 def settings(request):
     if request.param == "sim":
@@ -44,12 +61,7 @@ def settings(request):
 
 
 def test_service_executes_shifts_publishes_state_and_obeys_the_estop(make_node, settings, shift_to):
-    actuator = make_node("actuator")
-    client = make_node("motion")
-    states: queue.Queue = queue.Queue()
-    client.subscribe("joint_state", JointState, lambda msg, key: states.put(msg))
-    service = threading.Thread(target=serve, args=(settings, actuator), daemon=True)
-    service.start()
+    actuator, client, states, service = start_service(make_node, settings)
     shifts = client.publisher("shift", GazeShift)
     estop = client.publisher("estop", EmergencyStop)
     assert shifts.wait_for_subscribers(5.0) and estop.wait_for_subscribers(5.0)
@@ -67,18 +79,11 @@ def test_service_executes_shifts_publishes_state_and_obeys_the_estop(make_node, 
     estop.put(EmergencyStop(engage=False))
     wait_for(states, lambda s: s.mode == "idle")
 
-    actuator.stop()  # as SIGTERM does
-    service.join(timeout=10.0)
-    assert not service.is_alive()
+    stop_service(actuator, service)
 
 
 def test_bad_shift_is_dropped_and_the_service_lives_on(make_node, shift_to):
-    actuator = make_node("actuator")
-    client = make_node("motion")
-    states: queue.Queue = queue.Queue()
-    client.subscribe("joint_state", JointState, lambda msg, key: states.put(msg))
-    service = threading.Thread(target=serve, args=(ActuatorSettings(state_rate_hz=100), actuator), daemon=True)
-    service.start()
+    actuator, client, states, service = start_service(make_node, ActuatorSettings(state_rate_hz=100))
     shifts = client.publisher("shift", GazeShift)
     assert shifts.wait_for_subscribers(5.0)
     bad = shift_to((1.0, 0.0, 0.0), (10.0, 0.0, 0.0))
@@ -87,8 +92,7 @@ def test_bad_shift_is_dropped_and_the_service_lives_on(make_node, shift_to):
     shifts.put(shift_to((1.0, -0.3, 0.0), (-10.0, 0.0, 0.0)))
     done = wait_for(states, lambda s: s.mode == "fixation")
     assert done.head.yaw == pytest.approx(math.radians(-10.0), abs=math.radians(0.5))
-    actuator.stop()
-    service.join(timeout=10.0)
+    stop_service(actuator, service)
 
 
 def test_settings_layer_file_env_flags():
@@ -118,12 +122,7 @@ def test_servo_sim_and_servo_ping_commands_across_processes():
 
 
 def test_rgs_estop_command_releases_torque(make_node, zenoh_router):
-    actuator = make_node("actuator")
-    watcher = make_node("watcher")
-    states: queue.Queue = queue.Queue()
-    watcher.subscribe("joint_state", JointState, lambda msg, key: states.put(msg))
-    service = threading.Thread(target=serve, args=(ActuatorSettings(state_rate_hz=100), actuator), daemon=True)
-    service.start()
+    actuator, watcher, states, service = start_service(make_node, ActuatorSettings(state_rate_hz=100))
     wait_for(states, lambda s: True)
     run = lambda *extra: subprocess.run(  # noqa: E731
         [sys.executable, "-m", "services", "estop", "--connect", zenoh_router, "--reason", "cli test", *extra],
@@ -134,5 +133,4 @@ def test_rgs_estop_command_releases_torque(make_node, zenoh_router):
     assert not stopped.torque_on and any("cli test" in f for f in stopped.faults)
     assert run("--release").returncode == 0
     wait_for(states, lambda s: s.mode == "idle")
-    actuator.stop()
-    service.join(timeout=10.0)
+    stop_service(actuator, service)
