@@ -139,7 +139,9 @@ class Publisher(Generic[M]):
         self._pub.undeclare()
 
 
-def safe_callback(key_hint: str, expected: type[M] | None, handler: Callable[[M, str], None]) -> Callable[[zenoh.Sample], None]:
+def safe_callback(
+    key_hint: str, expected: type[M] | None, handler: Callable[[M, str], None]
+) -> Callable[[zenoh.Sample], None]:
     """Wrap ``handler(message, key)`` for Zenoh: decode, validate, and never raise."""
 
     def callback(sample: zenoh.Sample) -> None:
@@ -172,12 +174,16 @@ class Node:
         return self.keys.topic(topic)
 
     def publisher(self, topic: str, message_type: type[M]) -> Publisher[M]:
-        zpub = self.session.declare_publisher(self.key(topic), encoding=zenoh.Encoding(encoding_of(message_type)), **_qos(topic))
+        zpub = self.session.declare_publisher(
+            self.key(topic), encoding=zenoh.Encoding(encoding_of(message_type)), **_qos(topic)
+        )
         pub = Publisher(zpub, message_type)
         self._entities.append(pub)
         return pub
 
-    def subscribe(self, topic: str, message_type: type[M] | None, handler: Callable[[M, str], None]) -> zenoh.Subscriber:
+    def subscribe(
+        self, topic: str, message_type: type[M] | None, handler: Callable[[M, str], None]
+    ) -> zenoh.Subscriber:
         sub = self.session.declare_subscriber(self.key(topic), safe_callback(topic, message_type, handler))
         self._entities.append(sub)
         return sub
@@ -300,7 +306,9 @@ def alive_services(session: zenoh.Session, keys: Keys, timeout_s: float = 1.0) -
     return sorted(names)
 
 
-def wait_for_service(session: zenoh.Session, keys: Keys, service: str, timeout_s: float = 10.0, alive: bool = True) -> bool:
+def wait_for_service(
+    session: zenoh.Session, keys: Keys, service: str, timeout_s: float = 10.0, alive: bool = True
+) -> bool:
     """Block until ``service``'s liveliness token appears (or, ``alive=False``, is gone).
 
     Event-driven: a liveliness subscriber, not polling."""

@@ -54,7 +54,7 @@ class RejectedInput(RgsError):
 
 
 def describe_validation(exc: Any, limit: int = 1) -> str:
-    """"field 'a.b': message" for the first ``limit`` errors of a pydantic ValidationError."""
+    """ "field 'a.b': message" for the first ``limit`` errors of a pydantic ValidationError."""
     parts = []
     for err in exc.errors()[:limit]:
         loc = ".".join(str(p) for p in err["loc"]) or "(top level)"

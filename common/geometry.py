@@ -72,9 +72,7 @@ def geodesic_distance(R1: np.ndarray, R2: np.ndarray) -> np.ndarray:
     R2 = np.asarray(R2, dtype=np.float64)
     M = R1 @ np.swapaxes(R2, -1, -2)
     trace = M[..., 0, 0] + M[..., 1, 1] + M[..., 2, 2]
-    axial = np.stack(
-        [M[..., 2, 1] - M[..., 1, 2], M[..., 0, 2] - M[..., 2, 0], M[..., 1, 0] - M[..., 0, 1]], axis=-1
-    )
+    axial = np.stack([M[..., 2, 1] - M[..., 1, 2], M[..., 0, 2] - M[..., 2, 0], M[..., 1, 0] - M[..., 0, 1]], axis=-1)
     sin_term = 0.5 * np.linalg.norm(axial, axis=-1)
     return np.arctan2(sin_term, 0.5 * (trace - 1.0))
 
@@ -187,8 +185,9 @@ class PinholeCamera:
     def scaled(self, width: int, height: int) -> "PinholeCamera":
         """The same camera for an image resized to ``width`` × ``height``."""
         sx, sy = width / self.width, height / self.height
-        return replace(self, width=width, height=height, fx=self.fx * sx, fy=self.fy * sy,
-                       cx=self.cx * sx, cy=self.cy * sy)
+        return replace(
+            self, width=width, height=height, fx=self.fx * sx, fy=self.fy * sy, cx=self.cx * sx, cy=self.cy * sy
+        )
 
     def to_optical(self, p_base: np.ndarray) -> np.ndarray:
         """Base-frame points (..., 3) → optical-frame points."""

@@ -101,7 +101,9 @@ class CameraSpec(_Strict):
 
     def pinhole(self, width: int | None = None, height: int | None = None) -> PinholeCamera:
         """The camera as a PinholeCamera, intrinsics scaled to ``width`` × ``height`` when given."""
-        cam = PinholeCamera(self.width, self.height, self.fx, self.fy, self.cx, self.cy, self.T_base_cam(), self.depth_scale)
+        cam = PinholeCamera(
+            self.width, self.height, self.fx, self.fy, self.cx, self.cy, self.T_base_cam(), self.depth_scale
+        )
         return cam.scaled(width or self.width, height or self.height)
 
 
@@ -142,9 +144,9 @@ class RobotModel(_Strict):
         rest = [self.joints[j].rest_rad for j in JOINTS]
         return (rest[0], rest[1]), (rest[2], rest[3], rest[4])
 
-    def clamp(self, eye: tuple[float, float], head: tuple[float, float, float]) -> tuple[
-        tuple[float, float], tuple[float, float, float], list[str]
-    ]:
+    def clamp(
+        self, eye: tuple[float, float], head: tuple[float, float, float]
+    ) -> tuple[tuple[float, float], tuple[float, float, float], list[str]]:
         """Clamp a pose to the joint limits; also return the joints that were clamped."""
         values = list(eye) + list(head)
         out, clamped = [], []

@@ -65,8 +65,17 @@ def _service_command(name: str, endpoint: str, args: argparse.Namespace, out: Pa
         "reasoner": [],
         "motion": ["--seed", str(args.seed)],
         "perception": [],
-        "capture": ["--source", "scenario", "--scenario", str(args.scenario), "--seed", str(args.seed),
-                    "--realtime", "--wait-subscribers", "30"],
+        "capture": [
+            "--source",
+            "scenario",
+            "--scenario",
+            str(args.scenario),
+            "--seed",
+            str(args.seed),
+            "--realtime",
+            "--wait-subscribers",
+            "30",
+        ],
     }[name]
     return cmd + extra + (["--log-level", args.log_level] if args.log_level else [])
 
@@ -89,20 +98,33 @@ def run_demo(args: argparse.Namespace) -> int:
     record = Recording()
     print(f"[demo] scenario {scenario.name!r}: {scenario.cycles} cycles of {scenario.cycle_s} s", flush=True)
     try:
-        procs["router"] = start_child([sys.executable, "-m", "services", "router", f"--listen={endpoint}"], "listening on")
+        procs["router"] = start_child(
+            [sys.executable, "-m", "services", "router", f"--listen={endpoint}"], "listening on"
+        )
         with open_node(BusConfig(robot=args.robot or "head", connect=[endpoint]), "demo-recorder") as node:
-            for topic, kind in (("scene", SceneObservation), ("target", GazeTarget), ("shift", GazeShift),
-                                ("joint_state", JointState)):
+            for topic, kind in (
+                ("scene", SceneObservation),
+                ("target", GazeTarget),
+                ("shift", GazeShift),
+                ("joint_state", JointState),
+            ):
                 node.subscribe(topic, kind, record.add)
             for name in ORDER:
                 procs[name] = _start(_service_command(name, endpoint, args, out), out / "logs" / f"{name}.log")
             for name in ORDER:
                 if not wait_for_service(node.session, node.keys, name, args.start_timeout):
-                    raise RgsError(f"{name} did not come up in {args.start_timeout} s (see {out / 'logs' / (name + '.log')})")
+                    raise RgsError(
+                        f"{name} did not come up in {args.start_timeout} s (see {out / 'logs' / (name + '.log')})"
+                    )
             print("[demo] services up: " + ", ".join(ORDER), flush=True)
             procs["capture"] = _start(_service_command("capture", endpoint, args, out), out / "logs" / "capture.log")
-            _wait_for_end(procs["capture"], record, scenario.cycles, scenario.cycles * scenario.cycle_s + args.grace,
-                          quiet_s=scenario.cycle_s + 2.0)
+            _wait_for_end(
+                procs["capture"],
+                record,
+                scenario.cycles,
+                scenario.cycles * scenario.cycle_s + args.grace,
+                quiet_s=scenario.cycle_s + 2.0,
+            )
     finally:
         stop_all(procs)
     write_report(out, scenario, record)
@@ -141,8 +163,15 @@ def _frame(out: Path, scene: SceneObservation, target: GazeTarget | None) -> str
     if target is not None and target.point_2d is not None:
         u, v = (int(round(x)) for x in target.point_2d)
         cv2.circle(image, (u, v), 28, (0, 0, 255), 3)
-        cv2.putText(image, f"gaze: [{target.mark}] {target.label} ({target.source})", (10, image.shape[0] - 12),
-                    cv2.FONT_HERSHEY_SIMPLEX, 0.6, (0, 0, 255), 2)
+        cv2.putText(
+            image,
+            f"gaze: [{target.mark}] {target.label} ({target.source})",
+            (10, image.shape[0] - 12),
+            cv2.FONT_HERSHEY_SIMPLEX,
+            0.6,
+            (0, 0, 255),
+            2,
+        )
     path = out / "frames" / f"cycle_{scene.cycle:03d}.jpg"
     path.parent.mkdir(exist_ok=True)
     cv2.imwrite(str(path), image)
@@ -156,12 +185,22 @@ def _timeline_row(cycle: int, record: Recording, out: Path) -> dict[str, Any]:
         row["description"] = scene.description
         row["frame"] = _frame(out, scene, target)
     if target is not None:
-        row["target"] = {"mark": target.mark, "track": target.track_id, "label": target.label,
-                         "regularity": target.regularity, "source": target.source, "reason": target.reason,
-                         "point_3d": target.point_3d}
+        row["target"] = {
+            "mark": target.mark,
+            "track": target.track_id,
+            "label": target.label,
+            "regularity": target.regularity,
+            "source": target.source,
+            "reason": target.reason,
+            "point_3d": target.point_3d,
+        }
     if shift is not None:
-        row["shift"] = {"code": shift.code, "eye_final": shift.eye_final.as_tuple(),
-                        "head_final": shift.head_final.as_tuple(), "latency_s": shift.latency_s}
+        row["shift"] = {
+            "code": shift.code,
+            "eye_final": shift.eye_final.as_tuple(),
+            "head_final": shift.head_final.as_tuple(),
+            "latency_s": shift.latency_s,
+        }
     return row
 
 
@@ -213,7 +252,11 @@ def _expectation(scenario: Any, record: Recording, tolerance_m: float = 0.25) ->
         met |= off <= tolerance_m
         parts.append(f"cycle {cycle}: [{target.mark}] {target.label or target.track_id}, {off:.2f} m from `{want}`")
     verdict = "MET" if met else "NOT MET"
-    return f"Expectation {verdict}: `{want}` at cycle {t0 + 1} or {t0 + 2} (within {tolerance_m} m); " + "; ".join(parts) + "."
+    return (
+        f"Expectation {verdict}: `{want}` at cycle {t0 + 1} or {t0 + 2} (within {tolerance_m} m); "
+        + "; ".join(parts)
+        + "."
+    )
 
 
 def write_report(out: Path, scenario: Any, record: Recording) -> None:
@@ -227,22 +270,42 @@ def write_report(out: Path, scenario: Any, record: Recording) -> None:
         w.writerow(["t_s", "eye_yaw", "eye_pitch", "head_yaw", "head_pitch", "head_roll", "mode"])
         t0 = record.joints[0].stamp_ns if record.joints else 0
         for j in record.joints:
-            w.writerow([f"{(j.stamp_ns - t0) / 1e9:.3f}", *(f"{v:.5f}" for v in (*j.eye.as_tuple(), *j.head.as_tuple())), j.mode])
+            w.writerow(
+                [
+                    f"{(j.stamp_ns - t0) / 1e9:.3f}",
+                    *(f"{v:.5f}" for v in (*j.eye.as_tuple(), *j.head.as_tuple())),
+                    j.mode,
+                ]
+            )
     _plot_joints(out, record.joints, scenario.cycle_s)
-    lines = [f"# RGS demo: {scenario.name}", "", scenario.description or "", "",
-             "| cycle | perception saw | target | source | why | code |", "|---|---|---|---|---|---|"]
+    lines = [
+        f"# RGS demo: {scenario.name}",
+        "",
+        scenario.description or "",
+        "",
+        "| cycle | perception saw | target | source | why | code |",
+        "|---|---|---|---|---|---|",
+    ]
     for row in rows:
         seen = (row.get("description") or "").splitlines()[1:]
         tgt = row.get("target") or {}
-        lines.append(f"| {row['cycle']} | {'<br>'.join(seen)} | [{tgt.get('mark')}] {tgt.get('label', '')} | "
-                     f"{tgt.get('source', '')} | {tgt.get('reason', '')} | {(row.get('shift') or {}).get('code', '')} |")
+        lines.append(
+            f"| {row['cycle']} | {'<br>'.join(seen)} | [{tgt.get('mark')}] {tgt.get('label', '')} | "
+            f"{tgt.get('source', '')} | {tgt.get('reason', '')} | {(row.get('shift') or {}).get('code', '')} |"
+        )
     verdict = _expectation(scenario, record)
     lines += ["", verdict, ""]
     (out / "summary.md").write_text("\n".join(lines))
-    print(f"[demo] {len(record.scenes)} scenes, {len(record.targets)} gaze targets, {len(record.shifts)} shifts, "
-          f"{len(record.joints)} joint states", flush=True)
+    print(
+        f"[demo] {len(record.scenes)} scenes, {len(record.targets)} gaze targets, {len(record.shifts)} shifts, "
+        f"{len(record.joints)} joint states",
+        flush=True,
+    )
     print(f"[demo] {verdict}", flush=True)
-    print(f"[demo] output written to {out.resolve()}/ (summary.md, timeline.jsonl, frames/, joints.png, logs/)", flush=True)
+    print(
+        f"[demo] output written to {out.resolve()}/ (summary.md, timeline.jsonl, frames/, joints.png, logs/)",
+        flush=True,
+    )
 
 
 def register(cli: Any) -> None:

@@ -62,14 +62,28 @@ def cmd_eval_system(args: argparse.Namespace) -> int:
     for n, scenario in enumerate(scenarios, 1):
         trial = run_trial(scenario, lambda: Reasoner(settings), fps=args.fps, seed=args.seed)
         result.trials.append(trial)
-        print(f"[{n}/{len(scenarios)}] {scenario.name}: expected {trial.expected} at {trial.t0 + 1}/{trial.t0 + 2}, "
-              f"chose {trial.chosen[trial.t0 + 1: trial.t0 + 3]} -> {'correct' if trial.correct else 'wrong'}", flush=True)
+        print(
+            f"[{n}/{len(scenarios)}] {scenario.name}: expected {trial.expected} at {trial.t0 + 1}/{trial.t0 + 2}, "
+            f"chose {trial.chosen[trial.t0 + 1 : trial.t0 + 3]} -> {'correct' if trial.correct else 'wrong'}",
+            flush=True,
+        )
     table = result.table()
     title = f"Sensor-level gaze-target selection: rendered scenes, real perception, reasoner={args.reasoner}"
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps({"table": table, "fps": args.fps, "seed": args.seed, "reasoner": args.reasoner,
-                               "trials": [vars(t) for t in result.trials]}, indent=2) + "\n")
+    out.write_text(
+        json.dumps(
+            {
+                "table": table,
+                "fps": args.fps,
+                "seed": args.seed,
+                "reasoner": args.reasoner,
+                "trials": [vars(t) for t in result.trials],
+            },
+            indent=2,
+        )
+        + "\n"
+    )
     print(format_table(table, title))
     print(f"wrote {out}")
     if args.json:
@@ -78,8 +92,12 @@ def cmd_eval_system(args: argparse.Namespace) -> int:
 
 
 def register(cli: Any) -> None:
-    p = cli.add("system", "Table I at sensor level: rendered scenes, real perception, then the reasoner",
-                cmd_eval_system, group="eval")
+    p = cli.add(
+        "system",
+        "Table I at sensor level: rendered scenes, real perception, then the reasoner",
+        cmd_eval_system,
+        group="eval",
+    )
     p.add_argument("--suite", default=str(Path(__file__).resolve().parent / "reasoner" / "suite"))
     p.add_argument("--limit", type=int, default=None, help="at most N scenarios per regularity")
     p.add_argument("--reasoner", choices=["rules", "vlm", "auto"], default="rules")

@@ -35,8 +35,12 @@ def free_endpoint() -> Callable[[], str]:
 def router_process(free_endpoint) -> Iterator[str]:
     """Endpoint of an ``rgs router`` running as its own process (stopped with SIGTERM)."""
     endpoint = free_endpoint()
-    proc = subprocess.Popen([sys.executable, "-m", "services", "router", "--listen", endpoint],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "services", "router", "--listen", endpoint],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     line = proc.stdout.readline()
     if "listening on" not in line:
         proc.kill()

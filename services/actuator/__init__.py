@@ -22,7 +22,9 @@ if TYPE_CHECKING:
     from services.actuator.controller import ControlSettings, Controller
 
 
-def sim_controller(robot: "RobotModel | None" = None, settings: "ControlSettings | None" = None, **kwargs: Any) -> "Controller":
+def sim_controller(
+    robot: "RobotModel | None" = None, settings: "ControlSettings | None" = None, **kwargs: Any
+) -> "Controller":
     """A Controller on the in-process kinematic backend (``kwargs`` go to Controller)."""
     from common.robot import load_robot
     from services.actuator.backend import KinematicBackend
@@ -33,8 +35,13 @@ def sim_controller(robot: "RobotModel | None" = None, settings: "ControlSettings
 
 
 def servo_controller(
-    protocol: str, port: str, robot: "RobotModel | None" = None, settings: "ControlSettings | None" = None,
-    timeout_s: float = 0.01, retries: int = 1, **kwargs: Any,
+    protocol: str,
+    port: str,
+    robot: "RobotModel | None" = None,
+    settings: "ControlSettings | None" = None,
+    timeout_s: float = 0.01,
+    retries: int = 1,
+    **kwargs: Any,
 ) -> "Controller":
     """A Controller on a servo bus (``protocol`` feetech or dynamixel, ``port`` a device or pty)."""
     from common.robot import load_robot

@@ -169,9 +169,7 @@ class ServoBackend(JointBackend):
                 continue
             ends = sorted((spec.to_ticks(joint.limits_rad[0]), spec.to_ticks(joint.limits_rad[1])))
             if lo != hi and not (lo <= ends[0] and ends[1] <= hi):
-                log.warning(
-                    "%s: software limits %s ticks exceed the servo's limits [%d, %d]", name, ends, lo, hi
-                )
+                log.warning("%s: software limits %s ticks exceed the servo's limits [%d, %d]", name, ends, lo, hi)
 
     def close(self) -> None:
         with self._lock:
@@ -257,8 +255,14 @@ BackendFactory = Callable[..., JointBackend]
 
 
 def _servo_backend(protocol: str) -> BackendFactory:
-    def build(robot: RobotModel, port: str | None = None, baudrate: int | None = None, timeout_s: float = 0.01,
-              retries: int = 1, **_: object) -> JointBackend:
+    def build(
+        robot: RobotModel,
+        port: str | None = None,
+        baudrate: int | None = None,
+        timeout_s: float = 0.01,
+        retries: int = 1,
+        **_: object,
+    ) -> JointBackend:
         bus = make_bus(protocol, port or robot.bus.port, baudrate or robot.bus.baudrate, timeout_s, retries)
         return ServoBackend(robot, bus)
 

@@ -97,10 +97,17 @@ def controller_jitter(protocol: str, port: str, seconds: float, priority: int = 
         while time.monotonic() < end:
             sign = 1 if shifts % 2 else -1
             yaw = math.radians(25) * sign
-            controller.submit(GazeShift(
-                target_point=(1.0, math.tan(yaw) * 1.0, 0.0), eye_start=EyePose(), head_start=HeadPose(),
-                d_eye=EyePose(), d_head=HeadPose(), eye_final=EyePose(yaw=0.3 * yaw), head_final=HeadPose(yaw=0.7 * yaw),
-            ))
+            controller.submit(
+                GazeShift(
+                    target_point=(1.0, math.tan(yaw) * 1.0, 0.0),
+                    eye_start=EyePose(),
+                    head_start=HeadPose(),
+                    d_eye=EyePose(),
+                    d_head=HeadPose(),
+                    eye_final=EyePose(yaw=0.3 * yaw),
+                    head_final=HeadPose(yaw=0.7 * yaw),
+                )
+            )
             shifts += 1
             time.sleep(min(1.5, max(0.0, end - time.monotonic())))
     finally:
@@ -172,7 +179,9 @@ def run_variant(priority: int, seconds: float, n_round_trips: int) -> dict:
             late, info = controller_jitter(protocol, sim.path, seconds, priority)
         entry = {"round_trip": rt, "controller_jitter": stats_ms(late), **info}
         entry["ratio_sync_to_read_1_p50"] = rt["sync_write_read_5"]["p50_ms"] / rt["read_1"]["p50_ms"]
-        entry["ratio_jitter_to_bare_p99"] = entry["controller_jitter"]["p99_ms"] / max(1e-6, out["bare_loop_jitter"]["p99_ms"])
+        entry["ratio_jitter_to_bare_p99"] = entry["controller_jitter"]["p99_ms"] / max(
+            1e-6, out["bare_loop_jitter"]["p99_ms"]
+        )
         out[protocol] = entry
     return out
 
@@ -180,8 +189,12 @@ def run_variant(priority: int, seconds: float, n_round_trips: int) -> dict:
 def run_bench(out: str, seconds: float = 5.0, n_round_trips: int = 2000) -> dict:
     """Run the normal-priority variant and, where permitted, the SCHED_FIFO one; write JSON."""
     results: dict = {
-        "host": {"python": platform.python_version(), "machine": platform.machine(), "cpus": mp.cpu_count(),
-                 "load_avg_1m_at_start": _load()},
+        "host": {
+            "python": platform.python_version(),
+            "machine": platform.machine(),
+            "cpus": mp.cpu_count(),
+            "load_avg_1m_at_start": _load(),
+        },
         "date": time.strftime("%Y-%m-%d"),
         "rate_hz": 100.0,
         "targets": {"tick_jitter_p99_ms": 2.0, "sync_round_trip_ms": 2.0},
@@ -215,10 +228,12 @@ def _print(name: str, r: dict) -> None:
         e = r[protocol]
         j, s, p = e["controller_jitter"], e["round_trip"]["sync_write_read_5"], e["round_trip"]["read_1"]
         w = e["tick_work"]
-        print(f"[{name}] {protocol}: controller jitter p50 {j['p50_ms']:.3f} ms  p99 {j['p99_ms']:.3f} ms "
-              f"(x{e['ratio_jitter_to_bare_p99']:.2f} of bare p99, {e['ticks']} ticks, {e['shifts']} shifts); "
-              f"tick work p50 {w['p50_ms']:.3f} ms  p99 {w['p99_ms']:.3f} ms")
-        print(f"[{name}] {protocol}: sync write+read 5 servos p50 {s['p50_ms']:.3f} ms  p99 {s['p99_ms']:.3f} ms; "
-              f"1-servo read p50 {p['p50_ms']:.3f} ms  p99 {p['p99_ms']:.3f} ms (x{e['ratio_sync_to_read_1_p50']:.2f})")
-
-
+        print(
+            f"[{name}] {protocol}: controller jitter p50 {j['p50_ms']:.3f} ms  p99 {j['p99_ms']:.3f} ms "
+            f"(x{e['ratio_jitter_to_bare_p99']:.2f} of bare p99, {e['ticks']} ticks, {e['shifts']} shifts); "
+            f"tick work p50 {w['p50_ms']:.3f} ms  p99 {w['p99_ms']:.3f} ms"
+        )
+        print(
+            f"[{name}] {protocol}: sync write+read 5 servos p50 {s['p50_ms']:.3f} ms  p99 {s['p99_ms']:.3f} ms; "
+            f"1-servo read p50 {p['p50_ms']:.3f} ms  p99 {p['p99_ms']:.3f} ms (x{e['ratio_sync_to_read_1_p50']:.2f})"
+        )

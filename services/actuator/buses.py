@@ -10,7 +10,9 @@ from services.actuator.feetech import FeetechBus
 BUSES: dict[str, type[ServoBus]] = {"feetech": FeetechBus, "dynamixel": DynamixelBus}
 
 
-def make_bus(protocol: str, port: str, baudrate: int = 1_000_000, timeout_s: float = 0.01, retries: int = 1) -> ServoBus:
+def make_bus(
+    protocol: str, port: str, baudrate: int = 1_000_000, timeout_s: float = 0.01, retries: int = 1
+) -> ServoBus:
     """An unopened bus of ``protocol`` on ``port`` (a device path, pty path or pyserial URL)."""
     try:
         cls = BUSES[protocol]
@@ -19,6 +21,8 @@ def make_bus(protocol: str, port: str, baudrate: int = 1_000_000, timeout_s: flo
     return cls(port, baudrate=baudrate, timeout_s=timeout_s, retries=retries)
 
 
-def open_bus(protocol: str, port: str, baudrate: int = 1_000_000, timeout_s: float = 0.01, retries: int = 1) -> ServoBus:
+def open_bus(
+    protocol: str, port: str, baudrate: int = 1_000_000, timeout_s: float = 0.01, retries: int = 1
+) -> ServoBus:
     """An opened bus (see ``make_bus``)."""
     return make_bus(protocol, port, baudrate, timeout_s, retries).open()

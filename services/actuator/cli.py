@@ -69,8 +69,13 @@ def _open(args: argparse.Namespace):
 
     robot = load_robot(args.robot_file)
     protocol = args.protocol or robot.bus.protocol
-    bus = open_bus(protocol, args.port or robot.bus.port, args.baudrate or robot.bus.baudrate,
-                   args.timeout_ms / 1000.0, args.retries)
+    bus = open_bus(
+        protocol,
+        args.port or robot.bus.port,
+        args.baudrate or robot.bus.baudrate,
+        args.timeout_ms / 1000.0,
+        args.retries,
+    )
     return robot, bus
 
 
@@ -109,7 +114,9 @@ def cmd_servo_read(args: argparse.Namespace) -> int:
                 failed += 1
             joint = names.get(servo_id)
             if joint and "Present_Position" in row:
-                row["angle_deg"] = round(math.degrees(robot.joints[joint].servo.to_rad(row["Present_Position"])), 3) + 0.0
+                row["angle_deg"] = (
+                    round(math.degrees(robot.joints[joint].servo.to_rad(row["Present_Position"])), 3) + 0.0
+                )
             if bus.alarms.get(servo_id):
                 row["alarms"] = bus.alarms[servo_id]
             print(json.dumps(row))
@@ -143,7 +150,9 @@ def cmd_servo_move(args: argparse.Namespace) -> int:
             time.sleep(0.02)
         if args.release:
             bus.write_register(servo_id, "Torque_Enable", 0)
-    print(json.dumps({"id": servo_id, "goal": goal, "present": present, "reached": abs(present - goal) <= args.tolerance}))
+    print(
+        json.dumps({"id": servo_id, "goal": goal, "present": present, "reached": abs(present - goal) <= args.tolerance})
+    )
     return 0 if abs(present - goal) <= args.tolerance else 1
 
 
@@ -224,7 +233,9 @@ def register(cli) -> None:
     p.add_argument("--timeout", type=float, default=3.0, help="seconds to wait for the actuator")
     _add_servo_sim(cli)
     _add_servo(cli)
-    p = cli.add("actuator", "control-loop tick jitter and 5-servo sync round trip on the simulator", cmd_bench, group="bench")
+    p = cli.add(
+        "actuator", "control-loop tick jitter and 5-servo sync round trip on the simulator", cmd_bench, group="bench"
+    )
     p.add_argument("--out", default="out/bench/actuator.json")
     p.add_argument("--seconds", type=float, default=5.0, help="duration of each 100 Hz loop run")
     p.add_argument("--round-trips", dest="round_trips", type=int, default=2000)

@@ -266,16 +266,29 @@ class Controller:
             log.info("shift %d clamped to the joint limits: %s", shift.cycle, clamped)
         self._plan(final, np.asarray(shift.target_point, float), now, "shift", shift.duration_s)
         self.watchdog.feed(now)
-        log.debug("shift %d planned: eyes %.0f ms, head %.0f ms", shift.cycle,
-                  self.motion.plan.eye_duration * 1e3, self.motion.plan.head_duration * 1e3)
+        log.debug(
+            "shift %d planned: eyes %.0f ms, head %.0f ms",
+            shift.cycle,
+            self.motion.plan.eye_duration * 1e3,
+            self.motion.plan.head_duration * 1e3,
+        )
 
-    def _plan(self, final: np.ndarray, target: np.ndarray | None, now: float, purpose: str,
-              min_head_s: float | None = None) -> None:
+    def _plan(
+        self, final: np.ndarray, target: np.ndarray | None, now: float, purpose: str, min_head_s: float | None = None
+    ) -> None:
         start = self.limiter.position
         plan = plan_shift(
-            self.robot, start[:2], start[2:], final[:2], final[2:], target, self.settings.trajectory,
-            head_velocity=self.limiter.velocity[2:], head_accel=self.limiter.acceleration[2:],
-            min_head_duration_s=min_head_s or 0.0, vor=purpose == "shift",
+            self.robot,
+            start[:2],
+            start[2:],
+            final[:2],
+            final[2:],
+            target,
+            self.settings.trajectory,
+            head_velocity=self.limiter.velocity[2:],
+            head_accel=self.limiter.acceleration[2:],
+            min_head_duration_s=min_head_s or 0.0,
+            vor=purpose == "shift",
         )
         self.motion = _Motion(plan, now, final, purpose)
 
@@ -383,12 +396,20 @@ class Controller:
         faults = list(self.faults)
         if self.estopped:
             faults.append(f"estop: {self.estop_reason}")
-        moving = self.motion is not None and self._last_tick is not None and (
-            self._last_tick - self.motion.start < self.motion.plan.duration
+        moving = (
+            self.motion is not None
+            and self._last_tick is not None
+            and (self._last_tick - self.motion.start < self.motion.plan.duration)
         )
         return JointState(
-            eye=eye, head=head, torque_on=self.torque_on, moving=bool(moving), mode=self.mode,
-            clamped=list(self.clamped), faults=faults, backend=self.backend.name,
+            eye=eye,
+            head=head,
+            torque_on=self.torque_on,
+            moving=bool(moving),
+            mode=self.mode,
+            clamped=list(self.clamped),
+            faults=faults,
+            backend=self.backend.name,
         )
 
     def commanded(self) -> tuple[EyePose, HeadPose]:

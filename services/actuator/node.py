@@ -65,10 +65,19 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     g.add_argument("--timeout-ms", dest="timeout_ms", type=float, help="servo reply timeout (default 10)")
     g.add_argument("--hold-after-s", dest="hold_after_s", type=float, help="watchdog: hold after S s without shifts")
     g.add_argument("--rest-after-s", dest="rest_after_s", type=float, help="watchdog: rest + torque off after S s")
-    g.add_argument("--realtime-priority", dest="realtime_priority", type=int,
-                   help="run the control loop at SCHED_FIFO priority N (needs CAP_SYS_NICE; default 0 = off)")
-    g.add_argument("--torque-on-start", dest="torque_on_start", action="store_true", default=None,
-                   help="pin goals and enable torque at start (default: at the first shift)")
+    g.add_argument(
+        "--realtime-priority",
+        dest="realtime_priority",
+        type=int,
+        help="run the control loop at SCHED_FIFO priority N (needs CAP_SYS_NICE; default 0 = off)",
+    )
+    g.add_argument(
+        "--torque-on-start",
+        dest="torque_on_start",
+        action="store_true",
+        default=None,
+        help="pin goals and enable torque at start (default: at the first shift)",
+    )
 
 
 def build_controller(settings: ActuatorSettings, on_state=None):
@@ -79,12 +88,19 @@ def build_controller(settings: ActuatorSettings, on_state=None):
 
     robot = load_robot(settings.robot_file)
     backend = make_backend(
-        settings.backend, robot, port=settings.port, baudrate=settings.baudrate,
-        timeout_s=settings.timeout_ms / 1000.0, retries=settings.retries,
+        settings.backend,
+        robot,
+        port=settings.port,
+        baudrate=settings.baudrate,
+        timeout_s=settings.timeout_ms / 1000.0,
+        retries=settings.retries,
     )
     control = ControlSettings(
-        rate_hz=settings.rate_hz, hold_after_s=settings.hold_after_s, rest_after_s=settings.rest_after_s,
-        torque_on_start=settings.torque_on_start, realtime_priority=settings.realtime_priority,
+        rate_hz=settings.rate_hz,
+        hold_after_s=settings.hold_after_s,
+        rest_after_s=settings.rest_after_s,
+        torque_on_start=settings.torque_on_start,
+        realtime_priority=settings.realtime_priority,
     )
     return Controller(robot, backend, control, on_state=on_state)
 
@@ -100,16 +116,24 @@ def serve(settings: ActuatorSettings, node) -> None:
         except RejectedInput as exc:
             log.warning("dropped a gaze shift on %s: %s", key, exc)
             return
-        log.info("shift %d from %s: eye (%.1f°, %.1f°) head (%.1f°, %.1f°, %.1f°)", shift.cycle, key,
-                 *(v * 57.29578 for v in (*shift.eye_final.as_tuple(), *shift.head_final.as_tuple())))
+        log.info(
+            "shift %d from %s: eye (%.1f°, %.1f°) head (%.1f°, %.1f°, %.1f°)",
+            shift.cycle,
+            key,
+            *(v * 57.29578 for v in (*shift.eye_final.as_tuple(), *shift.head_final.as_tuple())),
+        )
 
     node.subscribe("estop", EmergencyStop, lambda msg, key: controller.emergency_stop(msg))
     node.subscribe("shift", GazeShift, on_shift)
     if settings.backend == "sim":
         log.warning("actuator backend 'sim': no servos are driven")
     controller.start()
-    log.info("actuator running: backend %s, %.0f Hz control, state at %.0f Hz",
-             settings.backend, settings.rate_hz, settings.state_rate_hz)
+    log.info(
+        "actuator running: backend %s, %.0f Hz control, state at %.0f Hz",
+        settings.backend,
+        settings.rate_hz,
+        settings.state_rate_hz,
+    )
     try:
         node.wait_until_stopped()
     finally:

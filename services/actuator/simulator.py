@@ -123,7 +123,9 @@ class SimServo:
         """Integrate the position over ``dt`` seconds (1 ms steps)."""
         if dt > 0 and self.torque_on:
             goal = min(max(self.get("Goal_Position"), self.get("Min_Position_Limit")), self.get("Max_Position_Limit"))
-            vmax = self._limit(self.table.velocity_limit, self.table.velocity_unit_steps_s, self.params.max_speed_steps_s)
+            vmax = self._limit(
+                self.table.velocity_limit, self.table.velocity_unit_steps_s, self.params.max_speed_steps_s
+            )
             amax = self._limit(self.table.accel_limit, self.table.accel_unit_steps_s2, self.params.max_accel_steps_s2)
             steps = min(2000, max(1, math.ceil(dt / 0.001)))
             for _ in range(steps):
@@ -257,7 +259,9 @@ class ServoSimulator:
         self.protocol = protocol
         self._proto: _Protocol = _Feetech() if protocol == "feetech" else _Dynamixel()
         model = model_number or DEFAULT_MODELS[protocol]
-        self.servos: dict[int, SimServo] = {i: SimServo(i, protocol, model, params or ServoParams()) for i in sorted(set(ids))}
+        self.servos: dict[int, SimServo] = {
+            i: SimServo(i, protocol, model, params or ServoParams()) for i in sorted(set(ids))
+        }
         self.vanished: set[int] = set()
         self.faults = faults or FaultPlan()
         self.clock = clock
@@ -350,7 +354,12 @@ class ServoSimulator:
         with self._lock:
             self._advance()
             s = self.servos[servo_id]
-            return {"position": s.position, "goal": s.get("Goal_Position"), "torque": s.torque_on, "velocity": s.velocity}
+            return {
+                "position": s.position,
+                "goal": s.get("Goal_Position"),
+                "torque": s.torque_on,
+                "velocity": s.velocity,
+            }
 
     def _advance(self) -> None:
         now = self.clock()

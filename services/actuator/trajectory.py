@@ -79,7 +79,9 @@ class Quintic:
     end: np.ndarray
 
     @classmethod
-    def fit(cls, p0: np.ndarray, p1: np.ndarray, T: float, v0: np.ndarray | None = None, a0: np.ndarray | None = None) -> "Quintic":
+    def fit(
+        cls, p0: np.ndarray, p1: np.ndarray, T: float, v0: np.ndarray | None = None, a0: np.ndarray | None = None
+    ) -> "Quintic":
         p0, p1 = np.asarray(p0, float), np.asarray(p1, float)
         v0 = np.zeros_like(p0) if v0 is None else np.asarray(v0, float)
         a0 = np.zeros_like(p0) if a0 is None else np.asarray(a0, float)
@@ -180,7 +182,9 @@ def joint_limits(robot: RobotModel) -> tuple[np.ndarray, np.ndarray, np.ndarray,
     return lo, hi, vmax, amax
 
 
-def _usable_target(target: np.ndarray | None, head: np.ndarray, robot: RobotModel, settings: TrajectorySettings) -> bool:
+def _usable_target(
+    target: np.ndarray | None, head: np.ndarray, robot: RobotModel, settings: TrajectorySettings
+) -> bool:
     if target is None or not np.all(np.isfinite(target)):
         return False
     distance = float(np.linalg.norm(target - eye_centre(head, robot.eye_offset_m)))

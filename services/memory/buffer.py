@@ -115,7 +115,7 @@ class MemoryBuffer:
         the last ``k`` cycles below ``before``, oldest first. Images only with ``images``.
         """
         limit = before if before is not None else (self.newest + 1 if self.newest is not None else 0)
-        cycles = sorted(c for c in set(self._scenes) | set(self._targets) if c < limit)[-self.k:] if self.k else []
+        cycles = sorted(c for c in set(self._scenes) | set(self._targets) if c < limit)[-self.k :] if self.k else []
         last = max((c for c in set(self._scenes) | set(self._targets) if c < limit), default=None)
         scene = self._scenes.get(last) if last is not None else None
         if scene is not None and not images and scene.image is not None:

@@ -49,6 +49,8 @@ def _get(args: argparse.Namespace):
     from common.messages import InteractionHistory
     from services.cli import bus_config
 
-    params = ";".join(p for p in (f"before={args.before}" if args.before is not None else "", "images=1" if args.images else "") if p)
+    params = ";".join(
+        p for p in (f"before={args.before}" if args.before is not None else "", "images=1" if args.images else "") if p
+    )
     with open_node(bus_config(args), "memory-cli") as node:
         return node.get("history", InteractionHistory, timeout_s=args.timeout, parameters=params)

@@ -40,12 +40,17 @@ class RegressionShift:
         e, h, t = (np.asarray(a, dtype=np.float64) for a in (eye, head, target))
         y = self.net(numpy_features(e, h, t, self.f_offset, self.f_mean, self.f_std)) * self.y_std + self.y_mean
         e_f, h_f, _ = final_pose_np(e, h, t, y, self.limits, self.eye_offset, self.refine)
-        return GazeShift(target_point=tuple(t.tolist()), eye_start=EyePose(yaw=e[0], pitch=e[1]),
-                         head_start=HeadPose(yaw=h[0], pitch=h[1], roll=h[2]),
-                         d_eye=EyePose(yaw=e_f[0] - e[0], pitch=e_f[1] - e[1]),
-                         d_head=HeadPose(yaw=h_f[0] - h[0], pitch=h_f[1] - h[1], roll=h_f[2] - h[2]),
-                         eye_final=EyePose(yaw=e_f[0], pitch=e_f[1]), head_final=HeadPose(yaw=h_f[0], pitch=h_f[1], roll=h_f[2]),
-                         refined=self.refine, latency_s=time.perf_counter() - start)
+        return GazeShift(
+            target_point=tuple(t.tolist()),
+            eye_start=EyePose(yaw=e[0], pitch=e[1]),
+            head_start=HeadPose(yaw=h[0], pitch=h[1], roll=h[2]),
+            d_eye=EyePose(yaw=e_f[0] - e[0], pitch=e_f[1] - e[1]),
+            d_head=HeadPose(yaw=h_f[0] - h[0], pitch=h_f[1] - h[1], roll=h_f[2] - h[2]),
+            eye_final=EyePose(yaw=e_f[0], pitch=e_f[1]),
+            head_final=HeadPose(yaw=h_f[0], pitch=h_f[1], roll=h_f[2]),
+            refined=self.refine,
+            latency_s=time.perf_counter() - start,
+        )
 
 
 def time_calls(fn: Callable[[int], Any], n: int, warmup: int = 200) -> dict[str, float]:
@@ -70,13 +75,19 @@ def latency(checkpoint: Checkpoint, robot: RobotModel, n: int, seed: int) -> dic
     pick = lambda i: conds[i % len(conds)]  # noqa: E731
     sample = MotionGenerator.from_checkpoint(checkpoint, robot, ShiftSettings(seed=seed))
     argmax = MotionGenerator.from_checkpoint(checkpoint, robot, ShiftSettings(mode="argmax", refine_eyes=False))
-    out = {"motion_sample_refined": time_calls(lambda i: sample.shift(*pick(i)), n),
-           "motion_argmax_raw": time_calls(lambda i: argmax.shift(*pick(i)), n)}
+    out = {
+        "motion_sample_refined": time_calls(lambda i: sample.shift(*pick(i)), n),
+        "motion_argmax_raw": time_calls(lambda i: argmax.shift(*pick(i)), n),
+    }
     if checkpoint.baseline is not None:
         reg = RegressionShift(checkpoint.baseline, robot)
         out["regression_refined"] = time_calls(lambda i: reg.shift(*pick(i)), n)
-        out["ratio_p50_motion_vs_regression"] = out["motion_sample_refined"]["p50_ms"] / out["regression_refined"]["p50_ms"]
-        out["ratio_p99_motion_vs_regression"] = out["motion_sample_refined"]["p99_ms"] / out["regression_refined"]["p99_ms"]
+        out["ratio_p50_motion_vs_regression"] = (
+            out["motion_sample_refined"]["p50_ms"] / out["regression_refined"]["p50_ms"]
+        )
+        out["ratio_p99_motion_vs_regression"] = (
+            out["motion_sample_refined"]["p99_ms"] / out["regression_refined"]["p99_ms"]
+        )
     return out
 
 
@@ -84,30 +95,69 @@ def training(robot: RobotModel, epochs: int, prior_epochs: int, samples: int, se
     """Wall time of both stages and of the regression baseline (same data, split, epochs)."""
     data = generate(robot, samples, seed)
     cfg = TrainConfig(epochs=epochs, prior_epochs=prior_epochs, seed=seed)
-    result = train_all(data, RobotInfo(robot.name, tuple(robot.eye_offset_m)), limits_tensor(robot), cfg, progress=False)
+    result = train_all(
+        data, RobotInfo(robot.name, tuple(robot.eye_offset_m)), limits_tensor(robot), cfg, progress=False
+    )
     m = result.metrics
-    return {"epochs": epochs, "prior_epochs": prior_epochs, "samples": samples, "threads": cfg.threads,
-            "both_stages_s": m["train_seconds"], "stage1_s": m["stage1_seconds"], "stage2_s": m["stage2_seconds"],
-            "regression_s": m["baseline_seconds"], "ratio_vs_regression": m["train_seconds"] / max(m["baseline_seconds"], 1e-9),
-            "validation": {k: m[k] for k in ("recon_mgd_eye_deg", "recon_mgd_head_deg", "prior_mgd_eye_deg", "prior_mgd_head_deg",
-                                             "regression_mgd_eye_deg", "regression_mgd_head_deg")}}
+    return {
+        "epochs": epochs,
+        "prior_epochs": prior_epochs,
+        "samples": samples,
+        "threads": cfg.threads,
+        "both_stages_s": m["train_seconds"],
+        "stage1_s": m["stage1_seconds"],
+        "stage2_s": m["stage2_seconds"],
+        "regression_s": m["baseline_seconds"],
+        "ratio_vs_regression": m["train_seconds"] / max(m["baseline_seconds"], 1e-9),
+        "validation": {
+            k: m[k]
+            for k in (
+                "recon_mgd_eye_deg",
+                "recon_mgd_head_deg",
+                "prior_mgd_eye_deg",
+                "prior_mgd_head_deg",
+                "regression_mgd_eye_deg",
+                "regression_mgd_head_deg",
+            )
+        },
+    }
 
 
-def run_bench(robot: RobotModel, shifts: int, epochs: int, prior_epochs: int, samples: int, seed: int,
-              checkpoint: Checkpoint) -> dict[str, Any]:
+def run_bench(
+    robot: RobotModel, shifts: int, epochs: int, prior_epochs: int, samples: int, seed: int, checkpoint: Checkpoint
+) -> dict[str, Any]:
     lat = latency(checkpoint, robot, shifts, seed)
     tr = training(robot, epochs, prior_epochs, samples, seed)
     summary = [
         "per-shift latency at batch 1 (ms, p50 / p99):",
-        "  motion (sample, refined) %.3f / %.3f" % (lat["motion_sample_refined"]["p50_ms"], lat["motion_sample_refined"]["p99_ms"]),
-        "  motion (arg-max, raw)    %.3f / %.3f" % (lat["motion_argmax_raw"]["p50_ms"], lat["motion_argmax_raw"]["p99_ms"]),
+        "  motion (sample, refined) %.3f / %.3f"
+        % (lat["motion_sample_refined"]["p50_ms"], lat["motion_sample_refined"]["p99_ms"]),
+        "  motion (arg-max, raw)    %.3f / %.3f"
+        % (lat["motion_argmax_raw"]["p50_ms"], lat["motion_argmax_raw"]["p99_ms"]),
     ]
     if "regression_refined" in lat:
-        summary.append("  regression (refined)     %.3f / %.3f   ratio motion/regression p50 %.2f, p99 %.2f" % (
-            lat["regression_refined"]["p50_ms"], lat["regression_refined"]["p99_ms"],
-            lat["ratio_p50_motion_vs_regression"], lat["ratio_p99_motion_vs_regression"]))
-    summary.append("training wall time: both stages %.1f s (stage 1 %.1f, stage 2 %.1f), regression %.1f s, ratio %.2f" % (
-        tr["both_stages_s"], tr["stage1_s"], tr["stage2_s"], tr["regression_s"], tr["ratio_vs_regression"]))
-    return {"latency": lat, "training": tr, "summary": "\n".join(summary),
-            "host": {"cpus": os.cpu_count(), "python": platform.python_version(), "torch": torch.__version__,
-                     "machine": platform.machine(), "stamp": time.strftime("%Y-%m-%d %H:%M:%S")}}
+        summary.append(
+            "  regression (refined)     %.3f / %.3f   ratio motion/regression p50 %.2f, p99 %.2f"
+            % (
+                lat["regression_refined"]["p50_ms"],
+                lat["regression_refined"]["p99_ms"],
+                lat["ratio_p50_motion_vs_regression"],
+                lat["ratio_p99_motion_vs_regression"],
+            )
+        )
+    summary.append(
+        "training wall time: both stages %.1f s (stage 1 %.1f, stage 2 %.1f), regression %.1f s, ratio %.2f"
+        % (tr["both_stages_s"], tr["stage1_s"], tr["stage2_s"], tr["regression_s"], tr["ratio_vs_regression"])
+    )
+    return {
+        "latency": lat,
+        "training": tr,
+        "summary": "\n".join(summary),
+        "host": {
+            "cpus": os.cpu_count(),
+            "python": platform.python_version(),
+            "torch": torch.__version__,
+            "machine": platform.machine(),
+            "stamp": time.strftime("%Y-%m-%d %H:%M:%S"),
+        },
+    }

@@ -38,7 +38,9 @@ def cmd_dataset(args: argparse.Namespace) -> int:
 
     robot = _robot(args)
     if args.import_file:
-        cfg = ImportConfig(degrees=args.degrees, assumed_distance_m=args.assumed_distance, eye_offset_m=tuple(robot.eye_offset_m))
+        cfg = ImportConfig(
+            degrees=args.degrees, assumed_distance_m=args.assumed_distance, eye_offset_m=tuple(robot.eye_offset_m)
+        )
         data = import_recording(args.import_file, args.format, cfg)
     else:
         data = generate(robot, args.samples, args.seed)
@@ -57,7 +59,11 @@ def reproduce_command(args: argparse.Namespace) -> str:
         parts += ["--data", str(args.data)]
     else:
         parts += ["--samples", str(args.samples)]
-    for flag, value, default in (("--epochs", args.epochs, 200), ("--prior-epochs", args.prior_epochs, 100), ("--threads", args.threads, 1)):
+    for flag, value, default in (
+        ("--epochs", args.epochs, 200),
+        ("--prior-epochs", args.prior_epochs, 100),
+        ("--threads", args.threads, 1),
+    ):
         if value != default:
             parts += [flag, str(value)]
     return shlex.join(parts)
@@ -77,11 +83,17 @@ def cmd_train(args: argparse.Namespace) -> int:
     result = train_all(data, info, limits_tensor(robot), cfg, progress=not args.no_progress and sys.stderr.isatty())
     out = Path(args.out)
     command = reproduce_command(args)
-    metrics = {**result.metrics, "command": command, "data": str(args.data) if args.data else f"generated: {args.samples} samples, seed {args.seed}"}
+    metrics = {
+        **result.metrics,
+        "command": command,
+        "data": str(args.data) if args.data else f"generated: {args.samples} samples, seed {args.seed}",
+    }
     save_checkpoint(out, result.model, result.baseline, info, {"command": command})
     (out / "metrics.json").write_text(_json(metrics) + "\n")
-    (out / "curves.json").write_text(json.dumps({"stage1": result.curves.stage1, "stage2": result.curves.stage2,
-                                                 "baseline": result.curves.baseline}) + "\n")
+    (out / "curves.json").write_text(
+        json.dumps({"stage1": result.curves.stage1, "stage2": result.curves.stage2, "baseline": result.curves.baseline})
+        + "\n"
+    )
     (out / "command.txt").write_text(command + "\n")
     plot_curves(result.curves.stage1, result.curves.stage2, result.curves.baseline, out / "curves.png")
     print(_summary(metrics))
@@ -97,8 +109,11 @@ def _summary(m: dict[str, Any]) -> str:
     ]
     if "regression_mgd_eye_deg" in m:
         lines.append(f"regression baseline {m['regression_mgd_eye_deg']:.2f}/{m['regression_mgd_head_deg']:.2f}")
-    lines.append(f"codes used {m['codes_used']}/{len(m['code_counts'])}, gaze error {m['gaze_error_deg']:.2f} deg "
-                 f"(refined {m['gaze_error_refined_deg']:.3f} deg)" + (f", NMI(code, style) {m['nmi_code_style']:.3f}" if "nmi_code_style" in m else ""))
+    lines.append(
+        f"codes used {m['codes_used']}/{len(m['code_counts'])}, gaze error {m['gaze_error_deg']:.2f} deg "
+        f"(refined {m['gaze_error_refined_deg']:.3f} deg)"
+        + (f", NMI(code, style) {m['nmi_code_style']:.3f}" if "nmi_code_style" in m else "")
+    )
     if "train_seconds" in m:
         lines.append(f"training both stages {m['train_seconds']:.1f} s, baseline {m['baseline_seconds']:.1f} s")
     return "\n".join(lines)
@@ -131,8 +146,11 @@ def cmd_sample(args: argparse.Namespace) -> int:
     from services.motion.shift import MotionGenerator, ShiftSettings
 
     robot = _robot(args)
-    gen = MotionGenerator.from_checkpoint(_checkpoint(args), robot, ShiftSettings(
-        temperature=args.temperature, seed=args.seed, refine_eyes=args.refine_eyes))
+    gen = MotionGenerator.from_checkpoint(
+        _checkpoint(args),
+        robot,
+        ShiftSettings(temperature=args.temperature, seed=args.seed, refine_eyes=args.refine_eyes),
+    )
     eye, head = _angles(args.eye, 2, args.degrees), _angles(args.head, 3, args.degrees)
     probs, ys = gen.all_codes(eye, head, args.target)
     shifts = [gen.shift(eye, head, args.target) for _ in range(args.n)]
@@ -140,18 +158,30 @@ def cmd_sample(args: argparse.Namespace) -> int:
     report = {
         "unit": "deg" if args.degrees else "rad",
         "probs": [float(p) for p in probs],
-        "codes": {str(k): {"p": float(probs[k]), "d_eye": [to(v) for v in ys[k, :2]], "d_head": [to(v) for v in ys[k, 2:]]}
-                  for k in range(len(probs))},
-        "samples": [{"code": s.code, "d_eye": [to(v) for v in s.d_eye.as_tuple()], "d_head": [to(v) for v in s.d_head.as_tuple()],
-                     "clamped": s.clamped, "refined": s.refined} for s in shifts],
+        "codes": {
+            str(k): {"p": float(probs[k]), "d_eye": [to(v) for v in ys[k, :2]], "d_head": [to(v) for v in ys[k, 2:]]}
+            for k in range(len(probs))
+        },
+        "samples": [
+            {
+                "code": s.code,
+                "d_eye": [to(v) for v in s.d_eye.as_tuple()],
+                "d_head": [to(v) for v in s.d_head.as_tuple()],
+                "clamped": s.clamped,
+                "refined": s.refined,
+            }
+            for s in shifts
+        ],
     }
     if args.json:
         print(_json(report))
     else:
         print("code  p      d_eye (yaw, pitch)   d_head (yaw, pitch, roll)   [%s, decoder output]" % report["unit"])
         for k, c in report["codes"].items():
-            print(f"{k:>4}  {c['p']:.3f}  {c['d_eye'][0]:7.3f} {c['d_eye'][1]:7.3f}   "
-                  f"{c['d_head'][0]:7.3f} {c['d_head'][1]:7.3f} {c['d_head'][2]:7.3f}")
+            print(
+                f"{k:>4}  {c['p']:.3f}  {c['d_eye'][0]:7.3f} {c['d_eye'][1]:7.3f}   "
+                f"{c['d_head'][0]:7.3f} {c['d_head'][1]:7.3f} {c['d_head'][2]:7.3f}"
+            )
         counts = np.bincount([s["code"] for s in report["samples"]], minlength=len(probs))
         print("sampled codes:", {k: int(c) for k, c in enumerate(counts) if c})
     return 0
@@ -173,7 +203,9 @@ def cmd_plot(args: argparse.Namespace) -> int:
 def cmd_bench(args: argparse.Namespace) -> int:
     from services.motion.bench import run_bench
 
-    report = run_bench(_robot(args), args.shifts, args.epochs, args.prior_epochs, args.samples, args.seed, _checkpoint(args))
+    report = run_bench(
+        _robot(args), args.shifts, args.epochs, args.prior_epochs, args.samples, args.seed, _checkpoint(args)
+    )
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(_json(report) + "\n")
@@ -195,12 +227,18 @@ def register(cli: Any) -> None:
     p = cli.add("motion", "generate synthetic gaze shifts or import a recording (CSV)", cmd_dataset, group="dataset")
     _common(p)
     p.add_argument("--out", required=True, help="output CSV file")
-    p.add_argument("--samples", type=int, default=DEFAULT_SAMPLES, help=f"number of gaze shifts (default {DEFAULT_SAMPLES})")
+    p.add_argument(
+        "--samples", type=int, default=DEFAULT_SAMPLES, help=f"number of gaze shifts (default {DEFAULT_SAMPLES})"
+    )
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--import", dest="import_file", metavar="FILE", help="convert a recording instead of generating")
-    p.add_argument("--format", choices=["shifts", "timeseries"], default="shifts", help="recording layout (see docs/motion.md)")
+    p.add_argument(
+        "--format", choices=["shifts", "timeseries"], default="shifts", help="recording layout (see docs/motion.md)"
+    )
     p.add_argument("--degrees", action="store_true", help="the recording's angles are in degrees")
-    p.add_argument("--assumed-distance", type=float, default=1.0, help="target distance (m) when a recording has no target columns")
+    p.add_argument(
+        "--assumed-distance", type=float, default=1.0, help="target distance (m) when a recording has no target columns"
+    )
 
     p = cli.add("motion", "train the VQ-VAE, its prior and the regression baseline", cmd_train, group="train")
     _common(p)
@@ -223,9 +261,13 @@ def register(cli: Any) -> None:
     p = cli.add("motion", "prior probabilities and sampled codes for one condition", cmd_sample, group="sample")
     _common(p)
     p.add_argument("--checkpoint")
-    p.add_argument("--eye", type=float, nargs=2, metavar=("YAW", "PITCH"), help="eye pose relative to the head (rad; --degrees)")
+    p.add_argument(
+        "--eye", type=float, nargs=2, metavar=("YAW", "PITCH"), help="eye pose relative to the head (rad; --degrees)"
+    )
     p.add_argument("--head", type=float, nargs=3, metavar=("YAW", "PITCH", "ROLL"), help="head pose (rad; --degrees)")
-    p.add_argument("--target", type=float, nargs=3, metavar=("X", "Y", "Z"), required=True, help="target in the base frame (m)")
+    p.add_argument(
+        "--target", type=float, nargs=3, metavar=("X", "Y", "Z"), required=True, help="target in the base frame (m)"
+    )
     p.add_argument("--n", type=int, default=20, help="number of samples")
     p.add_argument("--temperature", type=float, default=1.0)
     p.add_argument("--seed", type=int, default=None)
@@ -233,14 +275,18 @@ def register(cli: Any) -> None:
     p.add_argument("--degrees", action="store_true", help="angles in and out in degrees")
     p.add_argument("--json", action="store_true")
 
-    p = cli.add("motion", "draw the codes with p > 5%% for fixed conditions (Fig. 6), or redraw curves", cmd_plot, group="plot")
+    p = cli.add(
+        "motion", "draw the codes with p > 5%% for fixed conditions (Fig. 6), or redraw curves", cmd_plot, group="plot"
+    )
     _common(p)
     p.add_argument("--checkpoint")
     p.add_argument("--out", required=True, help="PNG file")
     p.add_argument("--min-prob", type=float, default=0.05)
     p.add_argument("--curves", help="redraw Fig. 5 from a checkpoint's curves.json instead")
 
-    p = cli.add("motion", "inference latency and training time beside the regression baseline", cmd_bench, group="bench")
+    p = cli.add(
+        "motion", "inference latency and training time beside the regression baseline", cmd_bench, group="bench"
+    )
     _common(p)
     p.add_argument("--checkpoint", help="checkpoint for the latency part (default: the shipped model)")
     p.add_argument("--out", default=DEFAULT_BENCH_OUT)

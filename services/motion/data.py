@@ -58,8 +58,13 @@ class GazeShiftData:
     def subset(self, index: np.ndarray) -> "GazeShiftData":
         pick = lambda xs: [xs[i] for i in index] if xs else []  # noqa: E731
         return GazeShiftData(
-            self.eye[index], self.head[index], self.target[index], self.d_eye[index], self.d_head[index],
-            pick(self.style), pick(self.subject),
+            self.eye[index],
+            self.head[index],
+            self.target[index],
+            self.d_eye[index],
+            self.d_head[index],
+            pick(self.style),
+            pick(self.subject),
         )
 
     @property
@@ -102,7 +107,11 @@ def read_csv(path: str | Path) -> GazeShiftData:
     values = np.array([[_number(path, i, r, c) for c in COLUMNS] for i, r in enumerate(rows)], dtype=np.float64)
     has = {c: c in (rows[0].keys()) for c in OPTIONAL_COLUMNS}
     return GazeShiftData(
-        values[:, 0:2], values[:, 2:5], values[:, 5:8], values[:, 8:10], values[:, 10:13],
+        values[:, 0:2],
+        values[:, 2:5],
+        values[:, 5:8],
+        values[:, 8:10],
+        values[:, 10:13],
         [r["style"] for r in rows] if has["style"] else [],
         [r["subject"] for r in rows] if has["subject"] else [],
     )
@@ -249,7 +258,12 @@ def _clip(robot: RobotModel, joints: Sequence[str], values: np.ndarray) -> np.nd
 
 
 def one_trial(
-    robot: RobotModel, subject: Subject, eye: np.ndarray, head: np.ndarray, rng: np.random.Generator, cfg: GeneratorConfig
+    robot: RobotModel,
+    subject: Subject,
+    eye: np.ndarray,
+    head: np.ndarray,
+    rng: np.random.Generator,
+    cfg: GeneratorConfig,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
     """(target, final eye, final head) of one shift from (eye, head), or None if the eyes cannot reach."""
     offset = np.asarray(robot.eye_offset_m)
@@ -271,7 +285,9 @@ def initial_pose(robot: RobotModel, rng: np.random.Generator) -> tuple[np.ndarra
     return eye, head
 
 
-def generate(robot: RobotModel, samples: int = DEFAULT_SAMPLES, seed: int = 0, cfg: GeneratorConfig | None = None) -> GazeShiftData:
+def generate(
+    robot: RobotModel, samples: int = DEFAULT_SAMPLES, seed: int = 0, cfg: GeneratorConfig | None = None
+) -> GazeShiftData:
     """``samples`` sequential gaze shifts of a synthetic population; deterministic by ``seed``."""
     if samples < 1:
         raise ConfigError(f"samples must be at least 1, got {samples}")
@@ -286,7 +302,9 @@ def generate(robot: RobotModel, samples: int = DEFAULT_SAMPLES, seed: int = 0, c
         for _ in range(int(rng.integers(cfg.trials_per_subject[0], cfg.trials_per_subject[1] + 1))):
             if len(rows) >= samples:
                 break
-            result = next((r for r in (one_trial(robot, subject, eye, head, rng, cfg) for _ in range(cfg.max_tries)) if r), None)
+            result = next(
+                (r for r in (one_trial(robot, subject, eye, head, rng, cfg) for _ in range(cfg.max_tries)) if r), None
+            )
             if result is None:
                 break
             target, eye_final, head_final = result
@@ -311,8 +329,16 @@ def split_indices(n: int, val_fraction: float = 0.2, seed: int = 0) -> tuple[np.
 # --------------------------------------------------------------------------- importer
 
 SHIFT_COLUMNS = (
-    "eye0_yaw", "eye0_pitch", "head0_yaw", "head0_pitch", "head0_roll",
-    "eye1_yaw", "eye1_pitch", "head1_yaw", "head1_pitch", "head1_roll",
+    "eye0_yaw",
+    "eye0_pitch",
+    "head0_yaw",
+    "head0_pitch",
+    "head0_roll",
+    "eye1_yaw",
+    "eye1_pitch",
+    "head1_yaw",
+    "head1_pitch",
+    "head1_roll",
 )
 SERIES_COLUMNS = ("t", "eye_yaw", "eye_pitch", "head_yaw", "head_pitch", "head_roll")
 
@@ -378,7 +404,9 @@ def import_shifts(path: Path, cfg: ImportConfig) -> GazeShiftData:
 
 def _gaze_angles(eye: np.ndarray, head: np.ndarray) -> np.ndarray:
     """(N, 2) gaze-in-world (yaw, pitch) of each sample."""
-    return np.array([direction_angles(head_rotation(*h) @ head_rotation(e[0], e[1], 0.0)[:, 0]) for e, h in zip(eye, head)])
+    return np.array(
+        [direction_angles(head_rotation(*h) @ head_rotation(e[0], e[1], 0.0)[:, 0]) for e, h in zip(eye, head)]
+    )
 
 
 def _speed_deg_s(angles: np.ndarray, t: np.ndarray) -> np.ndarray:
@@ -431,6 +459,10 @@ def import_timeseries(path: Path, cfg: ImportConfig) -> GazeShiftData:
         raise ConfigError(f"{path}: no gaze shifts detected (onset {cfg.onset_deg_s} deg/s)")
     a, b = np.array([s[0] for s in shifts]), np.array([s[1] for s in shifts])
     has_target = all(c in cols for c in TARGET_COLUMNS)
-    target = np.stack([cols[c][b] for c in TARGET_COLUMNS], axis=1) if has_target else _targets_from_gaze(eye[b], head[b], cfg)
+    target = (
+        np.stack([cols[c][b] for c in TARGET_COLUMNS], axis=1)
+        if has_target
+        else _targets_from_gaze(eye[b], head[b], cfg)
+    )
     subject = [rows[i]["subject"] for i in a] if "subject" in rows[0] else []
     return GazeShiftData(eye[a], head[a], target, eye[b] - eye[a], head[b] - head[a], [], subject)

@@ -28,8 +28,12 @@ USED_FRACTION = 0.01  # a code counts as used when it takes at least 1% of the s
 def tensors(data: GazeShiftData, dtype: torch.dtype = torch.float32) -> dict[str, Tensor]:
     """The data's arrays as tensors: eye, head, target, y = [Δeye, Δhead]."""
     t = lambda a: torch.as_tensor(a, dtype=dtype)  # noqa: E731
-    return {"eye": t(data.eye), "head": t(data.head), "target": t(data.target),
-            "y": t(np.concatenate([data.d_eye, data.d_head], axis=1))}
+    return {
+        "eye": t(data.eye),
+        "head": t(data.head),
+        "target": t(data.target),
+        "y": t(np.concatenate([data.d_eye, data.d_head], axis=1)),
+    }
 
 
 def mgd_deg(eye: Tensor, head: Tensor, y_hat: Tensor, y: Tensor) -> tuple[float, float]:
@@ -38,14 +42,17 @@ def mgd_deg(eye: Tensor, head: Tensor, y_hat: Tensor, y: Tensor) -> tuple[float,
     return math.degrees(float(d_eye.mean())), math.degrees(float(d_head.mean()))
 
 
-def best_of(model: MotionModel, b: dict[str, Tensor], f: Tensor, n: int, generator: torch.Generator,
-            temperature: float = 1.0) -> Tensor:
+def best_of(
+    model: MotionModel, b: dict[str, Tensor], f: Tensor, n: int, generator: torch.Generator, temperature: float = 1.0
+) -> Tensor:
     """ŷ of the closest (eye + head geodesic) of ``n`` codes sampled from the prior per sample."""
     probs = torch.softmax(model.logits(f) / temperature, dim=-1)
     codes = torch.multinomial(probs, n, replacement=True, generator=generator)
     y_all = model.decode_codes(f, codes)  # (B, n, 5)
     expand = lambda x: x.unsqueeze(1).expand(-1, n, -1)  # noqa: E731
-    d_eye, d_head = pose_mgd(expand(b["eye"]).double(), expand(b["head"]).double(), y_all.double(), expand(b["y"]).double())
+    d_eye, d_head = pose_mgd(
+        expand(b["eye"]).double(), expand(b["head"]).double(), y_all.double(), expand(b["y"]).double()
+    )
     pick = (d_eye + d_head).argmin(dim=1)
     return y_all[torch.arange(len(pick)), pick]
 
@@ -55,26 +62,40 @@ def usage(codes: Tensor, k: int) -> dict[str, Any]:
     counts = torch.bincount(codes, minlength=k).double()
     p = counts / counts.sum()
     perplexity = float(torch.exp(-(p[p > 0] * p[p > 0].log()).sum()))
-    return {"code_counts": [int(c) for c in counts], "codes_used": int((p >= USED_FRACTION).sum()),
-            "codebook_perplexity": perplexity}
+    return {
+        "code_counts": [int(c) for c in counts],
+        "codes_used": int((p >= USED_FRACTION).sum()),
+        "codebook_perplexity": perplexity,
+    }
 
 
-def gaze_error_deg(eye: Tensor, head: Tensor, target: Tensor, y_hat: Tensor, limits: Tensor, eye_offset: Tensor,
-                   refine: bool) -> np.ndarray:
+def gaze_error_deg(
+    eye: Tensor, head: Tensor, target: Tensor, y_hat: Tensor, limits: Tensor, eye_offset: Tensor, refine: bool
+) -> np.ndarray:
     """Per-sample gaze error (deg) of the final pose held inside the limits (optionally eye-refined)."""
-    e, h, _ = final_pose(eye.double(), head.double(), target.double(), y_hat.double(), limits.double(),
-                         eye_offset.double(), refine)
+    e, h, _ = final_pose(
+        eye.double(), head.double(), target.double(), y_hat.double(), limits.double(), eye_offset.double(), refine
+    )
     return np.degrees(rot.gaze_error(e, h, target.double(), eye_offset.double()).numpy())
 
 
 def _gaze_summary(prefix: str, err: np.ndarray) -> dict[str, float]:
-    return {f"{prefix}_deg": float(err.mean()), f"{prefix}_p95_deg": float(np.percentile(err, 95)),
-            f"{prefix}_max_deg": float(err.max())}
+    return {
+        f"{prefix}_deg": float(err.mean()),
+        f"{prefix}_p95_deg": float(np.percentile(err, 95)),
+        f"{prefix}_max_deg": float(err.max()),
+    }
 
 
 @torch.no_grad()
-def evaluate(model: MotionModel, baseline: RegressionBaseline | None, data: GazeShiftData, limits: Tensor,
-             seed: int = 0, n_best: int = 10) -> dict[str, Any]:
+def evaluate(
+    model: MotionModel,
+    baseline: RegressionBaseline | None,
+    data: GazeShiftData,
+    limits: Tensor,
+    seed: int = 0,
+    n_best: int = 10,
+) -> dict[str, Any]:
     """Every figure of the issue's metric list on ``data``."""
     b = tensors(data)
     eye, head, target, y = b["eye"], b["head"], b["target"], b["y"]
@@ -93,7 +114,9 @@ def evaluate(model: MotionModel, baseline: RegressionBaseline | None, data: Gaze
     if baseline is not None:
         y_reg = baseline(baseline.features(eye, head, target))
         out["regression_mgd_eye_deg"], out["regression_mgd_head_deg"] = mgd_deg(eye, head, y_reg, y)
-        out.update(_gaze_summary("regression_gaze_error", gaze_error_deg(eye, head, target, y_reg, limits, offset, False)))
+        out.update(
+            _gaze_summary("regression_gaze_error", gaze_error_deg(eye, head, target, y_reg, limits, offset, False))
+        )
     out.update(_gaze_summary("gaze_error", gaze_error_deg(eye, head, target, y_prior, limits, offset, False)))
     out.update(_gaze_summary("gaze_error_refined", gaze_error_deg(eye, head, target, y_prior, limits, offset, True)))
     out.update(_gaze_summary("truth_gaze_error", gaze_error_deg(eye, head, target, y, limits, offset, False)))

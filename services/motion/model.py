@@ -310,8 +310,13 @@ class Checkpoint:
     meta: dict[str, Any]
 
 
-def save_checkpoint(path_dir: str | Path, model: MotionModel, baseline: RegressionBaseline | None,
-                    robot: RobotInfo, meta: dict[str, Any] | None = None) -> Path:
+def save_checkpoint(
+    path_dir: str | Path,
+    model: MotionModel,
+    baseline: RegressionBaseline | None,
+    robot: RobotInfo,
+    meta: dict[str, Any] | None = None,
+) -> Path:
     """Write ``model.pt`` (tensors and plain values only, loadable with weights_only)."""
     out = Path(path_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -337,9 +342,13 @@ def _read_payload(path: Path) -> dict[str, Any]:
     except Exception as exc:  # torch raises several unrelated types for corrupt files
         raise ModelError(f"{file}: not a readable torch checkpoint ({type(exc).__name__}: {exc})") from None
     if not isinstance(payload, dict) or payload.get("format") != FORMAT:
-        raise ModelError(f"{file}: not an RGS motion checkpoint (format {payload.get('format') if isinstance(payload, dict) else None!r})")
+        raise ModelError(
+            f"{file}: not an RGS motion checkpoint (format {payload.get('format') if isinstance(payload, dict) else None!r})"
+        )
     if payload.get("version") != VERSION:
-        raise ModelError(f"{file}: checkpoint version {payload.get('version')} is not supported (expects {VERSION}); retrain with `rgs train motion`")
+        raise ModelError(
+            f"{file}: checkpoint version {payload.get('version')} is not supported (expects {VERSION}); retrain with `rgs train motion`"
+        )
     return payload
 
 

@@ -69,10 +69,16 @@ class MotionService:
         except RejectedInput as exc:
             log.warning("cycle %d: rejected target from %s: %s", msg.cycle, key or "gaze/target", exc)
             return None
-        log.info("cycle %d: code %s (p=%.2f) d_eye=(%.1f, %.1f) d_head=(%.1f, %.1f, %.1f) deg%s%s",
-                 msg.cycle, shift.code, shift.code_probs[shift.code], *_deg(shift.d_eye.as_tuple()),
-                 *_deg(shift.d_head.as_tuple()), " clamped " + ",".join(shift.clamped) if shift.clamped else "",
-                 " (rest pose assumed)" if rest else "")
+        log.info(
+            "cycle %d: code %s (p=%.2f) d_eye=(%.1f, %.1f) d_head=(%.1f, %.1f, %.1f) deg%s%s",
+            msg.cycle,
+            shift.code,
+            shift.code_probs[shift.code],
+            *_deg(shift.d_eye.as_tuple()),
+            *_deg(shift.d_head.as_tuple()),
+            " clamped " + ",".join(shift.clamped) if shift.clamped else "",
+            " (rest pose assumed)" if rest else "",
+        )
         return shift
 
 
@@ -91,8 +97,13 @@ def build_service(settings: MotionSettings, robot_name: str = "head") -> MotionS
     torch.set_num_threads(settings.threads)
     robot = load_robot(settings.robot_model or robot_name)
     checkpoint = load_checkpoint(Path(settings.checkpoint)) if settings.checkpoint else load_default()
-    shift_settings = ShiftSettings(mode=settings.code_mode, temperature=settings.temperature, refine_eyes=settings.refine_eyes,
-                                   seed=settings.seed, min_distance_m=settings.min_distance_m)
+    shift_settings = ShiftSettings(
+        mode=settings.code_mode,
+        temperature=settings.temperature,
+        refine_eyes=settings.refine_eyes,
+        seed=settings.seed,
+        min_distance_m=settings.min_distance_m,
+    )
     return MotionService(MotionGenerator.from_checkpoint(checkpoint, robot, shift_settings), robot.rest_pose())
 
 
@@ -114,11 +125,20 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     g = parser.add_argument_group("motion")
     g.add_argument("--robot-model", dest="robot_model", help="robot model file name or path (default: --robot)")
     g.add_argument("--checkpoint", help="checkpoint directory (default: the shipped model)")
-    g.add_argument("--code-mode", dest="code_mode", choices=["sample", "argmax"],
-                   help="sample codes from the prior, or take the arg-max (deterministic)")
+    g.add_argument(
+        "--code-mode",
+        dest="code_mode",
+        choices=["sample", "argmax"],
+        help="sample codes from the prior, or take the arg-max (deterministic)",
+    )
     g.add_argument("--temperature", type=float, help="sampling temperature on top of the calibrated prior (default 1)")
-    g.add_argument("--refine-eyes", dest="refine_eyes", action=argparse.BooleanOptionalAction, default=None,
-                   help="re-aim the eyes so the gaze lands exactly on the target (default on)")
+    g.add_argument(
+        "--refine-eyes",
+        dest="refine_eyes",
+        action=argparse.BooleanOptionalAction,
+        default=None,
+        help="re-aim the eyes so the gaze lands exactly on the target (default on)",
+    )
     g.add_argument("--seed", type=int, help="seed of the code sampler")
 
 
@@ -132,6 +152,11 @@ def main(args: argparse.Namespace) -> int:
     service = build_service(settings, bus.robot)
     with open_node(bus, "motion") as node:
         serve(node, service)
-        log.info("motion ready (mode %s, temperature %.2f, refine_eyes %s)", settings.code_mode, settings.temperature, settings.refine_eyes)
+        log.info(
+            "motion ready (mode %s, temperature %.2f, refine_eyes %s)",
+            settings.code_mode,
+            settings.temperature,
+            settings.refine_eyes,
+        )
         node.wait_until_stopped()
     return 0

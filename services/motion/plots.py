@@ -27,12 +27,19 @@ def _pyplot():
     return plt
 
 
-def plot_curves(stage1: Sequence[Sequence[float]], stage2: Sequence[Sequence[float]], baseline: Sequence[Sequence[float]],
-                out: str | Path) -> Path:
+def plot_curves(
+    stage1: Sequence[Sequence[float]],
+    stage2: Sequence[Sequence[float]],
+    baseline: Sequence[Sequence[float]],
+    out: str | Path,
+) -> Path:
     """Validation MGD per epoch: (a) stage 1 reconstruction, (b) stage 2 prior (arg-max code)."""
     plt = _pyplot()
     fig, axes = plt.subplots(1, 2, figsize=(9, 3.4))
-    for ax, curve, title in ((axes[0], stage1, "(a) stage 1: VQ-VAE reconstruction"), (axes[1], stage2, "(b) stage 2: prior (arg-max code)")):
+    for ax, curve, title in (
+        (axes[0], stage1, "(a) stage 1: VQ-VAE reconstruction"),
+        (axes[1], stage2, "(b) stage 2: prior (arg-max code)"),
+    ):
         c = np.asarray(curve)
         epochs = np.arange(1, len(c) + 1)
         ax.plot(epochs, c[:, 0], label="eye")
@@ -55,17 +62,20 @@ def plot_curves(stage1: Sequence[Sequence[float]], stage2: Sequence[Sequence[flo
     return out
 
 
-def _draw_top_view(ax, eye: np.ndarray, head: np.ndarray, target: np.ndarray, offset: np.ndarray, colour: str, ls: str) -> None:
+def _draw_top_view(
+    ax, eye: np.ndarray, head: np.ndarray, target: np.ndarray, offset: np.ndarray, colour: str, ls: str
+) -> None:
     """Top view (x forward up the page, y left): head axis and gaze ray."""
     nose = head_rotation(*head)[:, 0] * 0.5 * float(np.linalg.norm(target))  # head axis, half-way to the target
     origin, gaze = gaze_ray(eye, head, offset)
     reach = np.linalg.norm(target - origin)
     ax.plot([0, nose[1]], [0, nose[0]], color=colour, ls=ls, lw=3, alpha=0.7)
-    ax.plot([origin[1], origin[1] + reach * gaze[1]], [origin[0], origin[0] + reach * gaze[0]], color=colour, ls=ls, lw=1)
+    ax.plot(
+        [origin[1], origin[1] + reach * gaze[1]], [origin[0], origin[0] + reach * gaze[0]], color=colour, ls=ls, lw=1
+    )
 
 
-def plot_diversity(generator, out: str | Path, min_prob: float = 0.05,
-                   scenes: Sequence[tuple] = SCENES) -> Path:
+def plot_diversity(generator, out: str | Path, min_prob: float = 0.05, scenes: Sequence[tuple] = SCENES) -> Path:
     """For each fixed condition, every code with prior probability > ``min_prob`` side by side."""
     plt = _pyplot()
     rows = []
@@ -102,4 +112,3 @@ def plot_diversity(generator, out: str | Path, min_prob: float = 0.05,
     fig.savefig(out, dpi=70)
     plt.close(fig)
     return out
-

@@ -60,9 +60,7 @@ def geodesic_distance(R1: Tensor, R2: Tensor, eps: float = 1e-12) -> Tensor:
     """
     M = R1 @ R2.transpose(-1, -2)
     trace = M[..., 0, 0] + M[..., 1, 1] + M[..., 2, 2]
-    axial = torch.stack(
-        [M[..., 2, 1] - M[..., 1, 2], M[..., 0, 2] - M[..., 2, 0], M[..., 1, 0] - M[..., 0, 1]], dim=-1
-    )
+    axial = torch.stack([M[..., 2, 1] - M[..., 1, 2], M[..., 0, 2] - M[..., 2, 0], M[..., 1, 0] - M[..., 0, 1]], dim=-1)
     sin_term = 0.5 * torch.sqrt((axial * axial).sum(-1) + eps)
     return torch.atan2(sin_term, 0.5 * (trace - 1.0))
 
@@ -108,7 +106,12 @@ def head_quaternion(head: Tensor) -> Tensor:
     cp, sp = torch.cos(half[..., 1]), torch.sin(half[..., 1])
     cr, sr = torch.cos(half[..., 2]), torch.sin(half[..., 2])
     return torch.stack(
-        [cr * cp * cy + sr * sp * sy, sr * cp * cy - cr * sp * sy, cr * sp * cy + sr * cp * sy, cr * cp * sy - sr * sp * cy],
+        [
+            cr * cp * cy + sr * sp * sy,
+            sr * cp * cy - cr * sp * sy,
+            cr * sp * cy + sr * cp * sy,
+            cr * cp * sy - sr * sp * cy,
+        ],
         dim=-1,
     )
 

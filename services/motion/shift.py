@@ -56,7 +56,9 @@ class NumpyMLP:
         for i, m in enumerate(modules):
             if isinstance(m, nn.Linear):
                 act = i + 1 < len(modules) and isinstance(modules[i + 1], nn.SiLU)
-                self.layers.append((m.weight.detach().double().numpy().T.copy(), m.bias.detach().double().numpy().copy(), act))
+                self.layers.append(
+                    (m.weight.detach().double().numpy().T.copy(), m.bias.detach().double().numpy().copy(), act)
+                )
 
     def __call__(self, x: np.ndarray) -> np.ndarray:
         for w, b, act in self.layers:
@@ -66,8 +68,9 @@ class NumpyMLP:
         return x
 
 
-def numpy_features(eye: np.ndarray, head: np.ndarray, target: np.ndarray, eye_offset: np.ndarray,
-                   mean: np.ndarray, std: np.ndarray) -> np.ndarray:
+def numpy_features(
+    eye: np.ndarray, head: np.ndarray, target: np.ndarray, eye_offset: np.ndarray, mean: np.ndarray, std: np.ndarray
+) -> np.ndarray:
     """numpy twin of ``ConditionFeatures`` for one condition (float64)."""
     R = head_rotation(*head)
     local = R.T @ (target - R @ eye_offset)
@@ -105,8 +108,15 @@ class NumpyMotion:
         return self.decoder(self.dec_fusion(np.concatenate([self.codebook[code], h_c]))) * self.y_std + self.y_mean
 
 
-def final_pose_np(eye: np.ndarray, head: np.ndarray, target: np.ndarray, y: np.ndarray, limits: np.ndarray,
-                  eye_offset: np.ndarray, refine: bool) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def final_pose_np(
+    eye: np.ndarray,
+    head: np.ndarray,
+    target: np.ndarray,
+    y: np.ndarray,
+    limits: np.ndarray,
+    eye_offset: np.ndarray,
+    refine: bool,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """numpy twin of ``services.motion.pose.final_pose`` for one sample."""
     head_f = np.clip(head + y[2:], limits[2:, 0], limits[2:, 1])
     head_mask = np.abs(head_f - (head + y[2:])) > 1e-9
@@ -156,37 +166,51 @@ class MotionGenerator:
         self.rng = np.random.default_rng(self.settings.seed)
         self._reach = self._reach_deg()
         if not np.allclose(model.features.eye_offset.numpy(), robot.eye_offset_m, atol=1e-6):
-            log.warning("checkpoint was trained for eye offset %s m, robot %r has %s m: motions follow the checkpoint's geometry, refinement the robot's",
-                        model.features.eye_offset.tolist(), robot.name, list(robot.eye_offset_m))
+            log.warning(
+                "checkpoint was trained for eye offset %s m, robot %r has %s m: motions follow the checkpoint's geometry, refinement the robot's",
+                model.features.eye_offset.tolist(),
+                robot.name,
+                list(robot.eye_offset_m),
+            )
 
     @classmethod
-    def from_checkpoint(cls, checkpoint: Checkpoint, robot: RobotModel, settings: ShiftSettings | None = None) -> "MotionGenerator":
+    def from_checkpoint(
+        cls, checkpoint: Checkpoint, robot: RobotModel, settings: ShiftSettings | None = None
+    ) -> "MotionGenerator":
         return cls(checkpoint.model, robot, settings)
 
     # ----------------------------------------------------------------- validation
     def _reach_deg(self) -> dict[str, tuple[float, float]]:
         """Gaze reach (deg) of head + eyes: azimuth (right, left) and elevation (up, down) limits."""
         lim = {j: tuple(math.degrees(v) for v in self.robot.limits_rad(j)) for j in JOINTS}
-        return {"azimuth": (lim["head_yaw"][0] + lim["eye_yaw"][0], lim["head_yaw"][1] + lim["eye_yaw"][1]),
-                "pitch": (lim["head_pitch"][0] + lim["eye_pitch"][0], lim["head_pitch"][1] + lim["eye_pitch"][1])}
+        return {
+            "azimuth": (lim["head_yaw"][0] + lim["eye_yaw"][0], lim["head_yaw"][1] + lim["eye_yaw"][1]),
+            "pitch": (lim["head_pitch"][0] + lim["eye_pitch"][0], lim["head_pitch"][1] + lim["eye_pitch"][1]),
+        }
 
     def check_target(self, target: Sequence[float]) -> np.ndarray:
         """The target as an array, or RejectedInput when it is NaN, inside the head or out of reach."""
         t = _finite("target", target, 3)
         distance = float(np.linalg.norm(t))
         if distance < self.settings.min_distance_m:
-            raise RejectedInput(f"target {t.round(3).tolist()} m is inside the head: {distance:.3f} m from its rotation centre "
-                                f"(minimum {self.settings.min_distance_m} m)")
+            raise RejectedInput(
+                f"target {t.round(3).tolist()} m is inside the head: {distance:.3f} m from its rotation centre "
+                f"(minimum {self.settings.min_distance_m} m)"
+            )
         azimuth = math.degrees(math.atan2(t[1], t[0]))
         pitch = math.degrees(math.atan2(-t[2], math.hypot(t[0], t[1])))
         lo, hi = self._reach["azimuth"]
         if not lo <= azimuth <= hi:
-            raise RejectedInput(f"target {t.round(3).tolist()} m is behind the head: azimuth {azimuth:.0f} deg is outside "
-                                f"the reach of head and eyes [{lo:.0f}, {hi:.0f}] deg")
+            raise RejectedInput(
+                f"target {t.round(3).tolist()} m is behind the head: azimuth {azimuth:.0f} deg is outside "
+                f"the reach of head and eyes [{lo:.0f}, {hi:.0f}] deg"
+            )
         lo, hi = self._reach["pitch"]
         if not lo <= pitch <= hi:
-            raise RejectedInput(f"target {t.round(3).tolist()} m is out of reach: pitch {pitch:.0f} deg (down-positive) "
-                                f"is outside [{lo:.0f}, {hi:.0f}] deg")
+            raise RejectedInput(
+                f"target {t.round(3).tolist()} m is out of reach: pitch {pitch:.0f} deg (down-positive) "
+                f"is outside [{lo:.0f}, {hi:.0f}] deg"
+            )
         return t
 
     # ----------------------------------------------------------------- inference
@@ -204,11 +228,19 @@ class MotionGenerator:
         probs = self.fast.probs(f)
         code = self.choose(probs)
         y = self.fast.decode(f, code)
-        eye_f, head_f, mask = final_pose_np(eye, head, target, y, self.limits, self.eye_offset, self.settings.refine_eyes)
+        eye_f, head_f, mask = final_pose_np(
+            eye, head, target, y, self.limits, self.eye_offset, self.settings.refine_eyes
+        )
         return Decoded(code, probs, eye_f, head_f, [j for j, m in zip(JOINTS, mask) if m])
 
-    def shift(self, eye: Sequence[float], head: Sequence[float], target: Sequence[float], cycle: int = 0,
-              rest_pose_assumed: bool = False) -> GazeShift:
+    def shift(
+        self,
+        eye: Sequence[float],
+        head: Sequence[float],
+        target: Sequence[float],
+        cycle: int = 0,
+        rest_pose_assumed: bool = False,
+    ) -> GazeShift:
         """The GazeShift for one target; RejectedInput for NaN or unreachable input."""
         start = time.perf_counter()
         eye_a, head_a = _finite("eye pose", eye, 2), _finite("head pose", head, 3)
@@ -216,19 +248,31 @@ class MotionGenerator:
         d = self.decode(eye_a, head_a, target_a)
         d_eye, d_head = d.eye_final - eye_a, d.head_final - head_a
         return GazeShift(
-            cycle=cycle, target_point=tuple(target_a.tolist()),
-            eye_start=EyePose(yaw=eye_a[0], pitch=eye_a[1]), head_start=HeadPose(yaw=head_a[0], pitch=head_a[1], roll=head_a[2]),
-            d_eye=EyePose(yaw=d_eye[0], pitch=d_eye[1]), d_head=HeadPose(yaw=d_head[0], pitch=d_head[1], roll=d_head[2]),
+            cycle=cycle,
+            target_point=tuple(target_a.tolist()),
+            eye_start=EyePose(yaw=eye_a[0], pitch=eye_a[1]),
+            head_start=HeadPose(yaw=head_a[0], pitch=head_a[1], roll=head_a[2]),
+            d_eye=EyePose(yaw=d_eye[0], pitch=d_eye[1]),
+            d_head=HeadPose(yaw=d_head[0], pitch=d_head[1], roll=d_head[2]),
             eye_final=EyePose(yaw=d.eye_final[0], pitch=d.eye_final[1]),
             head_final=HeadPose(yaw=d.head_final[0], pitch=d.head_final[1], roll=d.head_final[2]),
-            code=d.code, code_probs=d.probs.tolist(), refined=self.settings.refine_eyes, clamped=d.clamped,
-            rest_pose_assumed=rest_pose_assumed, latency_s=time.perf_counter() - start,
+            code=d.code,
+            code_probs=d.probs.tolist(),
+            refined=self.settings.refine_eyes,
+            clamped=d.clamped,
+            rest_pose_assumed=rest_pose_assumed,
+            latency_s=time.perf_counter() - start,
         )
 
     @torch.inference_mode()
-    def all_codes(self, eye: Sequence[float], head: Sequence[float], target: Sequence[float]) -> tuple[np.ndarray, np.ndarray]:
+    def all_codes(
+        self, eye: Sequence[float], head: Sequence[float], target: Sequence[float]
+    ) -> tuple[np.ndarray, np.ndarray]:
         """(probs (K,), raw decoded increments (K, 5) rad) of every code for one condition."""
-        e, h, t = (torch.as_tensor(np.asarray(a, dtype=np.float64), dtype=torch.float32).unsqueeze(0) for a in (eye, head, target))
+        e, h, t = (
+            torch.as_tensor(np.asarray(a, dtype=np.float64), dtype=torch.float32).unsqueeze(0)
+            for a in (eye, head, target)
+        )
         f = self.model.features(e, h, t)
         probs = torch.softmax(self.model.prior(f), dim=-1)[0]
         return probs.double().numpy(), self.model.decode_all(f)[0].double().numpy()

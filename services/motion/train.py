@@ -95,14 +95,17 @@ def angle_scale(in_degrees: bool) -> float:
 def batches(n: int, size: int, generator: torch.Generator) -> Iterator[Tensor]:
     order = torch.randperm(n, generator=generator)
     for i in range(0, n, size):
-        yield order[i:i + size]
+        yield order[i : i + size]
 
 
 @torch.no_grad()
 def with_features(model: MotionModel, b: Batch) -> Batch:
     """Add the per-sample constant inputs: condition features f and motion features m."""
-    return {**b, "f": model.features(b["eye"], b["head"], b["target"]),
-            "m": model.motion_features(b["eye"], b["head"], b["target"], b["y"])}
+    return {
+        **b,
+        "f": model.features(b["eye"], b["head"], b["target"]),
+        "m": model.motion_features(b["eye"], b["head"], b["target"], b["y"]),
+    }
 
 
 def take(b: Batch, index: Tensor) -> Batch:
@@ -163,7 +166,9 @@ def val_recon(model: MotionModel, val: Batch) -> tuple[float, float]:
     return mgd_deg(val["eye"], val["head"], y_hat, val["y"])
 
 
-def train_stage1(model: MotionModel, train: Batch, val: Batch, cfg: TrainConfig, curves: Curves, progress: bool) -> None:
+def train_stage1(
+    model: MotionModel, train: Batch, val: Batch, cfg: TrainConfig, curves: Curves, progress: bool
+) -> None:
     """Train the VQ-VAE; leave ``model`` at the best validation epoch."""
     g = torch.Generator().manual_seed(cfg.seed)
     kmeans_init(model, train, cfg.seed)
@@ -224,8 +229,9 @@ def mc_expected(model: MotionModel, h_c: Tensor, logits: Tensor, b: Batch, cfg: 
     decoded — it tells the prior which codes' motions are closer, not only whether ẑ is.
     """
     k = model.vq.codes
-    y_all = model.scaler.restore(model.vq.decode(model.vq.codebook.expand(len(h_c), -1, -1),
-                                                 h_c.unsqueeze(1).expand(-1, k, -1)))
+    y_all = model.scaler.restore(
+        model.vq.decode(model.vq.codebook.expand(len(h_c), -1, -1), h_c.unsqueeze(1).expand(-1, k, -1))
+    )
     rep = lambda x: x.unsqueeze(1).expand(-1, k, -1)  # noqa: E731
     d_eye, d_head = pose_distances(rep(b["eye"]), rep(b["head"]), y_all, rep(b["y"]))
     per_code = angle_scale(cfg.mc_in_degrees) * (d_eye + cfg.lambda_mc * d_head)  # (B, K)
@@ -251,7 +257,9 @@ def val_prior(model: MotionModel, val: Batch) -> tuple[float, float]:
     return mgd_deg(val["eye"], val["head"], y_hat, val["y"])
 
 
-def train_stage2(model: MotionModel, train: Batch, val: Batch, cfg: TrainConfig, curves: Curves, progress: bool) -> None:
+def train_stage2(
+    model: MotionModel, train: Batch, val: Batch, cfg: TrainConfig, curves: Curves, progress: bool
+) -> None:
     """Freeze the VQ-VAE, label z* with its encoder, train the prior; keep the best epoch."""
     for name, p in model.named_parameters():
         p.requires_grad_(name.startswith("prior."))
@@ -299,8 +307,9 @@ def fit_temperature(model: MotionModel, f: Tensor, codes: Tensor) -> float:
 # --------------------------------------------------------------------------- baseline
 
 
-def train_baseline(baseline: RegressionBaseline, train: Batch, val: Batch, cfg: TrainConfig, curves: Curves,
-                   progress: bool) -> None:
+def train_baseline(
+    baseline: RegressionBaseline, train: Batch, val: Batch, cfg: TrainConfig, curves: Curves, progress: bool
+) -> None:
     """The regression MLP with the same loss, optimiser, schedule, epochs and split as stage 1."""
     baseline.fit_scalers(train["eye"], train["head"], train["target"], train["y"])
     with torch.no_grad():
@@ -314,7 +323,9 @@ def train_baseline(baseline: RegressionBaseline, train: Batch, val: Batch, cfg: 
         baseline.train()
         for index in batches(len(train["y"]), cfg.batch_size, g):
             b = take(train, index)
-            loss = angle_scale(cfg.rec_in_degrees) * geodesic_loss(b["eye"], b["head"], baseline(b["f"]), b["y"], cfg.lambda_rc)
+            loss = angle_scale(cfg.rec_in_degrees) * geodesic_loss(
+                b["eye"], b["head"], baseline(b["f"]), b["y"], cfg.lambda_rc
+            )
             opt.zero_grad(set_to_none=True)
             loss.backward()
             opt.step()
@@ -339,8 +350,14 @@ def timed(fn: Callable[[], None]) -> float:
     return time.perf_counter() - start
 
 
-def train_all(data: GazeShiftData, robot: RobotInfo, limits: Tensor, cfg: TrainConfig | None = None,
-              model_cfg: ModelConfig | None = None, progress: bool = True) -> TrainResult:
+def train_all(
+    data: GazeShiftData,
+    robot: RobotInfo,
+    limits: Tensor,
+    cfg: TrainConfig | None = None,
+    model_cfg: ModelConfig | None = None,
+    progress: bool = True,
+) -> TrainResult:
     """Both stages and the baseline on one 8:2 split; metrics on the validation part."""
     cfg, model_cfg = cfg or TrainConfig(), model_cfg or ModelConfig()
     if cfg.mc_gradient not in MC_GRADIENTS:
@@ -364,16 +381,26 @@ def train_all(data: GazeShiftData, robot: RobotInfo, limits: Tensor, cfg: TrainC
     model.eval()
     metrics = evaluate(model, baseline, data.subset(val_idx), limits, seed=cfg.seed)
     train_codes = model.encode_codes(train["f"], train["m"]).detach()
-    metrics.update({
-        "train_codes_used": int((torch.bincount(train_codes, minlength=model.vq.codes) >= 0.01 * len(train_codes)).sum()),
-        "train_seconds": t1 + t2, "stage1_seconds": t1, "stage2_seconds": t2, "baseline_seconds": t_base,
-        "train_samples": len(train_idx), "val_samples": len(val_idx), "threads": cfg.threads,
-        "parameters_vqvae": n_parameters(model.vq), "parameters_prior": n_parameters(model.prior),
-        "parameters_baseline": n_parameters(baseline) if baseline is not None else 0,
-        "best_epoch_stage1": int(np.argmin([a + b for a, b in curves.stage1])) + 1,
-        "best_epoch_stage2": int(np.argmin([a + b for a, b in curves.stage2])) + 1,
-        "prior_temperature": float(model.prior.temperature),
-        "train_config": {k: list(v) if isinstance(v, tuple) else v for k, v in asdict(cfg).items()},
-        "model_config": asdict(model_cfg),
-    })
+    metrics.update(
+        {
+            "train_codes_used": int(
+                (torch.bincount(train_codes, minlength=model.vq.codes) >= 0.01 * len(train_codes)).sum()
+            ),
+            "train_seconds": t1 + t2,
+            "stage1_seconds": t1,
+            "stage2_seconds": t2,
+            "baseline_seconds": t_base,
+            "train_samples": len(train_idx),
+            "val_samples": len(val_idx),
+            "threads": cfg.threads,
+            "parameters_vqvae": n_parameters(model.vq),
+            "parameters_prior": n_parameters(model.prior),
+            "parameters_baseline": n_parameters(baseline) if baseline is not None else 0,
+            "best_epoch_stage1": int(np.argmin([a + b for a, b in curves.stage1])) + 1,
+            "best_epoch_stage2": int(np.argmin([a + b for a, b in curves.stage2])) + 1,
+            "prior_temperature": float(model.prior.temperature),
+            "train_config": {k: list(v) if isinstance(v, tuple) else v for k, v in asdict(cfg).items()},
+            "model_config": asdict(model_cfg),
+        }
+    )
     return TrainResult(model, baseline, metrics, curves)

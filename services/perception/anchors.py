@@ -36,7 +36,9 @@ def depth_to_metres(raw: np.ndarray, depth_scale: float) -> np.ndarray:
     return metres
 
 
-def robust_depth(depth_m: np.ndarray, region: np.ndarray, min_valid: int = 20, min_fraction: float = 0.1) -> tuple[float | None, float]:
+def robust_depth(
+    depth_m: np.ndarray, region: np.ndarray, min_valid: int = 20, min_fraction: float = 0.1
+) -> tuple[float | None, float]:
     """(median valid depth over ``region`` or None, fraction of valid pixels)."""
     values = depth_m[region]
     if values.size == 0:

@@ -87,8 +87,19 @@ def _cycle_close(sample, cycles: int) -> dict[str, float]:
     n_frames = int((cycles + 1) * settings.cycle_s * 15) + 1
     for i in range(n_frames):
         stamp = 1_000_000_000 + i * period
-        builder.add_depth(DepthFrame(index=i, stamp_ns=stamp, width=640, height=480, depth_scale=sample.depth_scale, data=sample.depth_raw.tobytes()))
-        for scene in builder.add_color(ColorFrame(index=i, stamp_ns=stamp, width=640, height=480, encoding="jpeg", data=jpg.tobytes())):
+        builder.add_depth(
+            DepthFrame(
+                index=i,
+                stamp_ns=stamp,
+                width=640,
+                height=480,
+                depth_scale=sample.depth_scale,
+                data=sample.depth_raw.tobytes(),
+            )
+        )
+        for scene in builder.add_color(
+            ColorFrame(index=i, stamp_ns=stamp, width=640, height=480, encoding="jpeg", data=jpg.tobytes())
+        ):
             if scene.cycle > 0:  # cycle 0 includes loading the per-person models
                 closes.append(scene.timings_ms["close"])
     builder.close()
@@ -107,10 +118,16 @@ def anchor_error(n_trials: int = 20, seed: int = 0) -> dict[str, float]:
         raw, mask, u, v, truth = synthetic_patch(camera, rng)
         a = anchor(depth_to_metres(raw, 0.001), mask, (u, v), camera)
         errors.append(float(np.linalg.norm(np.asarray(a.point_base) - truth)))
-    return {"median_m": round(float(np.median(errors)), 5), "max_m": round(float(np.max(errors)), 5), "trials": n_trials}
+    return {
+        "median_m": round(float(np.median(errors)), 5),
+        "max_m": round(float(np.max(errors)), 5),
+        "trials": n_trials,
+    }
 
 
-def synthetic_patch(camera, rng: np.random.Generator, distance_m: float = 1.0, invalid: float = 0.10, noise_m: float = 0.004):
+def synthetic_patch(
+    camera, rng: np.random.Generator, distance_m: float = 1.0, invalid: float = 0.10, noise_m: float = 0.004
+):
     """Depth (uint16 mm) of a fronto-parallel 12 cm square at ``distance_m`` on a wall at 2.5 m.
 
     10% of its pixels are invalid (0), depth has Gaussian noise, and a 2-pixel rim of its mask
@@ -131,7 +148,9 @@ def synthetic_patch(camera, rng: np.random.Generator, distance_m: float = 1.0, i
     holes = mask & (rng.random((h, w)) < invalid)
     raw = np.round(z / 0.001).astype(np.uint16)
     raw[holes] = 0
-    truth = transform_points(camera.T_base_cam, backproject(u, v, distance_m, camera.fx, camera.fy, camera.cx, camera.cy))
+    truth = transform_points(
+        camera.T_base_cam, backproject(u, v, distance_m, camera.fx, camera.fy, camera.cx, camera.cy)
+    )
     return raw, mask, u, v, truth
 
 
@@ -151,7 +170,11 @@ def run_bench(frames: int = 40, cycles: int = 6) -> dict:
     }
     return {
         "resolution": [640, 480],
-        "machine": {"cpus": os.cpu_count(), "python": platform.python_version(), "processor": platform.processor() or platform.machine()},
+        "machine": {
+            "cpus": os.cpu_count(),
+            "python": platform.python_version(),
+            "processor": platform.processor() or platform.machine(),
+        },
         "baselines": baselines,
         "models": models,
         "per_frame_total": total,
@@ -183,5 +206,7 @@ def format_report(r: dict) -> str:
         lines.append(f"  window close -> scene   {c['median_ms']:8.2f} {c['p99_ms']:8.2f}   target <= 200 (plus grace)")
     lines.append(f"  ratios: {r['ratios']}")
     a = r["anchor_error"]
-    lines.append(f"  anchor error at 1 m, 10% invalid: median {a['median_m'] * 100:.2f} cm, max {a['max_m'] * 100:.2f} cm (target <= 2 cm)")
+    lines.append(
+        f"  anchor error at 1 m, 10% invalid: median {a['median_m'] * 100:.2f} cm, max {a['max_m'] * 100:.2f} cm (target <= 2 cm)"
+    )
     return "\n".join(lines)

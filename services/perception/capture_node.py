@@ -23,16 +23,30 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     g.add_argument("--chunk-ms", dest="chunk_ms", type=int, help="audio chunk length, 20-100 ms (default 40)")
     g.add_argument("--color-encoding", dest="color_encoding", choices=["jpeg", "png", "rgb8"])
     g.add_argument("--jpeg-quality", dest="jpeg_quality", type=int)
-    g.add_argument("--realtime", action=argparse.BooleanOptionalAction, default=None,
-                   help="pace offline sources in real time (--no-realtime: as fast as possible)")
+    g.add_argument(
+        "--realtime",
+        action=argparse.BooleanOptionalAction,
+        default=None,
+        help="pace offline sources in real time (--no-realtime: as fast as possible)",
+    )
     g.add_argument("--loop", action=argparse.BooleanOptionalAction, default=None, help="loop offline sources")
     g.add_argument("--seed", type=int, help="scenario renderer seed")
     g.add_argument("--robot-model", dest="robot_model", help="robot model for the camera extrinsics (default head)")
     g.add_argument("--max-frames", dest="max_frames", type=int, help="stop after N frames")
-    g.add_argument("--wait-subscribers", dest="wait_subscribers_s", type=float, metavar="S",
-                   help="wait up to S seconds for subscribers before the first frame")
-    g.add_argument("--shared-memory", dest="shared_memory", action="store_true", default=None,
-                   help="send frames from Zenoh shared memory (peers on this host)")
+    g.add_argument(
+        "--wait-subscribers",
+        dest="wait_subscribers_s",
+        type=float,
+        metavar="S",
+        help="wait up to S seconds for subscribers before the first frame",
+    )
+    g.add_argument(
+        "--shared-memory",
+        dest="shared_memory",
+        action="store_true",
+        default=None,
+        help="send frames from Zenoh shared memory (peers on this host)",
+    )
 
 
 def main(args: argparse.Namespace) -> int:

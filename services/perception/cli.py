@@ -19,13 +19,23 @@ DEFAULT_OUT = Path("out/perceive")
 
 
 def register(cli: Any) -> None:
-    p = cli.add("perceive", "describe one image (marks, candidates, 3-D anchors) or one WAV file (voice, transcript)", cmd_perceive)
+    p = cli.add(
+        "perceive",
+        "describe one image (marks, candidates, 3-D anchors) or one WAV file (voice, transcript)",
+        cmd_perceive,
+    )
     src = p.add_mutually_exclusive_group(required=True)
     src.add_argument("--image", help="colour image (JPEG, PNG, ...)")
     src.add_argument("--audio", help="WAV file: prints voice segments and the transcript")
-    src.add_argument("--sample", action="store_true", help="use the built-in sample RGB-D frame (a person behind a table)")
-    p.add_argument("--depth", help="depth aligned to the image: 16-bit PNG (× --depth-scale) or .npy (uint16, or float metres)")
-    p.add_argument("--depth-scale", type=float, default=0.001, help="metres per depth unit of a 16-bit depth image (default 0.001)")
+    src.add_argument(
+        "--sample", action="store_true", help="use the built-in sample RGB-D frame (a person behind a table)"
+    )
+    p.add_argument(
+        "--depth", help="depth aligned to the image: 16-bit PNG (× --depth-scale) or .npy (uint16, or float metres)"
+    )
+    p.add_argument(
+        "--depth-scale", type=float, default=0.001, help="metres per depth unit of a 16-bit depth image (default 0.001)"
+    )
     p.add_argument("--fx", type=float, help="focal length in pixels (default: the robot model's camera, scaled)")
     p.add_argument("--fy", type=float)
     p.add_argument("--cx", type=float)
@@ -38,12 +48,19 @@ def register(cli: Any) -> None:
     p.add_argument("--out", help=f"where to write the marked image (default {DEFAULT_OUT}/<name>_marked.jpg)")
     p.add_argument("--json", action="store_true", help="print JSON instead of text")
 
-    b = cli.add("perception", "per-model and per-frame cost at 640x480 beside baselines (JSON file)", cmd_bench, group="bench")
+    b = cli.add(
+        "perception", "per-model and per-frame cost at 640x480 beside baselines (JSON file)", cmd_bench, group="bench"
+    )
     b.add_argument("--frames", type=int, default=40, help="frames measured per model (default 40)")
     b.add_argument("--cycles", type=int, default=6, help="cycles for the window-close latency (default 6)")
     b.add_argument("--out", default="out/bench/perception.json", help="JSON file (default out/bench/perception.json)")
 
-    e = cli.add("perception", "render scenarios offline, run perception on them, detection rate per cue (JSON file)", cmd_eval, group="eval")
+    e = cli.add(
+        "perception",
+        "render scenarios offline, run perception on them, detection rate per cue (JSON file)",
+        cmd_eval,
+        group="eval",
+    )
     e.add_argument("--suite", required=True, help="folder of scenario YAML files (searched recursively)")
     e.add_argument("--limit", type=int, help="at most N scenarios per regularity (first by file name)")
     e.add_argument("--fps", type=float, default=10.0, help="rendered frames per second (default 10)")

@@ -77,11 +77,15 @@ def decode_color(frame: ColorFrame) -> np.ndarray:
     else:
         expected = frame.width * frame.height * 3
         if len(frame.data) != expected:
-            raise RejectedInput(f"colour frame {frame.index}: {len(frame.data)} bytes, {frame.width}x{frame.height} {frame.encoding} needs {expected}")
+            raise RejectedInput(
+                f"colour frame {frame.index}: {len(frame.data)} bytes, {frame.width}x{frame.height} {frame.encoding} needs {expected}"
+            )
         raw = np.frombuffer(frame.data, np.uint8).reshape(frame.height, frame.width, 3)
         rgb = raw[..., ::-1].copy() if frame.encoding == "bgr8" else raw.copy()
     if rgb.shape[:2] != (frame.height, frame.width):
-        raise RejectedInput(f"colour frame {frame.index}: decodes to {rgb.shape[1]}x{rgb.shape[0]}, header says {frame.width}x{frame.height}")
+        raise RejectedInput(
+            f"colour frame {frame.index}: decodes to {rgb.shape[1]}x{rgb.shape[0]}, header says {frame.width}x{frame.height}"
+        )
     return rgb
 
 
@@ -92,14 +96,24 @@ def decode_depth(frame: DepthFrame, width: int, height: int) -> np.ndarray:
     if (frame.width, frame.height) != (width, height):
         raise RejectedInput(f"depth frame {frame.index} is {frame.width}x{frame.height}, colour is {width}x{height}")
     if len(frame.data) != width * height * 2:
-        raise RejectedInput(f"depth frame {frame.index}: {len(frame.data)} bytes, {width}x{height} uint16 needs {width * height * 2}")
+        raise RejectedInput(
+            f"depth frame {frame.index}: {len(frame.data)} bytes, {width}x{height} uint16 needs {width * height * 2}"
+        )
     raw = np.frombuffer(frame.data, dtype="<u2").reshape(height, width)
     return depth_to_metres(raw, frame.depth_scale)
 
 
 def intrinsics_from_info(info: CameraInfo) -> Intrinsics:
-    return Intrinsics(info.width, info.height, info.fx, info.fy, info.cx, info.cy,
-                      np.asarray(info.T_base_cam, dtype=np.float64), info.depth_scale)
+    return Intrinsics(
+        info.width,
+        info.height,
+        info.fx,
+        info.fy,
+        info.cx,
+        info.cy,
+        np.asarray(info.T_base_cam, dtype=np.float64),
+        info.depth_scale,
+    )
 
 
 def robot_camera() -> Intrinsics:
@@ -189,7 +203,14 @@ class CycleBuilder:
     def set_camera(self, info: CameraInfo) -> None:
         self.camera = intrinsics_from_info(info)
         self.camera_from_info = True
-        log.info("camera %dx%d fx=%.1f fy=%.1f from %s", info.width, info.height, info.fx, info.fy, info.source or "sensor/info")
+        log.info(
+            "camera %dx%d fx=%.1f fy=%.1f from %s",
+            info.width,
+            info.height,
+            info.fx,
+            info.fy,
+            info.source or "sensor/info",
+        )
 
     def add_color(self, frame: ColorFrame) -> list[SceneObservation]:
         """A colour frame: closes windows it is past, then is sampled into the current one."""
@@ -266,7 +287,11 @@ class CycleBuilder:
         self.window = None
         w.final = self._final(w) if w.last_frame is not None else None
         if w.final is None:
-            log.warning("cycle %d: no usable colour frame in its window (%d received); nothing published, clock stopped", w.cycle, w.frames)
+            log.warning(
+                "cycle %d: no usable colour frame in its window (%d received); nothing published, clock stopped",
+                w.cycle,
+                w.frames,
+            )
             return
         self.closing = w
         self.next_cycle = w.cycle + 1
@@ -295,7 +320,12 @@ class CycleBuilder:
         self.published += 1
         log.info(
             "cycle %d: %d candidates, %d events, %d/%d frames sampled, closed in %.0f ms",
-            scene.cycle, len(scene.candidates), len(scene.events), len(w.samples), w.frames, scene.timings_ms["close"],
+            scene.cycle,
+            len(scene.candidates),
+            len(scene.events),
+            len(w.samples),
+            w.frames,
+            scene.timings_ms["close"],
         )
         return [scene]
 
@@ -317,7 +347,13 @@ class CycleBuilder:
             log.warning("no CameraInfo yet: using the robot model's camera for 3-D anchors")
             self.camera = robot_camera()
         if (self.camera.width, self.camera.height) != (width, height):
-            log.warning("colour is %dx%d, CameraInfo %dx%d: intrinsics scaled", width, height, self.camera.width, self.camera.height)
+            log.warning(
+                "colour is %dx%d, CameraInfo %dx%d: intrinsics scaled",
+                width,
+                height,
+                self.camera.width,
+                self.camera.height,
+            )
             self.camera = self.camera.scaled(width, height)
         return self.camera
 
@@ -326,7 +362,11 @@ class CycleBuilder:
             return None
         best = min(self.depth, key=lambda d: (d.index != frame.index, abs(d.stamp_ns - frame.stamp_ns)))
         if best.index != frame.index and abs(best.stamp_ns - frame.stamp_ns) > self.settings.depth_match_s * 1e9:
-            log.warning("no depth within %.0f ms of colour frame %d: anchors missing this cycle", self.settings.depth_match_s * 1e3, frame.index)
+            log.warning(
+                "no depth within %.0f ms of colour frame %d: anchors missing this cycle",
+                self.settings.depth_match_s * 1e3,
+                frame.index,
+            )
             return None
         try:
             return decode_depth(best, width, height)
@@ -350,7 +390,9 @@ class CycleBuilder:
         with timings.measure("events"):
             events = self._events(w, analysis, candidates, anchors, camera)
             events += [SceneEvent(type="left", actor=t.id, onset_s=self._onset(w, t.last_seen_ns)) for t in left]
-        speech = self.speech.close_window(w.start_ns, w.end_ns, {k: list(v) for k, v in self.mouths.items()}, self._vocabulary(candidates))
+        speech = self.speech.close_window(
+            w.start_ns, w.end_ns, {k: list(v) for k, v in self.mouths.items()}, self._vocabulary(candidates)
+        )
         timings.ms.update({f"speech_{k}": v for k, v in speech.timings_ms.items()})
         events += self._speaking(w, speech, candidates)
         transcript = " ".join(text for text, _, _ in speech.texts)
@@ -363,8 +405,16 @@ class CycleBuilder:
             if track is not None:
                 track.reported = True
         scene = SceneObservation(
-            cycle=w.cycle, window_start_ns=w.start_ns, window_end_ns=w.end_ns, candidates=candidates, events=events,
-            transcript=transcript, image=image, image_width=wd, image_height=h, source=self.settings.source,
+            cycle=w.cycle,
+            window_start_ns=w.start_ns,
+            window_end_ns=w.end_ns,
+            candidates=candidates,
+            events=events,
+            transcript=transcript,
+            image=image,
+            image_width=wd,
+            image_height=h,
+            source=self.settings.source,
         )
         scene.description = describe(scene)
         scene.timings_ms = timings.as_dict() | self._counts(w)
@@ -383,7 +433,9 @@ class CycleBuilder:
     def _onset(self, w: Window, stamp_ns: int) -> float:
         return round(min(max(0.0, (stamp_ns - w.start_ns) / 1e9), self.settings.cycle_s), 3)
 
-    def _candidates(self, w, analysis: FrameAnalysis, rgb, depth_m, camera) -> tuple[list[Candidate], dict[int, tuple[Anchor, np.ndarray | None]]]:
+    def _candidates(
+        self, w, analysis: FrameAnalysis, rgb, depth_m, camera
+    ) -> tuple[list[Candidate], dict[int, tuple[Anchor, np.ndarray | None]]]:
         tracker = self.pipeline.people_tracker
         few_samples = len(w.samples) < tracker.min_hits
         people = [p for p in analysis.people if few_samples or tracker.confirmed(p.track_id)]
@@ -397,41 +449,78 @@ class CycleBuilder:
             a = anchor(depth_m, face_region(shape, p.face.box, p.mask), point, camera)
             mark = marks[p.track_id]
             anchors[mark] = (a, p.mask)
-            out.append(Candidate(
-                mark=mark, category="person", track_id=p.track_id, label=person_label(rgb, p), box=p.box, face_box=p.face.box,
-                point_2d=point, point_3d=a.point_base, depth_valid=a.valid, confidence=min(1.0, max(0.0, p.face.score)),
-            ))
+            out.append(
+                Candidate(
+                    mark=mark,
+                    category="person",
+                    track_id=p.track_id,
+                    label=person_label(rgb, p),
+                    box=p.box,
+                    face_box=p.face.box,
+                    point_2d=point,
+                    point_3d=a.point_base,
+                    depth_valid=a.valid,
+                    confidence=min(1.0, max(0.0, p.face.score)),
+                )
+            )
         for o in objects:
             d = o.detection
             point = ((d.box[0] + d.box[2]) / 2, (d.box[1] + d.box[3]) / 2)
             a = anchor(depth_m, d.mask, point, camera)
             mark = marks[o.track_id]
             anchors[mark] = (a, d.mask)
-            out.append(Candidate(
-                mark=mark, category="object", track_id=o.track_id, label=d.label, box=d.box, point_2d=point,
-                point_3d=a.point_base, depth_valid=a.valid, confidence=min(1.0, max(0.0, d.score)),
-            ))
+            out.append(
+                Candidate(
+                    mark=mark,
+                    category="object",
+                    track_id=o.track_id,
+                    label=d.label,
+                    box=d.box,
+                    point_2d=point,
+                    point_3d=a.point_base,
+                    depth_valid=a.valid,
+                    confidence=min(1.0, max(0.0, d.score)),
+                )
+            )
         out.sort(key=lambda c: c.mark)
         return out, anchors
 
-    def _events(self, w: Window, analysis, candidates: list[Candidate], anchors, camera: Intrinsics) -> list[SceneEvent]:
+    def _events(
+        self, w: Window, analysis, candidates: list[Candidate], anchors, camera: Intrinsics
+    ) -> list[SceneEvent]:
         targets = [Target(c.mark, c.track_id, c.point_2d, anchors[c.mark][0].point_cam) for c in candidates]
-        robot = Target(0, "robot", (camera.cx, camera.cy), tuple(float(v) for v in np.linalg.inv(camera.T_base_cam)[:3, 3]))
+        robot = Target(
+            0, "robot", (camera.cx, camera.cy), tuple(float(v) for v in np.linalg.inv(camera.T_base_cam)[:3, 3])
+        )
         face_depths = {c.track_id: anchors[c.mark][0].depth_m for c in candidates if c.category == "person"}
         samples = [s.analysis for s in w.samples]
         if analysis not in samples:
             samples.append(analysis)
-        findings = find_events(samples, targets + [robot], face_depths, (camera.fx, camera.fy, camera.cx, camera.cy), w.start_ns, self.events)
+        findings = find_events(
+            samples,
+            targets + [robot],
+            face_depths,
+            (camera.fx, camera.fy, camera.cx, camera.cy),
+            w.start_ns,
+            self.events,
+        )
         by_track = {c.track_id: c for c in candidates}
         events = []
         for f in findings:
             actor = by_track.get(f.actor)
             if actor is None or (f.target is not None and f.target.track_id == "robot"):
                 continue  # not marked in the final frame; looking at the robot has no mark to name
-            events.append(SceneEvent(
-                type=f.type, actor=f.actor, actor_mark=actor.mark, target_mark=f.target.mark if f.target else None,
-                target_track=f.target.track_id if f.target else None, onset_s=round(f.onset_s, 3), confidence=f.confidence,
-            ))
+            events.append(
+                SceneEvent(
+                    type=f.type,
+                    actor=f.actor,
+                    actor_mark=actor.mark,
+                    target_mark=f.target.mark if f.target else None,
+                    target_track=f.target.track_id if f.target else None,
+                    onset_s=round(f.onset_s, 3),
+                    confidence=f.confidence,
+                )
+            )
         events += self._entered(w, candidates)
         return events
 
@@ -442,7 +531,11 @@ class CycleBuilder:
         for c in candidates:
             track = self.pipeline.people_tracker.get(c.track_id)
             if c.category == "person" and track is not None and not track.reported:
-                out.append(SceneEvent(type="entered", actor=c.track_id, actor_mark=c.mark, onset_s=self._onset(w, track.first_seen_ns)))
+                out.append(
+                    SceneEvent(
+                        type="entered", actor=c.track_id, actor_mark=c.mark, onset_s=self._onset(w, track.first_seen_ns)
+                    )
+                )
         return out
 
     def _speaking(self, w: Window, speech, candidates: list[Candidate]) -> list[SceneEvent]:
@@ -454,7 +547,13 @@ class CycleBuilder:
         speakers = dict.fromkeys(([speech.speaker] if speech.speaker in by_track else []) + list(texts))
         onset = self._onset(w, speech.voiced[0][0]) if speech.voiced else 0.0
         return [
-            SceneEvent(type="speaking", actor=t, actor_mark=by_track[t].mark, text=" ".join(texts.get(t, [])) or None, onset_s=onset)
+            SceneEvent(
+                type="speaking",
+                actor=t,
+                actor_mark=by_track[t].mark,
+                text=" ".join(texts.get(t, [])) or None,
+                onset_s=onset,
+            )
             for t in speakers
         ]
 

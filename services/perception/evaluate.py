@@ -124,23 +124,48 @@ def run_scenario(scenario: Scenario, fps: float = 10.0, seed: int = 0, perceptio
         for i in range(renderer.n_frames):
             frame = renderer.frame(i)
             stamp = t0_ns + int(round(frame.t_s * S))
-            while next_chunk * chunk < len(audio) and t0_ns + next_chunk * chunk * S // 16000 + chunk * S // 16000 <= stamp:
+            while (
+                next_chunk * chunk < len(audio)
+                and t0_ns + next_chunk * chunk * S // 16000 + chunk * S // 16000 <= stamp
+            ):
                 block = audio[next_chunk * chunk : (next_chunk + 1) * chunk]
-                builder.add_audio(AudioChunk(index=next_chunk, stamp_ns=t0_ns + next_chunk * chunk * S // 16000,
-                                             sample_rate=16000, data=block.astype("<i2").tobytes()))
+                builder.add_audio(
+                    AudioChunk(
+                        index=next_chunk,
+                        stamp_ns=t0_ns + next_chunk * chunk * S // 16000,
+                        sample_rate=16000,
+                        data=block.astype("<i2").tobytes(),
+                    )
+                )
                 next_chunk += 1
             frame_labels[stamp] = frame.labels
             ok, buf = cv2.imencode(".jpg", cv2.cvtColor(frame.color, cv2.COLOR_RGB2BGR), [cv2.IMWRITE_JPEG_QUALITY, 90])
             h, w = frame.depth.shape
-            scenes += builder.add_depth(DepthFrame(index=i, stamp_ns=stamp, width=w, height=h, depth_scale=frame.depth_scale,
-                                                   data=frame.depth.astype("<u2").tobytes()))
-            scenes += builder.add_color(ColorFrame(index=i, stamp_ns=stamp, width=w, height=h, encoding="jpeg", data=buf.tobytes()))
+            scenes += builder.add_depth(
+                DepthFrame(
+                    index=i,
+                    stamp_ns=stamp,
+                    width=w,
+                    height=h,
+                    depth_scale=frame.depth_scale,
+                    data=frame.depth.astype("<u2").tobytes(),
+                )
+            )
+            scenes += builder.add_color(
+                ColorFrame(index=i, stamp_ns=stamp, width=w, height=h, encoding="jpeg", data=buf.tobytes())
+            )
             _keep_final_labels(frame_labels, scenes, labels)
         end = t0_ns + int(round(renderer.duration_s * S))
         while next_chunk * chunk < len(audio):
             block = audio[next_chunk * chunk : (next_chunk + 1) * chunk]
-            builder.add_audio(AudioChunk(index=next_chunk, stamp_ns=t0_ns + next_chunk * chunk * S // 16000,
-                                         sample_rate=16000, data=block.astype("<i2").tobytes()))
+            builder.add_audio(
+                AudioChunk(
+                    index=next_chunk,
+                    stamp_ns=t0_ns + next_chunk * chunk * S // 16000,
+                    sample_rate=16000,
+                    data=block.astype("<i2").tobytes(),
+                )
+            )
             next_chunk += 1
         scenes += builder.tick(end + int(settings.grace_s * S) + 1)  # the last window closes
         _keep_final_labels(frame_labels, scenes, labels)
@@ -209,7 +234,9 @@ def track_map(run: ScenarioRun) -> tuple[dict[int, dict[str, str]], dict[str, st
 def keywords(text: str, scenario: Scenario) -> list[str]:
     """The words of an utterance that name a scenario object (or person), else its content words."""
     words = _WORD.findall(text.lower())
-    names = {w for o in scenario.objects for w in _WORD.findall(o.label.lower())} | {p.id.lower() for p in scenario.people}
+    names = {w for o in scenario.objects for w in _WORD.findall(o.label.lower())} | {
+        p.id.lower() for p in scenario.people
+    }
     named = [w for w in words if w in names and w not in STOP_WORDS]
     return named or [w for w in words if w not in STOP_WORDS and len(w) >= 3]
 
@@ -236,7 +263,9 @@ def score(run: ScenarioRun) -> dict[str, Tally]:
         return [(who(cycle, e.actor), who(cycle, e.target_track)) for e in scene.events if e.type == kind]
 
     tallies = {cue: Tally() for cue in CUES}
-    expected: dict[str, set[tuple[int, str]]] = {cue: set() for cue in ("entered", "left", "speaking", "pointing", "looking")}
+    expected: dict[str, set[tuple[int, str]]] = {
+        cue: set() for cue in ("entered", "left", "speaking", "pointing", "looking")
+    }
     for person in sc.people:
         start, end = sc.presence(person.id)
         if 0 < start < sc.cycles:
@@ -266,8 +295,13 @@ def score(run: ScenarioRun) -> dict[str, Tally]:
                 found = [(a, t) for a, t in events(c, event_type) if a == ev.actor]
                 tallies[cue].add(any(t == ev.target for _, t in found), any=bool(found))
                 expected[event_type].add((c, ev.actor))
-    for kind, cue in (("entered", "entered"), ("left", "left"), ("speaking", "speaking"), ("pointing", "pointing_target"),
-                      ("looking", "looking_target")):
+    for kind, cue in (
+        ("entered", "entered"),
+        ("left", "left"),
+        ("speaking", "speaking"),
+        ("pointing", "pointing_target"),
+        ("looking", "looking_target"),
+    ):
         for c in by_cycle:
             for actor, _ in events(c, kind):
                 if (c, actor) not in expected[kind]:
@@ -275,8 +309,9 @@ def score(run: ScenarioRun) -> dict[str, Tally]:
     return tallies
 
 
-def evaluate(scenarios: list[Scenario], fps: float = 10.0, seed: int = 0, perception: Any = None,
-             progress: Any = None) -> dict[str, Any]:
+def evaluate(
+    scenarios: list[Scenario], fps: float = 10.0, seed: int = 0, perception: Any = None, progress: Any = None
+) -> dict[str, Any]:
     """Run and score every scenario; totals per cue and per regularity."""
     totals = {cue: Tally() for cue in CUES}
     by_reg: dict[str, dict[str, Tally]] = defaultdict(lambda: {cue: Tally() for cue in CUES})
@@ -288,16 +323,24 @@ def evaluate(scenarios: list[Scenario], fps: float = 10.0, seed: int = 0, percep
             totals[cue].merge(t)
             by_reg[sc.regularity][cue].merge(t)
         close = [s.timings_ms.get("close", 0.0) for s in run.scenes]
-        rows.append({
-            "name": sc.name, "regularity": sc.regularity, "cycles": sc.cycles, "scenes": len(run.scenes),
-            "seconds": round(run.seconds, 1), "close_ms_median": round(float(np.median(close)), 1) if close else None,
-            "cues": {cue: t.as_dict() for cue, t in tallies.items() if t.cues or t.false_events},
-            "transcripts": [(s.cycle, s.transcript) for s in run.scenes if s.transcript],
-        })
+        rows.append(
+            {
+                "name": sc.name,
+                "regularity": sc.regularity,
+                "cycles": sc.cycles,
+                "scenes": len(run.scenes),
+                "seconds": round(run.seconds, 1),
+                "close_ms_median": round(float(np.median(close)), 1) if close else None,
+                "cues": {cue: t.as_dict() for cue, t in tallies.items() if t.cues or t.false_events},
+                "transcripts": [(s.cycle, s.transcript) for s in run.scenes if s.transcript],
+            }
+        )
         if progress is not None:
             progress(n + 1, len(scenarios), sc.name, tallies)
     return {
-        "scenarios": len(scenarios), "fps": fps, "seed": seed,
+        "scenarios": len(scenarios),
+        "fps": fps,
+        "seed": seed,
         "cues": {cue: t.as_dict() for cue, t in totals.items()},
         "by_regularity": {reg: {cue: t.as_dict() for cue, t in cues.items()} for reg, cues in sorted(by_reg.items())},
         "runs": rows,
@@ -319,8 +362,10 @@ def pick(folder: str | Path, limit: int | None) -> list[Scenario]:
 
 
 def format_report(report: dict[str, Any]) -> str:
-    lines = [f"perception on {report['scenarios']} rendered scenarios ({report['fps']:g} fps, seed {report['seed']})",
-             f"{'cue':<20} {'cues':>5} {'hits':>5} {'rate':>6} {'false':>6}  other"]
+    lines = [
+        f"perception on {report['scenarios']} rendered scenarios ({report['fps']:g} fps, seed {report['seed']})",
+        f"{'cue':<20} {'cues':>5} {'hits':>5} {'rate':>6} {'false':>6}  other",
+    ]
     for cue, t in report["cues"].items():
         rate = "-" if t["rate"] is None else f"{t['rate']:.2f}"
         other = ", ".join(f"{k[:-5]} {v:.2f}" for k, v in t.items() if k.endswith("_rate") and v is not None)

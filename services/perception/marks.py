@@ -24,9 +24,22 @@ Rect = tuple[int, int, int, int]  # x0, y0, x1, y1 (x1, y1 exclusive)
 
 # distinct, saturated colours (RGB), in an order where neighbours differ strongly
 PALETTE: tuple[tuple[int, int, int], ...] = (
-    (230, 25, 75), (60, 180, 75), (255, 225, 25), (0, 130, 200), (245, 130, 48), (145, 30, 180),
-    (70, 240, 240), (240, 50, 230), (210, 245, 60), (250, 190, 212), (0, 128, 128), (170, 110, 40),
-    (128, 0, 0), (170, 255, 195), (128, 128, 0), (0, 0, 128),
+    (230, 25, 75),
+    (60, 180, 75),
+    (255, 225, 25),
+    (0, 130, 200),
+    (245, 130, 48),
+    (145, 30, 180),
+    (70, 240, 240),
+    (240, 50, 230),
+    (210, 245, 60),
+    (250, 190, 212),
+    (0, 128, 128),
+    (170, 110, 40),
+    (128, 0, 0),
+    (170, 255, 195),
+    (128, 128, 0),
+    (0, 0, 128),
 )
 
 
@@ -109,7 +122,9 @@ def _candidates(anchor: tuple[int, int], size: tuple[int, int], width: int, heig
             yield (int(anchor[0] + r * math.cos(a)) - w // 2, int(anchor[1] + r * math.sin(a)) - h // 2)
 
 
-def place_labels(anchors: list[tuple[int, int]], sizes: list[tuple[int, int]], width: int, height: int, step: int = 6) -> list[Rect]:
+def place_labels(
+    anchors: list[tuple[int, int]], sizes: list[tuple[int, int]], width: int, height: int, step: int = 6
+) -> list[Rect]:
     """Non-overlapping label rectangles inside the image, each as near its anchor as possible.
 
     Raises ValueError only if a label cannot fit in the image at all.
@@ -153,7 +168,9 @@ def label_size(mark: int, font_scale: float, thickness: int, pad: int) -> tuple[
     return tw + 2 * pad, th + base + 2 * pad
 
 
-def draw_marks(rgb: np.ndarray, instances: list[MarkInstance], alpha: float = 0.35) -> tuple[np.ndarray, list[PlacedMark]]:
+def draw_marks(
+    rgb: np.ndarray, instances: list[MarkInstance], alpha: float = 0.35
+) -> tuple[np.ndarray, list[PlacedMark]]:
     """The Set-of-Mark image (RGB, a copy) and where each mark and label went."""
     import cv2
 
@@ -176,12 +193,23 @@ def draw_marks(rgb: np.ndarray, instances: list[MarkInstance], alpha: float = 0.
         cv2.rectangle(out, (rect[0], rect[1]), (rect[2] - 1, rect[3] - 1), colour, -1)
         cv2.rectangle(out, (rect[0], rect[1]), (rect[2] - 1, rect[3] - 1), text_colour(colour), 1)
         base = rect[3] - pad - cv2.getTextSize(str(inst.mark), cv2.FONT_HERSHEY_SIMPLEX, font_scale, thickness)[1]
-        cv2.putText(out, str(inst.mark), (rect[0] + pad, base), cv2.FONT_HERSHEY_SIMPLEX, font_scale, text_colour(colour), thickness, cv2.LINE_AA)
+        cv2.putText(
+            out,
+            str(inst.mark),
+            (rect[0] + pad, base),
+            cv2.FONT_HERSHEY_SIMPLEX,
+            font_scale,
+            text_colour(colour),
+            thickness,
+            cv2.LINE_AA,
+        )
         placed.append(PlacedMark(inst.mark, anchor_pt, rect, colour))
     return out, placed
 
 
-def _fill_masks(out: np.ndarray, instances: list[MarkInstance], colours: dict[int, tuple[int, int, int]], alpha: float) -> None:
+def _fill_masks(
+    out: np.ndarray, instances: list[MarkInstance], colours: dict[int, tuple[int, int, int]], alpha: float
+) -> None:
     import cv2
 
     for inst in instances:

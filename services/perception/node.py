@@ -67,7 +67,9 @@ class PerceptionService:
                 return
             tries += 1
             level = logging.INFO if tries % 30 == 1 else logging.DEBUG
-            log.log(level, "sensor/info did not answer (%d tries); retrying every %.1f s", tries, self.settings.info_retry_s)
+            log.log(
+                level, "sensor/info did not answer (%d tries); retrying every %.1f s", tries, self.settings.info_retry_s
+            )
             self.node.wait_until_stopped(self.settings.info_retry_s)
 
     # ------------------------------------------------------------------ worker side
@@ -83,7 +85,10 @@ class PerceptionService:
                 if self._offset_ns is not None:
                     self._publish(self.builder.tick(time.monotonic_ns() + self._offset_ns))
             except Exception:  # the cycle goes on whatever one input does
-                log.exception("perception failed on %s; input dropped", type(message).__name__ if message is not None else "a tick")
+                log.exception(
+                    "perception failed on %s; input dropped",
+                    type(message).__name__ if message is not None else "a tick",
+                )
             if message is not None:
                 with self._progress:
                     self.handled += 1
@@ -127,7 +132,9 @@ class PerceptionService:
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     g = parser.add_argument_group("perception")
     g.add_argument("--cycle-s", type=float, dest="cycle_s", help="cycle length in seconds (default 1.5)")
-    g.add_argument("--sample-hz", type=float, dest="sample_hz", help="frames per second the people models run on (default 10)")
+    g.add_argument(
+        "--sample-hz", type=float, dest="sample_hz", help="frames per second the people models run on (default 10)"
+    )
     g.add_argument("--jpeg-quality", type=int, dest="jpeg_quality", help="quality of the marked image (default 80)")
     g.add_argument("--faces", choices=["mediapipe", "haar"], help="face detector (default mediapipe)")
     g.add_argument("--pose", choices=["mediapipe", "none"], help="body pose model (default mediapipe)")

@@ -55,8 +55,13 @@ def camera_for(args: argparse.Namespace, width: int, height: int, default: Intri
 
     cam = default or robot_camera()
     cam = cam.scaled(width, height)
-    return replace(cam, fx=args.fx or cam.fx, fy=args.fy or args.fx or cam.fy,
-                   cx=args.cx if args.cx is not None else cam.cx, cy=args.cy if args.cy is not None else cam.cy)
+    return replace(
+        cam,
+        fx=args.fx or cam.fx,
+        fy=args.fy or args.fx or cam.fy,
+        cx=args.cx if args.cx is not None else cam.cx,
+        cy=args.cy if args.cy is not None else cam.cy,
+    )
 
 
 def scene_of_frame(builder: Any, color: ColorFrame, depth: DepthFrame | None) -> SceneObservation:
@@ -73,7 +78,9 @@ def perceive_image(args: argparse.Namespace) -> dict[str, Any]:
 
     settings = PerceptionSettings()
     settings.speech.enabled = False
-    settings.models = settings.models.model_copy(update={k: getattr(args, k) for k in ("faces", "objects", "object_model") if getattr(args, k, None)})
+    settings.models = settings.models.model_copy(
+        update={k: getattr(args, k) for k in ("faces", "objects", "object_model") if getattr(args, k, None)}
+    )
     if args.sample:
         from services.perception.samples import render_sample
 
@@ -90,7 +97,14 @@ def perceive_image(args: argparse.Namespace) -> dict[str, Any]:
     color = ColorFrame(index=0, stamp_ns=stamp, width=w, height=h, encoding=encoding, data=data)
     depth = None
     if raw_depth is not None:
-        depth = DepthFrame(index=0, stamp_ns=stamp, width=raw_depth.shape[1], height=raw_depth.shape[0], depth_scale=scale, data=raw_depth.astype("<u2").tobytes())
+        depth = DepthFrame(
+            index=0,
+            stamp_ns=stamp,
+            width=raw_depth.shape[1],
+            height=raw_depth.shape[0],
+            depth_scale=scale,
+            data=raw_depth.astype("<u2").tobytes(),
+        )
     scene = scene_of_frame(builder, color, depth)
     builder.close()
     out = Path(args.out) if args.out else Path("out/perceive") / f"{name}_marked.jpg"
@@ -116,4 +130,10 @@ def perceive_audio(args: argparse.Namespace) -> dict[str, Any]:
         recognizer = make_recognizer(args.asr or "pocketsphinx")
         out = recognizer.transcribe(pcm, sr, vocabulary)
         transcript = str(getattr(out, "text", out) or "").strip()
-    return {"audio": args.audio, "sample_rate": sr, "duration_s": round(len(pcm) / sr, 3), "segments": [list(s) for s in segments], "transcript": transcript}
+    return {
+        "audio": args.audio,
+        "sample_rate": sr,
+        "duration_s": round(len(pcm) / sr, 3),
+        "segments": [list(s) for s in segments],
+        "transcript": transcript,
+    }

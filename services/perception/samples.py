@@ -59,7 +59,9 @@ def _rays(camera: Intrinsics) -> tuple[np.ndarray, np.ndarray]:
     """Ray origin (3,) and unit directions (H, W, 3) of every pixel, base frame."""
     u = np.arange(camera.width, dtype=np.float64)[None, :]
     v = np.arange(camera.height, dtype=np.float64)[:, None]
-    d_cam = np.stack(np.broadcast_arrays((u - camera.cx) / camera.fx, (v - camera.cy) / camera.fy, np.ones_like(u * v)), axis=-1)
+    d_cam = np.stack(
+        np.broadcast_arrays((u - camera.cx) / camera.fx, (v - camera.cy) / camera.fy, np.ones_like(u * v)), axis=-1
+    )
     d_base = d_cam @ camera.T_base_cam[:3, :3].T
     return camera.T_base_cam[:3, 3].copy(), d_base
 
@@ -116,7 +118,9 @@ def render_sample(
     t_wall = np.where(t_wall > 0, t_wall, np.inf)
     t_table = np.where(dirs[..., 2] < 0, (TABLE_Z - origin[2]) / np.minimum(dirs[..., 2], -1e-12), np.inf)
     table_pts = origin + dirs * np.where(np.isfinite(t_table), t_table, 0.0)[..., None]
-    on_table = (t_table < t_wall) & (table_pts[..., 0] > 0.25) & (table_pts[..., 0] < 1.6) & (np.abs(table_pts[..., 1]) < 0.9)
+    on_table = (
+        (t_table < t_wall) & (table_pts[..., 0] > 0.25) & (table_pts[..., 0] < 1.6) & (np.abs(table_pts[..., 1]) < 0.9)
+    )
     t = np.where(on_table, t_table, t_wall)
     rgb = np.empty((height, width, 3), dtype=np.float64)
     rgb[:] = (200, 196, 186)  # wall
@@ -155,4 +159,6 @@ def render_sample(
     scale = 0.001
     depth_raw = np.clip(np.round(z / scale), 0, 65535).astype(np.uint16)
     depth_raw[~np.isfinite(z)] = 0
-    return SampleScene(np.clip(rgb, 0, 255).astype(np.uint8), depth_raw, scale, camera, (x0, y0, x1, y1), person_depth_m, boxes)
+    return SampleScene(
+        np.clip(rgb, 0, 255).astype(np.uint8), depth_raw, scale, camera, (x0, y0, x1, y1), person_depth_m, boxes
+    )

@@ -77,7 +77,12 @@ class AudioBuffer:
         if self.sample_rate is None:
             self.sample_rate = chunk.sample_rate
         elif chunk.sample_rate != self.sample_rate:
-            log.warning("audio chunk %d is %d Hz, the stream is %d Hz: dropped", chunk.index, chunk.sample_rate, self.sample_rate)
+            log.warning(
+                "audio chunk %d is %d Hz, the stream is %d Hz: dropped",
+                chunk.index,
+                chunk.sample_rate,
+                self.sample_rate,
+            )
             return False
         self.chunks.append((chunk.stamp_ns, np.frombuffer(chunk.data, dtype="<i2").astype(np.int16)))
         while self.chunks and self.chunks[0][0] < chunk.stamp_ns - self.keep_ns:
@@ -305,7 +310,9 @@ class SpeechTracker:
         if self._worker is None:
             chunk_s = max(len(chunk.data) // 2, 1) / chunk.sample_rate
             pre = int(np.ceil(max(self.settings.pre_roll_s, 0.3) / chunk_s))
-            self._worker = StreamWorker(self._stream, EnergyGate(self.settings.gate_db, keep=int(15.0 / chunk_s), pre_roll=pre))
+            self._worker = StreamWorker(
+                self._stream, EnergyGate(self.settings.gate_db, keep=int(15.0 / chunk_s), pre_roll=pre)
+            )
             self._worker.vocabulary = self._vocabulary
         self._worker.audio(chunk.stamp_ns, np.frombuffer(chunk.data, dtype="<i2").astype(np.int16), chunk.sample_rate)
 

@@ -59,7 +59,12 @@ class Tracker:
     """Multi-object tracker of one category (ids ``<prefix><n>``)."""
 
     def __init__(
-        self, prefix: str = "P", max_age_s: float = 1.0, min_hits: int = 2, min_iou: float = 0.1, max_centre_dist: float = 1.0
+        self,
+        prefix: str = "P",
+        max_age_s: float = 1.0,
+        min_hits: int = 2,
+        min_iou: float = 0.1,
+        max_centre_dist: float = 1.0,
     ):
         self.prefix = prefix
         self.max_age_s = max_age_s
@@ -92,7 +97,9 @@ class Tracker:
     def _assign(self, live: list[Track], boxes: list[Box], labels: list[str]) -> list[str | None]:
         from scipy.optimize import linear_sum_assignment
 
-        cost = np.array([[match_cost(t, b, l, self.max_centre_dist, self.min_iou) for b, l in zip(boxes, labels)] for t in live])
+        cost = np.array(
+            [[match_cost(t, b, l, self.max_centre_dist, self.min_iou) for b, l in zip(boxes, labels)] for t in live]
+        )
         rows, cols = linear_sum_assignment(cost)
         ids: list[str | None] = [None] * len(boxes)
         for r, c in zip(rows, cols):

@@ -33,8 +33,12 @@ TARGET_MS = 5.0
 def _summary(samples_s: list[float]) -> dict[str, float]:
     ms = sorted(1000 * s for s in samples_s)
     p99 = ms[min(len(ms) - 1, int(round(0.99 * (len(ms) - 1))))]
-    return {"n": len(ms), "median_ms": round(statistics.median(ms), 4), "p99_ms": round(p99, 4),
-            "mean_ms": round(statistics.fmean(ms), 4)}
+    return {
+        "n": len(ms),
+        "median_ms": round(statistics.median(ms), 4),
+        "p99_ms": round(p99, 4),
+        "mean_ms": round(statistics.fmean(ms), 4),
+    }
 
 
 def _scenes(suite: Path, per_regularity: int, seed: int) -> list[list[SceneObservation]]:
@@ -74,8 +78,9 @@ def _rules(runs: list[list[SceneObservation]]) -> list[float]:
 def _vlm(runs: list[list[SceneObservation]]) -> tuple[list[float], list[float], int]:
     overhead, http, fallbacks = [], [], 0
     with ChatServer() as server:
-        settings = ReasonerSettings(backend="vlm", base_url=server.base_url, model="double", budget_s=1.0,
-                                    response_format="json_schema")
+        settings = ReasonerSettings(
+            backend="vlm", base_url=server.base_url, model="double", budget_s=1.0, response_format="json_schema"
+        )
         for run in runs:
             reasoner, memory = Reasoner(settings), MemoryBuffer(10)
             calls: list[float] = []
@@ -125,10 +130,16 @@ def run_bench(suite: Path, out: Path, per_regularity: int = 6, seed: int = 0) ->
         "what": "per-cycle reasoner cost beyond the VLM call",
         "machine": {"python": platform.python_version(), "platform": platform.platform()},
         "cycles": sum(len(r) for r in runs),
-        "baseline": base, "rules": rules, "vlm_overhead": vlm, "vlm_http_local": http, "memory": memory,
+        "baseline": base,
+        "rules": rules,
+        "vlm_overhead": vlm,
+        "vlm_http_local": http,
+        "memory": memory,
         "vlm_fallbacks": fallbacks,
-        "ratios_to_baseline": {k: round(v["median_ms"] / base["median_ms"], 2) for k, v in
-                               (("rules", rules), ("vlm_overhead", vlm), ("memory", memory))},
+        "ratios_to_baseline": {
+            k: round(v["median_ms"] / base["median_ms"], 2)
+            for k, v in (("rules", rules), ("vlm_overhead", vlm), ("memory", memory))
+        },
         "target_ms": TARGET_MS,
         "target_met": vlm["p99_ms"] <= TARGET_MS and rules["p99_ms"] <= TARGET_MS,
     }
@@ -138,14 +149,20 @@ def run_bench(suite: Path, out: Path, per_regularity: int = 6, seed: int = 0) ->
 
 
 def format_bench(result: dict) -> str:
-    rows = [("baseline (decode scene + encode target)", "baseline"), ("rules cycle", "rules"),
-            ("VLM cycle minus HTTP exchange", "vlm_overhead"), ("(local HTTP exchange)", "vlm_http_local"),
-            ("memory add + history", "memory")]
+    rows = [
+        ("baseline (decode scene + encode target)", "baseline"),
+        ("rules cycle", "rules"),
+        ("VLM cycle minus HTTP exchange", "vlm_overhead"),
+        ("(local HTTP exchange)", "vlm_http_local"),
+        ("memory add + history", "memory"),
+    ]
     lines = [f"{'per cycle':<42} {'median ms':>10} {'p99 ms':>9} {'x baseline':>11}"]
     base = result["baseline"]["median_ms"]
     for name, key in rows:
         r = result[key]
         lines.append(f"{name:<42} {r['median_ms']:>10.3f} {r['p99_ms']:>9.3f} {r['median_ms'] / base:>11.1f}")
-    lines.append(f"cycles {result['cycles']}, VLM fallbacks {result['vlm_fallbacks']}, target <= {TARGET_MS} ms: "
-                 f"{'met' if result['target_met'] else 'MISSED'}")
+    lines.append(
+        f"cycles {result['cycles']}, VLM fallbacks {result['vlm_fallbacks']}, target <= {TARGET_MS} ms: "
+        f"{'met' if result['target_met'] else 'MISSED'}"
+    )
     return "\n".join(lines)

@@ -12,15 +12,25 @@ NOISE_CHOICES = ["default", "none", "heavy", "perception"]  # services.reasoner.
 
 
 def register(cli) -> None:
-    p = cli.add("reasoning", "score a reasoner on an H1-H4 scenario suite (the paper's Table I)", cmd_eval, group="eval")
-    p.add_argument("--suite", default=str(DEFAULT_SUITE), help="folder of scenario YAML files (default: the public suite)")
+    p = cli.add(
+        "reasoning", "score a reasoner on an H1-H4 scenario suite (the paper's Table I)", cmd_eval, group="eval"
+    )
+    p.add_argument(
+        "--suite", default=str(DEFAULT_SUITE), help="folder of scenario YAML files (default: the public suite)"
+    )
     p.add_argument("--reasoner", choices=["rules", "vlm"], default="rules")
     p.add_argument("--seed", type=int, default=0, help="noise seed (default 0)")
     p.add_argument("--seeds", help="sweep several noise seeds ('0-9', '0,3,5'): per-seed tables and min/median/max")
-    p.add_argument("--noise", choices=NOISE_CHOICES, default="default",
-                   help="simulator noise preset (perception: default noise, perception-style labels and speech timing)")
+    p.add_argument(
+        "--noise",
+        choices=NOISE_CHOICES,
+        default="default",
+        help="simulator noise preset (perception: default noise, perception-style labels and speech timing)",
+    )
     p.add_argument("--json", action="store_true", help="print the JSON table on stdout (Table I goes to stderr)")
-    p.add_argument("--out", help="also write per-trial details (with --seeds: per-seed tables and the summary) to this JSON file")
+    p.add_argument(
+        "--out", help="also write per-trial details (with --seeds: per-seed tables and the summary) to this JSON file"
+    )
     _vlm_flags(p)
 
     p = cli.add("reasoning", "per-cycle reasoner overhead beyond the VLM call (JSON file)", cmd_bench, group="bench")
@@ -34,8 +44,12 @@ def register(cli) -> None:
     p.add_argument("--seed", type=int, default=6)
     p.add_argument("--per", type=int, default=24, help="scenarios per regularity (default 24)")
 
-    p = cli.add("simulate", "print the SceneObservations the simulator makes of a scenario (JSON lines)",
-                cmd_simulate, group="dataset")
+    p = cli.add(
+        "simulate",
+        "print the SceneObservations the simulator makes of a scenario (JSON lines)",
+        cmd_simulate,
+        group="dataset",
+    )
     p.add_argument("scenario", help="scenario YAML file")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--noise", choices=NOISE_CHOICES, default="default")
@@ -66,16 +80,26 @@ def cmd_eval(args: argparse.Namespace) -> int:
     scenarios = load_suite(args.suite)
     if args.seeds:
         return _sweep(args, scenarios, settings)
-    result = evaluate(scenarios, lambda: Reasoner(settings), NoiseConfig.preset(args.noise), args.seed,
-                      render=args.reasoner == "vlm")
+    result = evaluate(
+        scenarios, lambda: Reasoner(settings), NoiseConfig.preset(args.noise), args.seed, render=args.reasoner == "vlm"
+    )
     table = result.table()
     title = f"Gaze-target selection, reasoner={args.reasoner}, suite={args.suite}, noise={args.noise}, seed={args.seed}"
     print(format_table(table, title), file=sys.stderr if args.json else sys.stdout)
     if args.json:
         print(json.dumps(table))
     if args.out:
-        write_details(result, args.out, {"reasoner": args.reasoner, "suite": str(args.suite), "seed": args.seed,
-                                          "noise": args.noise, "model": settings.model})
+        write_details(
+            result,
+            args.out,
+            {
+                "reasoner": args.reasoner,
+                "suite": str(args.suite),
+                "seed": args.seed,
+                "noise": args.noise,
+                "model": settings.model,
+            },
+        )
     return 0
 
 
@@ -92,16 +116,25 @@ def _sweep(args: argparse.Namespace, scenarios, settings) -> int:
     log = sys.stderr if args.json else sys.stdout
     tables = {}
     for seed in seeds:
-        result = evaluate(scenarios, lambda: Reasoner(settings), NoiseConfig.preset(args.noise), seed,
-                          render=args.reasoner == "vlm")
+        result = evaluate(
+            scenarios, lambda: Reasoner(settings), NoiseConfig.preset(args.noise), seed, render=args.reasoner == "vlm"
+        )
         tables[seed] = result.table()
         print(format_table(tables[seed], f"seed {seed}"), file=log)
     summary = sweep_summary(tables)
-    title = (f"Gaze-target selection over seeds {args.seeds}, reasoner={args.reasoner}, suite={args.suite}, "
-             f"noise={args.noise}")
+    title = (
+        f"Gaze-target selection over seeds {args.seeds}, reasoner={args.reasoner}, suite={args.suite}, "
+        f"noise={args.noise}"
+    )
     print(format_sweep(summary, title), file=log)
-    data = {"seeds": seeds, "noise": args.noise, "reasoner": args.reasoner, "suite": str(args.suite),
-            "per_seed": {str(k): v for k, v in tables.items()}, "summary": summary}
+    data = {
+        "seeds": seeds,
+        "noise": args.noise,
+        "reasoner": args.reasoner,
+        "suite": str(args.suite),
+        "per_seed": {str(k): v for k, v in tables.items()},
+        "summary": summary,
+    }
     if args.json:
         print(json.dumps(data))
     if args.out:

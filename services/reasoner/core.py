@@ -104,10 +104,12 @@ class Reasoner:
         s = self.settings
         if not s.base_url or not s.model:
             raise ConfigError("reasoner: the VLM backend needs base_url and model (or a preset)")
-        log.info("VLM %s at %s (format %s, key %s)", s.model, s.base_url, s.response_format,
-                 "set" if s.api_key else "none")
-        return VlmClient(s.base_url, s.model, s.api_key, s.response_format or "auto", s.temperature, s.max_tokens,
-                         s.image_detail)
+        log.info(
+            "VLM %s at %s (format %s, key %s)", s.model, s.base_url, s.response_format, "set" if s.api_key else "none"
+        )
+        return VlmClient(
+            s.base_url, s.model, s.api_key, s.response_format or "auto", s.temperature, s.max_tokens, s.image_detail
+        )
 
     def close(self) -> None:
         if self._pool is not None:
@@ -116,8 +118,9 @@ class Reasoner:
             self.client.close()
 
     # ------------------------------------------------------------------ one cycle
-    def reason(self, scene: SceneObservation, history: InteractionHistory | None = None,
-               started: float | None = None) -> GazeTarget:
+    def reason(
+        self, scene: SceneObservation, history: InteractionHistory | None = None, started: float | None = None
+    ) -> GazeTarget:
         """The gaze target of one cycle; ``started`` is the cycle's time.monotonic() start."""
         t0 = time.monotonic() if started is None else started
         if not self._started and history is not None:
@@ -173,12 +176,30 @@ class Reasoner:
         """The chosen track is not detected this cycle: hold it at its last known place."""
         info = self.rules.track_info(d.canonical)
         self.stats["hold"] += 1
-        return GazeTarget(cycle=scene.cycle, track_id=d.track, category=info.category, label=info.label,
-                          regularity=d.regularity, box=info.box, point_2d=info.point_2d, point_3d=info.point_3d,
-                          source="hold", reason=d.reason, latency_s=time.monotonic() - t0)
+        return GazeTarget(
+            cycle=scene.cycle,
+            track_id=d.track,
+            category=info.category,
+            label=info.label,
+            regularity=d.regularity,
+            box=info.box,
+            point_2d=info.point_2d,
+            point_3d=info.point_3d,
+            source="hold",
+            reason=d.reason,
+            latency_s=time.monotonic() - t0,
+        )
 
-    def _target(self, scene: SceneObservation, cand: Candidate, canonical: str, source: str, regularity: str,
-                reason: str, t0: float) -> GazeTarget:
+    def _target(
+        self,
+        scene: SceneObservation,
+        cand: Candidate,
+        canonical: str,
+        source: str,
+        regularity: str,
+        reason: str,
+        t0: float,
+    ) -> GazeTarget:
         point_3d = cand.point_3d
         if point_3d is None:
             point_3d, note = self._stand_in_depth(scene.cycle, canonical)
@@ -190,10 +211,18 @@ class Reasoner:
         elif source == "rules":
             self.stats["rules"] += 1
         return GazeTarget(
-            cycle=scene.cycle, mark=cand.mark, track_id=cand.track_id, category=cand.category, label=cand.label,
+            cycle=scene.cycle,
+            mark=cand.mark,
+            track_id=cand.track_id,
+            category=cand.category,
+            label=cand.label,
             regularity=regularity if regularity in ("H1", "H2", "H3", "H4", "idle", "persist") else "none",
-            box=cand.box, point_2d=target_point(cand), point_3d=point_3d, source=source,  # type: ignore[arg-type]
-            reason=reason, latency_s=time.monotonic() - t0,
+            box=cand.box,
+            point_2d=target_point(cand),
+            point_3d=point_3d,
+            source=source,  # type: ignore[arg-type]
+            reason=reason,
+            latency_s=time.monotonic() - t0,
         )
 
     def _stand_in_depth(self, cycle: int, canonical: str) -> tuple[tuple[float, float, float] | None, str]:

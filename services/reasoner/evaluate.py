@@ -62,8 +62,9 @@ def _entity(target: GazeTarget, truth: dict[str, str]) -> str:
     return entity
 
 
-def run_trial(scenario: Scenario, reasoner: Reasoner, noise: NoiseConfig, seed: int, render: bool = False,
-              k: int = 10) -> Trial:
+def run_trial(
+    scenario: Scenario, reasoner: Reasoner, noise: NoiseConfig, seed: int, render: bool = False, k: int = 10
+) -> Trial:
     """Simulate one scenario through ``reasoner`` and score it."""
     memory = MemoryBuffer(k)
     chosen, sources = [], []
@@ -78,12 +79,25 @@ def run_trial(scenario: Scenario, reasoner: Reasoner, noise: NoiseConfig, seed: 
     expect = scenario.expect
     window = [t for t in (expect.t0 + 1, expect.t0 + 2) if t < len(chosen)]
     correct = any(chosen[t] == expect.target for t in window)
-    return Trial(scenario.name, scenario.regularity, expect.t0, expect.target, chosen, sources, correct,
-                 reasoner.stats["fallback"] - before)
+    return Trial(
+        scenario.name,
+        scenario.regularity,
+        expect.t0,
+        expect.target,
+        chosen,
+        sources,
+        correct,
+        reasoner.stats["fallback"] - before,
+    )
 
 
-def evaluate(scenarios: Iterable[Scenario], make_reasoner: Callable[[], Reasoner], noise: NoiseConfig | None = None,
-             seed: int = 0, render: bool = False) -> SuiteResult:
+def evaluate(
+    scenarios: Iterable[Scenario],
+    make_reasoner: Callable[[], Reasoner],
+    noise: NoiseConfig | None = None,
+    seed: int = 0,
+    render: bool = False,
+) -> SuiteResult:
     """Score every scenario that has an expectation, a fresh reasoner per scenario."""
     result = SuiteResult()
     for scenario in scenarios:
@@ -120,8 +134,15 @@ def sweep_summary(tables: dict[int, dict[str, dict[str, float | int]]]) -> dict[
         rows = [t[reg] for t in tables.values() if reg in t]
         rates = [float(r["rate"]) for r in rows]
         clips, correct = sum(int(r["clips"]) for r in rows), sum(int(r["correct"]) for r in rows)
-        out[reg] = {"seeds": len(rows), "clips": clips, "correct": correct, "rate": round(correct / clips, 4),
-                    "min": min(rates), "median": round(statistics.median(rates), 4), "max": max(rates)}
+        out[reg] = {
+            "seeds": len(rows),
+            "clips": clips,
+            "correct": correct,
+            "rate": round(correct / clips, 4),
+            "min": min(rates),
+            "median": round(statistics.median(rates), 4),
+            "max": max(rates),
+        }
     return out
 
 
@@ -131,8 +152,10 @@ def format_sweep(summary: dict[str, dict[str, float | int]], title: str = "") ->
     lines.append("-" * 86)
     for reg, row in summary.items():
         name = REGULARITY_NAMES.get(reg, reg)
-        lines.append(f"{name:<40} {row['clips']:>6} {100 * row['rate']:>9.1f} {100 * row['min']:>8.1f} "
-                     f"{100 * row['median']:>10.1f} {100 * row['max']:>8.1f}")
+        lines.append(
+            f"{name:<40} {row['clips']:>6} {100 * row['rate']:>9.1f} {100 * row['min']:>8.1f} "
+            f"{100 * row['median']:>10.1f} {100 * row['max']:>8.1f}"
+        )
     return "\n".join(lines)
 
 

@@ -17,7 +17,9 @@ log = logging.getLogger(__name__)
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--backend", choices=["auto", "rules", "vlm"], help="default auto: the VLM when an endpoint is set")
+    parser.add_argument(
+        "--backend", choices=["auto", "rules", "vlm"], help="default auto: the VLM when an endpoint is set"
+    )
     parser.add_argument("--preset", help="VLM endpoint preset (doubao, openai, qwen, vllm, ollama, llamacpp)")
     parser.add_argument("--base-url", help="OpenAI-compatible base URL, e.g. http://127.0.0.1:8000/v1")
     parser.add_argument("--model", help="model name")
@@ -58,13 +60,22 @@ def serve(node, reasoner, history_timeout_s: float = 0.15) -> threading.Thread:
     node.subscribe("scene", SceneObservation, lambda scene, key: box.put((scene, time.monotonic())))
 
     def cycle(scene: SceneObservation, arrived: float) -> None:
-        history = node.get("history", InteractionHistory, timeout_s=history_timeout_s, parameters=f"before={scene.cycle}")
+        history = node.get(
+            "history", InteractionHistory, timeout_s=history_timeout_s, parameters=f"before={scene.cycle}"
+        )
         if history is None:
             reasoner.stats["no_history"] += 1
         target = reasoner.reason(scene, history, started=arrived)
         pub.put(target)
-        log.info("cycle %d -> %s (%s, %s) %.0f ms: %s", scene.cycle, target.mark, target.source, target.regularity,
-                 1000 * target.latency_s, target.reason)
+        log.info(
+            "cycle %d -> %s (%s, %s) %.0f ms: %s",
+            scene.cycle,
+            target.mark,
+            target.source,
+            target.regularity,
+            1000 * target.latency_s,
+            target.reason,
+        )
 
     def work() -> None:
         while not node.stopped:

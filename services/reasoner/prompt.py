@@ -33,7 +33,9 @@ def load_templates(version: str = "gaze-v1") -> Templates:
     """The system and user templates of one version (cached)."""
     folder = TEMPLATES / version
     try:
-        return Templates(version, Template((folder / "system.md").read_text()), Template((folder / "user.md").read_text()))
+        return Templates(
+            version, Template((folder / "system.md").read_text()), Template((folder / "user.md").read_text())
+        )
     except OSError:
         known = sorted(p.name for p in TEMPLATES.iterdir() if p.is_dir())
         raise ConfigError(f"reasoner.template: unknown prompt template {version!r}; known: {known}") from None
@@ -89,7 +91,9 @@ def _entry_line(entry: HistoryEntry, names: dict[str, str]) -> str:
         parts.append(f'heard "{entry.transcript}"')
     if entry.target_track:
         label = f" '{entry.target_label}'" if entry.target_label else ""
-        parts.append(f"robot looked at {_who(entry.target_track, names)}{label if entry.target_track not in names else ''}")
+        parts.append(
+            f"robot looked at {_who(entry.target_track, names)}{label if entry.target_track not in names else ''}"
+        )
     return f"- cycle {entry.cycle}: " + ("; ".join(parts) if parts else "nothing happened")
 
 
@@ -119,9 +123,11 @@ def build_prompt(
     prev_scene = history.previous_scene if history else None
     if previous_image and prev_scene is not None and prev_scene.image:
         images.append(prev_scene.image)
-    note = {0: "No image is available this cycle; rely on the description.",
-            1: "The image shows the current marked frame.",
-            2: "The first image is the current marked frame; the second the previous cycle's (its marks differ)."}
+    note = {
+        0: "No image is available this cycle; rely on the description.",
+        1: "The image shows the current marked frame.",
+        2: "The first image is the current marked frame; the second the previous cycle's (its marks differ).",
+    }
     values = {
         "cycle_s": f"{cycle_s:g}",
         "cycle": scene.cycle,

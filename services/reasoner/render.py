@@ -28,8 +28,16 @@ def render_marked(scene: SceneObservation, quality: int = 70) -> bytes:
             cv2.rectangle(img, (x0, y0), (x1, y1), _PERSON_BGR, -1)
             if c.face_box:
                 fx0, fy0, fx1, fy1 = (int(v) for v in c.face_box)
-                cv2.ellipse(img, ((fx0 + fx1) // 2, (fy0 + fy1) // 2), (max(1, (fx1 - fx0) // 2), max(1, (fy1 - fy0) // 2)),
-                            0, 0, 360, _FACE_BGR, -1)
+                cv2.ellipse(
+                    img,
+                    ((fx0 + fx1) // 2, (fy0 + fy1) // 2),
+                    (max(1, (fx1 - fx0) // 2), max(1, (fy1 - fy0) // 2)),
+                    0,
+                    0,
+                    360,
+                    _FACE_BGR,
+                    -1,
+                )
         else:
             cv2.rectangle(img, (x0, y0), (x1, y1), _OBJECT_BGR, -1)
         cv2.rectangle(img, (x0, y0), (x1, y1), (40, 40, 40), 1)

@@ -93,7 +93,8 @@ class RuleSettings(BaseModel):
     stare_limit: int = Field(4, ge=1, description="cycles on one target without a cue before a glance")
     newcomer_min_confidence: float = Field(0.6, ge=0, le=1)
     newcomer_full_confidence: float = Field(
-        0.8, gt=0, le=1, description="a newcomer detected less confidently than this is a proportionally weaker cue")
+        0.8, gt=0, le=1, description="a newcomer detected less confidently than this is a proportionally weaker cue"
+    )
     reid_distance_m: float = Field(0.35, gt=0, description="a new track this close to a lost one is that person")
     reid_pixels: float = Field(45.0, gt=0, description="the same test in the image when depth is missing")
     reid_window: int = Field(3, ge=0, description="cycles a lost track can be re-identified")
@@ -102,7 +103,10 @@ class RuleSettings(BaseModel):
     look_persist: int = Field(2, ge=0, description="cycles a person's last gaze target stands without a new report")
     turn_gap: int = Field(2, ge=1, description="silent cycles after which a speaker 'starts' again")
     return_window: int = Field(
-        1, ge=0, description="cycles after losing the turn in which the previous speaker must be heard twice to retake it")
+        1,
+        ge=0,
+        description="cycles after losing the turn in which the previous speaker must be heard twice to retake it",
+    )
     speaker_memory: int = Field(8, ge=0, description="cycles a past speaker stays the most engaged person")
     hold_missing: int = Field(1, ge=0, description="cycles a missing chosen target is held at its last place")
     word_similarity: float = Field(0.8, gt=0, le=1)
@@ -341,7 +345,7 @@ class RuleReasoner:
                 info = TrackInfo(canon, cand.category, cand.label, scene.cycle, scene.cycle)
                 st.tracks[canon] = info
             info.last_seen, info.label, info.confidence = scene.cycle, cand.label, cand.confidence
-            info.recent_labels = [*info.recent_labels[-(LABEL_MEMORY - 1):], cand.label]
+            info.recent_labels = [*info.recent_labels[-(LABEL_MEMORY - 1) :], cand.label]
             info.point_2d, info.box = cand.point_2d, cand.box
             if cand.point_3d is not None:
                 info.point_3d, info.point_3d_cycle = cand.point_3d, scene.cycle
@@ -351,7 +355,8 @@ class RuleReasoner:
         st = self.state
         here = {self.canonical(c.track_id) for c in scene.candidates}
         return [
-            t for t in st.tracks.values()
+            t
+            for t in st.tracks.values()
             if t.category == "person" and t.track not in here and scene.cycle - t.last_seen <= self.settings.reid_window
         ]
 
@@ -373,8 +378,9 @@ class RuleReasoner:
         return math.dist(info.point_2d, cand.point_2d) <= self.settings.reid_pixels
 
     # ------------------------------------------------------------------ cues
-    def _add_cue(self, kind: str, track: str, why: str, strength: float | None = None, actor: str = "",
-                 ambiguous: bool = False) -> None:
+    def _add_cue(
+        self, kind: str, track: str, why: str, strength: float | None = None, actor: str = "", ambiguous: bool = False
+    ) -> None:
         st = self.state
         value = self.settings.strengths[kind] if strength is None else strength
         old = st.cues.get((kind, track))
@@ -548,7 +554,11 @@ class RuleReasoner:
         if takers:
             new = max(takers, key=lambda a: (self._silence(a), voices[a].onset))
             fresh_voice = self._silence(new) > s.speaker_memory
-            strength = s.strengths["speaker_switch"] + (0.05 if fresh_voice else 0.0) + 0.02 * min(1.0, voices[new].onset / 1.5)
+            strength = (
+                s.strengths["speaker_switch"]
+                + (0.05 if fresh_voice else 0.0)
+                + 0.02 * min(1.0, voices[new].onset / 1.5)
+            )
             self._add_cue("speaker_switch", new, "started speaking (turn-taking)", strength)
             st.floor_prev, st.floor, st.floor_since, st.return_attempt = holder, new, st.cycle, None
             for other in takers:
@@ -591,8 +601,9 @@ class RuleReasoner:
             gaze = st.gaze.get(speaker)
             if gaze is None or gaze[1] == speaker or st.cycle - gaze[0] > 1 or not self._reachable(gaze[1]):
                 continue
-            self._add_cue("deictic", gaze[1], f"is what {self._name(speaker)} points out (\"look at that\")",
-                          actor=speaker)
+            self._add_cue(
+                "deictic", gaze[1], f'is what {self._name(speaker)} points out ("look at that")', actor=speaker
+            )
 
     def _cue_joint_attention(self) -> None:
         st, s = self.state, self.settings
@@ -611,8 +622,9 @@ class RuleReasoner:
                 strength = s.strengths["joint_attention"] + 0.03 * (len(who) - s.min_joint_lookers)
                 names = ", ".join(sorted(self._name(w) for w in who))
                 tied = sum(1 for t in joint if counts[t] == counts[target]) > 1
-                self._add_cue("joint_attention", target, f"is looked at by {names} (joint attention)", strength,
-                              ambiguous=tied)
+                self._add_cue(
+                    "joint_attention", target, f"is looked at by {names} (joint attention)", strength, ambiguous=tied
+                )
             else:
                 self._add_cue("gaze_follow", target, f"is looked at by {self._name(next(iter(who)))}")
 
@@ -684,7 +696,11 @@ class RuleReasoner:
     def _most_engaged(self) -> str | None:
         st, s = self.state, self.settings
         people = [c for c in st.present if st.tracks[c].category == "person"]
-        speakers = [c for c in people if st.tracks[c].last_spoke is not None and st.cycle - st.tracks[c].last_spoke <= s.speaker_memory]
+        speakers = [
+            c
+            for c in people
+            if st.tracks[c].last_spoke is not None and st.cycle - st.tracks[c].last_spoke <= s.speaker_memory
+        ]
         if speakers:
             return max(speakers, key=lambda c: (c == st.floor, st.tracks[c].last_spoke or 0))
         if people:
@@ -703,10 +719,19 @@ class RuleReasoner:
         cand = st.present.get(canonical)
         if cand is None:
             info = st.tracks[canonical]
-            return Decision(st.cycle, canonical, canonical, None, regularity,
-                            f"{reason}; not detected this cycle, holding its last place (cycle {info.last_seen})",
-                            hold=True, scores=scores)
-        return Decision(st.cycle, cand.track_id, canonical, cand.mark, regularity, f"[{cand.mark}] {reason}", scores=scores)
+            return Decision(
+                st.cycle,
+                canonical,
+                canonical,
+                None,
+                regularity,
+                f"{reason}; not detected this cycle, holding its last place (cycle {info.last_seen})",
+                hold=True,
+                scores=scores,
+            )
+        return Decision(
+            st.cycle, cand.track_id, canonical, cand.mark, regularity, f"[{cand.mark}] {reason}", scores=scores
+        )
 
     def _name(self, canonical: str) -> str:
         info = self.state.tracks.get(canonical)

@@ -60,17 +60,36 @@ MIN_DEPTH_M = 0.15
 SPURIOUS_LABELS = ("bottle", "chair", "bag", "plant", "box", "lamp", "cup", "book")
 # perception-style labels: the colour words of perception's colour namer and its likely confusions
 COLOUR_NEIGHBOURS = {
-    "red": ("orange", "pink", "brown"), "orange": ("red", "yellow", "brown"), "yellow": ("orange", "green"),
-    "green": ("cyan", "yellow"), "cyan": ("blue", "green"), "blue": ("cyan", "purple"), "purple": ("pink", "blue"),
-    "pink": ("red", "purple"), "white": ("grey",), "grey": ("white", "black"), "black": ("grey", "brown"),
+    "red": ("orange", "pink", "brown"),
+    "orange": ("red", "yellow", "brown"),
+    "yellow": ("orange", "green"),
+    "green": ("cyan", "yellow"),
+    "cyan": ("blue", "green"),
+    "blue": ("cyan", "purple"),
+    "purple": ("pink", "blue"),
+    "pink": ("red", "purple"),
+    "white": ("grey",),
+    "grey": ("white", "black"),
+    "black": ("grey", "brown"),
     "brown": ("orange", "red", "black"),
 }
 COLOUR_SYNONYMS = {"gray": "grey", "violet": "purple", "gold": "yellow", "silver": "grey", "beige": "white"}
 # colour the scenario renderer draws a kind of object in when its label names no colour
 KIND_COLOURS = {
-    "cup": "red", "mug": "red", "coffee": "red", "glass": "white", "book": "blue", "notebook": "green",
-    "bottle": "green", "ball": "orange", "apple": "red", "orange": "orange", "box": "brown", "block": "yellow",
-    "cube": "yellow", "phone": "black",
+    "cup": "red",
+    "mug": "red",
+    "coffee": "red",
+    "glass": "white",
+    "book": "blue",
+    "notebook": "green",
+    "bottle": "green",
+    "ball": "orange",
+    "apple": "red",
+    "orange": "orange",
+    "box": "brown",
+    "block": "yellow",
+    "cube": "yellow",
+    "phone": "black",
 }
 SUIT_COLOURS = ("orange", "blue", "green", "purple")  # the renderer's person variants, by index
 SMALL_M, LARGE_M = 0.08, 0.20  # perception's size bins (largest extent)
@@ -94,7 +113,9 @@ class NoiseConfig(BaseModel):
         0.10, ge=0, le=1, description="a pointing/looking target is taken for the angularly nearest other candidate"
     )
     speaker_confusion: float = Field(0.05, ge=0, le=1, description="speech is attributed to another present person")
-    asr_wer: float = Field(0.12, ge=0, le=1, description="ASR word error rate (60% substitutions, 25% deletions, 15% insertions)")
+    asr_wer: float = Field(
+        0.12, ge=0, le=1, description="ASR word error rate (60% substitutions, 25% deletions, 15% insertions)"
+    )
     spurious_person: float = Field(0.03, ge=0, le=1, description="a false person detection appears for one cycle")
     spurious_object: float = Field(0.05, ge=0, le=1, description="a false object detection appears for one cycle")
     spurious_look: float = Field(0.03, ge=0, le=1, description="a person is reported looking at a random candidate")
@@ -102,14 +123,20 @@ class NoiseConfig(BaseModel):
     person_confidence: tuple[float, float] = (0.70, 0.99)
     object_confidence: tuple[float, float] = (0.55, 0.95)
     spurious_confidence: tuple[float, float] = (0.25, 0.65)
-    names_known: bool = Field(True, description="person candidates carry their names (face recognition of enrolled people)")
+    names_known: bool = Field(
+        True, description="person candidates carry their names (face recognition of enrolled people)"
+    )
     label_style: Literal["scenario", "perception"] = Field(
-        "scenario", description="scenario labels and names, or perception's colour/size and clothing-colour labels")
+        "scenario", description="scenario labels and names, or perception's colour/size and clothing-colour labels"
+    )
     colour_confusion: float = Field(
-        0.05, ge=0, le=1, description="perception style: a colour is named as a neighbouring one (per entity and cycle)")
+        0.05, ge=0, le=1, description="perception style: a colour is named as a neighbouring one (per entity and cycle)"
+    )
     size_noise: float = Field(0.15, ge=0, description="perception style: relative error of an object's measured size")
     transcript_late: float = Field(0.0, ge=0, le=1, description="words arrive one cycle after their speaking event")
-    speaker_unknown: float = Field(0.0, ge=0, le=1, description="words arrive without a speaking event (transcript only)")
+    speaker_unknown: float = Field(
+        0.0, ge=0, le=1, description="words arrive without a speaking event (transcript only)"
+    )
 
     @classmethod
     def preset(cls, name: str) -> "NoiseConfig":
@@ -280,7 +307,9 @@ class Simulator:
         label = pid if self.noise.names_known else "person"
         return _View(pid, "person", label, head, (u, v), body, face, confidence)
 
-    def _object_view(self, oid: str, label: str, pos: tuple[float, float, float], size_m: float, conf: float) -> _View | None:
+    def _object_view(
+        self, oid: str, label: str, pos: tuple[float, float, float], size_m: float, conf: float
+    ) -> _View | None:
         seen = self._pixel(pos)
         if seen is None:
             return None
@@ -362,7 +391,9 @@ class Simulator:
             if category == "person":
                 view = self._person_view("", point, conf)
             else:
-                view = self._object_view("", self.rng.choice(SPURIOUS_LABELS), point, self.rng.uniform(0.05, 0.25), conf)
+                view = self._object_view(
+                    "", self.rng.choice(SPURIOUS_LABELS), point, self.rng.uniform(0.05, 0.25), conf
+                )
             if view is not None:
                 view.label = "person" if category == "person" else view.label
                 view.track = self._tracks.new("")
@@ -406,8 +437,15 @@ class Simulator:
                 continue
             self._seen_people.add(cand.track_id)
             if cycle > 0:
-                out.append(SceneEvent(type="entered", actor=cand.track_id, actor_mark=cand.mark,
-                                      onset_s=self._onset(), confidence=cand.confidence))
+                out.append(
+                    SceneEvent(
+                        type="entered",
+                        actor=cand.track_id,
+                        actor_mark=cand.mark,
+                        onset_s=self._onset(),
+                        confidence=cand.confidence,
+                    )
+                )
         return out
 
     def _exits(self, cycle: int) -> list[SceneEvent]:
@@ -433,7 +471,9 @@ class Simulator:
                 out.append(event)
         return out
 
-    def _event(self, ev: ScenarioEvent, step: int, by_entity: dict[str, Candidate], cands: list[Candidate]) -> SceneEvent | None:
+    def _event(
+        self, ev: ScenarioEvent, step: int, by_entity: dict[str, Candidate], cands: list[Candidate]
+    ) -> SceneEvent | None:
         actor = by_entity.get(ev.actor)
         track = actor.track_id if actor else self._tracks.current.get(ev.actor)
         if ev.action == "speak":
@@ -441,16 +481,26 @@ class Simulator:
         if ev.action in ("enter", "leave") or actor is None:
             return None  # entrances and exits come from the tracker; gestures need the body in the frame
         if ev.action == "wave":
-            return SceneEvent(type="waving", actor=actor.track_id, actor_mark=actor.mark, onset_s=self._onset(),
-                              confidence=actor.confidence)
+            return SceneEvent(
+                type="waving",
+                actor=actor.track_id,
+                actor_mark=actor.mark,
+                onset_s=self._onset(),
+                confidence=actor.confidence,
+            )
         target = by_entity.get(ev.target or "")
         if target is not None and self._chance(self.noise.target_confusion):
             target = self._nearest_other(actor, target, cands)
         kind = "pointing" if ev.action == "point" else "looking"
-        return SceneEvent(type=kind, actor=actor.track_id, actor_mark=actor.mark,
-                          target_mark=target.mark if target else None,
-                          target_track=target.track_id if target else None, onset_s=self._onset(),
-                          confidence=round(self.rng.uniform(0.6, 0.95), 3))
+        return SceneEvent(
+            type=kind,
+            actor=actor.track_id,
+            actor_mark=actor.mark,
+            target_mark=target.mark if target else None,
+            target_track=target.track_id if target else None,
+            onset_s=self._onset(),
+            confidence=round(self.rng.uniform(0.6, 0.95), 3),
+        )
 
     def _nearest_other(self, actor: Candidate, target: Candidate, cands: list[Candidate]) -> Candidate:
         """The candidate closest in image angle to ``target`` (other than the actor and target)."""
@@ -460,11 +510,12 @@ class Simulator:
         tx, ty = target.point_2d
         return min(others, key=lambda c: math.hypot(c.point_2d[0] - tx, c.point_2d[1] - ty))
 
-    def _speech(self, ev: ScenarioEvent, step: int, actor: Candidate | None, track: str | None,
-                by_entity: dict[str, Candidate]) -> SceneEvent | None:
+    def _speech(
+        self, ev: ScenarioEvent, step: int, actor: Candidate | None, track: str | None, by_entity: dict[str, Candidate]
+    ) -> SceneEvent | None:
         words = (ev.text or "").split()
         per = math.ceil(len(words) / ev.duration)
-        part = words[step * per:(step + 1) * per]
+        part = words[step * per : (step + 1) * per]
         if not part:
             return None
         people = [c for e, c in by_entity.items() if c.category == "person" and e != ev.actor]
@@ -474,8 +525,14 @@ class Simulator:
         if track is None:
             return None
         text = " ".join(self._asr(part))
-        event = SceneEvent(type="speaking", actor=track, actor_mark=actor.mark if actor else None, text=text or None,
-                           onset_s=self._onset(), confidence=round(self.rng.uniform(0.7, 0.98), 3))
+        event = SceneEvent(
+            type="speaking",
+            actor=track,
+            actor_mark=actor.mark if actor else None,
+            text=text or None,
+            onset_s=self._onset(),
+            confidence=round(self.rng.uniform(0.7, 0.98), 3),
+        )
         return self._speech_timing(event, ev.cycle + step)
 
     def _speech_timing(self, event: SceneEvent, cycle: int) -> SceneEvent | None:
@@ -528,7 +585,7 @@ class Simulator:
         if len(core) < 3 or not vowels or self._chance(0.3):
             return self.rng.choice(CONFUSIONS)
         i = self.rng.choice(vowels)
-        return core[:i] + self.rng.choice([v for v in "aeiou" if v != core[i]]) + core[i + 1:]
+        return core[:i] + self.rng.choice([v for v in "aeiou" if v != core[i]]) + core[i + 1 :]
 
     def _spurious_looks(self, cycle: int, by_entity: dict[str, Candidate], cands: list[Candidate]) -> list[SceneEvent]:
         out = []
@@ -538,21 +595,37 @@ class Simulator:
             others = [c for c in cands if c.track_id != actor.track_id]
             if others:
                 target = self.rng.choice(others)
-                out.append(SceneEvent(type="looking", actor=actor.track_id, actor_mark=actor.mark,
-                                      target_mark=target.mark, target_track=target.track_id, onset_s=self._onset(),
-                                      confidence=round(self.rng.uniform(0.5, 0.8), 3)))
+                out.append(
+                    SceneEvent(
+                        type="looking",
+                        actor=actor.track_id,
+                        actor_mark=actor.mark,
+                        target_mark=target.mark,
+                        target_track=target.track_id,
+                        onset_s=self._onset(),
+                        confidence=round(self.rng.uniform(0.5, 0.8), 3),
+                    )
+                )
         return out
 
     # ------------------------------------------------------------------ scene
-    def _scene(self, cycle: int, candidates: list[Candidate], events: list[SceneEvent], transcript: str,
-               views: list[_View]) -> SceneObservation:
+    def _scene(
+        self, cycle: int, candidates: list[Candidate], events: list[SceneEvent], transcript: str, views: list[_View]
+    ) -> SceneObservation:
         cycle_ns = int(self.scenario.cycle_s * 1e9)
         start = self.start_ns + cycle * cycle_ns
         cam = self.robot.camera
         scene = SceneObservation(
-            cycle=cycle, stamp_ns=start + cycle_ns, window_start_ns=start, window_end_ns=start + cycle_ns,
-            candidates=candidates, events=events, transcript=transcript,
-            image_width=cam.width, image_height=cam.height, source=f"simulator:{self.scenario.name}",
+            cycle=cycle,
+            stamp_ns=start + cycle_ns,
+            window_start_ns=start,
+            window_end_ns=start + cycle_ns,
+            candidates=candidates,
+            events=events,
+            transcript=transcript,
+            image_width=cam.width,
+            image_height=cam.height,
+            source=f"simulator:{self.scenario.name}",
         )
         scene.description = describe(scene)
         if self.render:
@@ -562,8 +635,13 @@ class Simulator:
         return scene
 
 
-def simulate(scenario: Scenario, noise: NoiseConfig | None = None, seed: int = 0, render: bool = False,
-             robot: RobotModel | None = None) -> list[SimCycle]:
+def simulate(
+    scenario: Scenario,
+    noise: NoiseConfig | None = None,
+    seed: int = 0,
+    render: bool = False,
+    robot: RobotModel | None = None,
+) -> list[SimCycle]:
     """All cycles of a scenario (deterministic for a given scenario, noise and seed)."""
     return Simulator(scenario, noise, seed, robot=robot, render=render).run()
 

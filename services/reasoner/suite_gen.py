@@ -22,30 +22,94 @@ from common.geometry import invert_transform, project, transform_points
 from common.robot import load_robot
 from common.scenario import parse_scenario
 
-NAMES = ("alice", "bob", "carol", "dave", "erin", "frank", "grace", "henry", "iris", "jack", "kate", "liam", "mia", "noah")
+NAMES = (
+    "alice",
+    "bob",
+    "carol",
+    "dave",
+    "erin",
+    "frank",
+    "grace",
+    "henry",
+    "iris",
+    "jack",
+    "kate",
+    "liam",
+    "mia",
+    "noah",
+)
 COLOURS = ("red", "blue", "green", "yellow", "black", "white", "orange", "purple")
-NOUNS = ("cup", "mug", "book", "bottle", "ball", "phone", "apple", "box", "toy car", "plant", "vase", "clock",
-         "hat", "remote", "notebook", "banana", "teddy bear", "lamp", "camera", "bowl")
+NOUNS = (
+    "cup",
+    "mug",
+    "book",
+    "bottle",
+    "ball",
+    "phone",
+    "apple",
+    "box",
+    "toy car",
+    "plant",
+    "vase",
+    "clock",
+    "hat",
+    "remote",
+    "notebook",
+    "banana",
+    "teddy bear",
+    "lamp",
+    "camera",
+    "bowl",
+)
 CHATTER = (
-    "how was your weekend", "it was really nice thanks", "I went hiking with my family",
-    "the weather is lovely today", "did you watch the game last night", "yes it was exciting",
-    "I am a bit tired today", "we should get lunch later", "that sounds like a good plan",
-    "I agree with you", "maybe next week then", "I have been busy with work",
-    "the project is going well", "tell me more about it", "I think it will rain tomorrow",
-    "we finished the report yesterday", "my train was late again", "I love this time of year",
+    "how was your weekend",
+    "it was really nice thanks",
+    "I went hiking with my family",
+    "the weather is lovely today",
+    "did you watch the game last night",
+    "yes it was exciting",
+    "I am a bit tired today",
+    "we should get lunch later",
+    "that sounds like a good plan",
+    "I agree with you",
+    "maybe next week then",
+    "I have been busy with work",
+    "the project is going well",
+    "tell me more about it",
+    "I think it will rain tomorrow",
+    "we finished the report yesterday",
+    "my train was late again",
+    "I love this time of year",
 )
 REPLIES = (
-    "actually I see it differently", "yes and I would add one thing", "well it depends on the weather",
-    "I think so too", "no I do not agree", "let me tell you what happened", "that reminds me of last summer",
-    "honestly I am not sure about that", "oh I can answer that", "wait I have a question",
+    "actually I see it differently",
+    "yes and I would add one thing",
+    "well it depends on the weather",
+    "I think so too",
+    "no I do not agree",
+    "let me tell you what happened",
+    "that reminds me of last summer",
+    "honestly I am not sure about that",
+    "oh I can answer that",
+    "wait I have a question",
 )
 OBJECT_REFERENCES = (
-    "look at the {label}", "can you see the {label} over there", "there is the {label}",
-    "check out this {label}", "have you seen my {label}", "that {label} is mine", "could you pass me the {label}",
-    "what do you think of the {label}", "the {label} is new", "I just bought this {label}",
+    "look at the {label}",
+    "can you see the {label} over there",
+    "there is the {label}",
+    "check out this {label}",
+    "have you seen my {label}",
+    "that {label} is mine",
+    "could you pass me the {label}",
+    "what do you think of the {label}",
+    "the {label} is new",
+    "I just bought this {label}",
 )
 PERSON_REFERENCES = (
-    "this is my friend {name}", "let me introduce {name}", "say hello to {name}", "look here is {name}",
+    "this is my friend {name}",
+    "let me introduce {name}",
+    "say hello to {name}",
+    "look here is {name}",
     "meet {name} my colleague",
 )
 GREETINGS = ("hello everyone", "hi sorry I am late", "good morning all", "hey there", "hi can I join you")
@@ -116,8 +180,9 @@ class _Builder:
         while label is None or label in labels:
             label = f"{self.rng.choice(COLOURS)} {self.rng.choice(NOUNS)}"
         oid = label.replace(" ", "_")
-        self.objects.append({"id": oid, "label": label, "position": self.room.table(),
-                             "size_m": round(self.rng.uniform(0.06, 0.2), 2)})
+        self.objects.append(
+            {"id": oid, "label": label, "position": self.room.table(), "size_m": round(self.rng.uniform(0.06, 0.2), 2)}
+        )
         return oid
 
     def label(self, oid: str) -> str:
@@ -137,7 +202,9 @@ class _Builder:
 
     def say(self, cycle: int, actor: str, text: str, duration: int | None = None) -> None:
         words = len(text.split())
-        self.event(cycle, actor, "speak", text=text, duration=duration or (1 if words <= 4 else self.rng.choice((1, 2))))
+        self.event(
+            cycle, actor, "speak", text=text, duration=duration or (1 if words <= 4 else self.rng.choice((1, 2)))
+        )
 
     def chatter(self, speakers: list[str], start: int, end: int) -> None:
         """Turn-taking small talk in cycles [start, end), listeners looking at the speaker."""
@@ -151,10 +218,16 @@ class _Builder:
         name = f"{self.regularity.lower()}-{self.index:03d}-{kind}"
         who = f"{len(self.people)} person" if len(self.people) == 1 else f"{len(self.people)} people"
         desc = f"{who}, {len(self.objects)} objects; " + "; ".join(self.notes)
-        return {"name": name, "regularity": self.regularity, "description": desc, "cycles": cycles,
-                "people": self.people, "objects": self.objects,
-                "events": sorted(self.events, key=lambda e: (e["cycle"], e["actor"])),
-                "expect": {"t0": t0, "target": target}}
+        return {
+            "name": name,
+            "regularity": self.regularity,
+            "description": desc,
+            "cycles": cycles,
+            "people": self.people,
+            "objects": self.objects,
+            "events": sorted(self.events, key=lambda e: (e["cycle"], e["actor"])),
+            "expect": {"t0": t0, "target": target},
+        }
 
 
 # --------------------------------------------------------------------------- regularities
@@ -278,7 +351,9 @@ def _represent_list(dumper: yaml.SafeDumper, data: list) -> yaml.Node:
 
 
 def _represent_dict(dumper: yaml.SafeDumper, data: dict) -> yaml.Node:
-    flow = all(not isinstance(v, dict) and not (isinstance(v, list) and v and isinstance(v[0], dict)) for v in data.values())
+    flow = all(
+        not isinstance(v, dict) and not (isinstance(v, list) and v and isinstance(v[0], dict)) for v in data.values()
+    )
     flow = flow and "name" not in data
     return dumper.represent_mapping("tag:yaml.org,2002:map", data.items(), flow_style=flow)
 

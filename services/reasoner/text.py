@@ -38,14 +38,37 @@ VOWELS = frozenset("aeiou")
 # colour words perception's colour namer can produce, and what people (and ASR) say for them
 COLOURS = frozenset("red orange yellow green cyan blue purple pink black white grey brown gold silver beige".split())
 COLOUR_ALIASES = {
-    "gray": "grey", "violet": "purple", "lilac": "purple", "navy": "blue", "turquoise": "cyan", "golden": "gold",
-    "crimson": "red", "scarlet": "red", "read": "red", "blew": "blue", "wight": "white", "grean": "green",
+    "gray": "grey",
+    "violet": "purple",
+    "lilac": "purple",
+    "navy": "blue",
+    "turquoise": "cyan",
+    "golden": "gold",
+    "crimson": "red",
+    "scarlet": "red",
+    "read": "red",
+    "blew": "blue",
+    "wight": "white",
+    "grean": "green",
 }
 SIZE_WORDS = {
-    "small": "small", "little": "small", "tiny": "small", "mini": "small", "smaller": "small", "smallest": "small",
-    "medium": "medium", "middle": "medium", "mid": "medium",
-    "large": "large", "big": "large", "huge": "large", "giant": "large", "bigger": "large", "biggest": "large",
-    "larger": "large", "largest": "large",
+    "small": "small",
+    "little": "small",
+    "tiny": "small",
+    "mini": "small",
+    "smaller": "small",
+    "smallest": "small",
+    "medium": "medium",
+    "middle": "medium",
+    "mid": "medium",
+    "large": "large",
+    "big": "large",
+    "huge": "large",
+    "giant": "large",
+    "bigger": "large",
+    "biggest": "large",
+    "larger": "large",
+    "largest": "large",
 }
 GENERIC_NOUNS = frozenset("object objects thing things item items".split())
 PERSON_NOUNS = frozenset("person man woman guy lady girl boy one someone somebody fellow".split())
@@ -180,7 +203,7 @@ def names_person(name: str, heard: list[str], threshold: float = 0.8) -> int | N
     if not target:
         return None
     for i, word in enumerate(heard):
-        if similar(target[0], word, threshold) and any(w in NAME_MARKERS for w in heard[max(0, i - 3):i]):
+        if similar(target[0], word, threshold) and any(w in NAME_MARKERS for w in heard[max(0, i - 3) : i]):
             return i
     return None
 
@@ -191,7 +214,7 @@ def _names_clothing(parts: LabelParts, heard: list[str]) -> int | None:
     for i, word in enumerate(heard):
         if canonical(word) != parts.colours[0]:
             continue
-        before, after = heard[max(0, i - 3):i], heard[i + 1:i + 3]
+        before, after = heard[max(0, i - 3) : i], heard[i + 1 : i + 3]
         if any(w in CLOTHING_MARKERS or w in PERSON_NOUNS for w in before) or any(w in CLOTHES for w in after):
             return i
     return None

@@ -64,7 +64,10 @@ def answer_schema(marks: list[int]) -> dict[str, Any]:
 
 def response_format_field(mode: str, marks: list[int]) -> dict[str, Any] | None:
     if mode == "json_schema":
-        return {"type": "json_schema", "json_schema": {"name": "gaze_target", "strict": True, "schema": answer_schema(marks)}}
+        return {
+            "type": "json_schema",
+            "json_schema": {"name": "gaze_target", "strict": True, "schema": answer_schema(marks)},
+        }
     if mode == "json_object":
         return {"type": "json_object"}
     return None
@@ -99,8 +102,16 @@ def parse_answer(content: str, candidates: list[Candidate]) -> tuple[int, str, s
 class VlmClient:
     """One endpoint; thread-safe (httpx.Client pools connections)."""
 
-    def __init__(self, base_url: str, model: str, api_key: SecretStr | None = None, response_format: str = "auto",
-                 temperature: float = 0.0, max_tokens: int = 200, image_detail: str = "low"):
+    def __init__(
+        self,
+        base_url: str,
+        model: str,
+        api_key: SecretStr | None = None,
+        response_format: str = "auto",
+        temperature: float = 0.0,
+        max_tokens: int = 200,
+        image_detail: str = "low",
+    ):
         import httpx
 
         self.model = model
@@ -118,8 +129,12 @@ class VlmClient:
         self._http.close()
 
     def body(self, prompt: Prompt, mode: str) -> dict[str, Any]:
-        body: dict[str, Any] = {"model": self.model, "messages": prompt.messages(self.image_detail),
-                                "temperature": self.temperature, "max_tokens": self.max_tokens}
+        body: dict[str, Any] = {
+            "model": self.model,
+            "messages": prompt.messages(self.image_detail),
+            "temperature": self.temperature,
+            "max_tokens": self.max_tokens,
+        }
         fmt = response_format_field(mode, prompt.marks)
         if fmt is not None:
             body["response_format"] = fmt

@@ -31,11 +31,16 @@ class Reply:
 
 
 def completion(content: str, model: str = "double") -> bytes:
-    return json.dumps({
-        "id": "chatcmpl-double", "object": "chat.completion", "created": int(time.time()), "model": model,
-        "choices": [{"index": 0, "message": {"role": "assistant", "content": content}, "finish_reason": "stop"}],
-        "usage": {"prompt_tokens": 0, "completion_tokens": 0, "total_tokens": 0},
-    }).encode()
+    return json.dumps(
+        {
+            "id": "chatcmpl-double",
+            "object": "chat.completion",
+            "created": int(time.time()),
+            "model": model,
+            "choices": [{"index": 0, "message": {"role": "assistant", "content": content}, "finish_reason": "stop"}],
+            "usage": {"prompt_tokens": 0, "completion_tokens": 0, "total_tokens": 0},
+        }
+    ).encode()
 
 
 def user_text(body: dict[str, Any]) -> str:
@@ -94,7 +99,7 @@ class ChatServer:
                     self.send_header("Content-Length", str(len(data)))
                     self.end_headers()
                     for i in range(0, len(data), 16 if reply.trickle_s else len(data) or 1):
-                        self.wfile.write(data[i:i + 16] if reply.trickle_s else data)
+                        self.wfile.write(data[i : i + 16] if reply.trickle_s else data)
                         self.wfile.flush()
                         if reply.trickle_s:
                             time.sleep(reply.trickle_s)

@@ -55,9 +55,14 @@ def make_shift(robot: RobotModel, target, head_final, cycle: int = 0, start=None
     eye = aim_eyes(head_final, target, robot.eye_offset_m)
     eye0, head0 = start or (EyePose(), HeadPose())
     return GazeShift(
-        cycle=cycle, target_point=tuple(float(v) for v in target), eye_start=eye0, head_start=head0,
+        cycle=cycle,
+        target_point=tuple(float(v) for v in target),
+        eye_start=eye0,
+        head_start=head0,
         d_eye=EyePose(yaw=eye[0] - eye0.yaw, pitch=eye[1] - eye0.pitch),
-        d_head=HeadPose(yaw=head_final[0] - head0.yaw, pitch=head_final[1] - head0.pitch, roll=head_final[2] - head0.roll),
+        d_head=HeadPose(
+            yaw=head_final[0] - head0.yaw, pitch=head_final[1] - head0.pitch, roll=head_final[2] - head0.roll
+        ),
         eye_final=EyePose(yaw=eye[0], pitch=eye[1]),
         head_final=HeadPose(yaw=head_final[0], pitch=head_final[1], roll=head_final[2]),
     )

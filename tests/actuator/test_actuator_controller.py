@@ -68,8 +68,11 @@ def test_shift_is_executed_and_ends_at_the_commanded_pose(rig, clock, shift_to, 
     final = np.array([*shift.eye_final.as_tuple(), *shift.head_final.as_tuple()])
     at_end = [s for t, s in states if t >= t0 + plan.duration][0]
     assert np.degrees(np.abs(pose_of(at_end) - final)).max() < 0.5
-    errors = [math.degrees(gaze_error(s.eye.as_tuple(), s.head.as_tuple(), target, robot.eye_offset_m))
-              for t, s in states if t0 + plan.eye_duration + DT <= t <= t0 + plan.head_duration]
+    errors = [
+        math.degrees(gaze_error(s.eye.as_tuple(), s.head.as_tuple(), target, robot.eye_offset_m))
+        for t, s in states
+        if t0 + plan.eye_duration + DT <= t <= t0 + plan.head_duration
+    ]
     assert errors and max(errors) <= 2.0
     writes = [w for kind, w in backend.log if kind == "write"]
     assert len(writes) == controller.ticks + 1  # one sync write per tick (+ the pin before torque on)

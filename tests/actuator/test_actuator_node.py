@@ -97,24 +97,52 @@ def test_bad_shift_is_dropped_and_the_service_lives_on(make_node, shift_to):
 
 def test_settings_layer_file_env_flags():
     file_data = {"actuator": {"backend": "feetech", "port": "/dev/ttyUSB1", "rate_hz": 50}}
-    s = load_settings(ActuatorSettings, "actuator", file_data, {"port": "/dev/ttyACM0"},
-                      env={"RGS_ACTUATOR_RATE_HZ": "200"})
+    s = load_settings(
+        ActuatorSettings, "actuator", file_data, {"port": "/dev/ttyACM0"}, env={"RGS_ACTUATOR_RATE_HZ": "200"}
+    )
     assert (s.backend, s.port, s.rate_hz) == ("feetech", "/dev/ttyACM0", 200.0)
 
 
 def test_servo_sim_and_servo_ping_commands_across_processes():
-    sim = subprocess.Popen([sys.executable, "-m", "services", "servo-sim", "--protocol", "dynamixel", "--ids", "1,2,3,4,5"],
-                           stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
+    sim = subprocess.Popen(
+        [sys.executable, "-m", "services", "servo-sim", "--protocol", "dynamixel", "--ids", "1,2,3,4,5"],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.DEVNULL,
+        text=True,
+    )
     try:
         path = sim.stdout.readline().strip()
         assert path.startswith("/dev/")
-        out = subprocess.run([sys.executable, "-m", "services", "servo", "ping", "--protocol", "dynamixel", "--port", path],
-                             capture_output=True, text=True, timeout=60)
+        out = subprocess.run(
+            [sys.executable, "-m", "services", "servo", "ping", "--protocol", "dynamixel", "--port", path],
+            capture_output=True,
+            text=True,
+            timeout=60,
+        )
         assert out.returncode == 0, out.stderr
         lines = out.stdout.strip().splitlines()
         assert len(lines) == 5 and all('"answered": true' in line for line in lines)
-        move = subprocess.run([sys.executable, "-m", "services", "servo", "move", "--protocol", "dynamixel", "--port", path,
-                               "--joint", "head_yaw", "--deg", "15", "--release"], capture_output=True, text=True, timeout=60)
+        move = subprocess.run(
+            [
+                sys.executable,
+                "-m",
+                "services",
+                "servo",
+                "move",
+                "--protocol",
+                "dynamixel",
+                "--port",
+                path,
+                "--joint",
+                "head_yaw",
+                "--deg",
+                "15",
+                "--release",
+            ],
+            capture_output=True,
+            text=True,
+            timeout=60,
+        )
         assert move.returncode == 0 and '"reached": true' in move.stdout, move.stderr
     finally:
         sim.terminate()
@@ -126,7 +154,10 @@ def test_rgs_estop_command_releases_torque(make_node, zenoh_router):
     wait_for(states, lambda s: True)
     run = lambda *extra: subprocess.run(  # noqa: E731
         [sys.executable, "-m", "services", "estop", "--connect", zenoh_router, "--reason", "cli test", *extra],
-        capture_output=True, text=True, timeout=60)
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
     result = run()
     assert result.returncode == 0, result.stderr
     stopped = wait_for(states, lambda s: s.mode == "estop")

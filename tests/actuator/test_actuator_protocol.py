@@ -117,7 +117,9 @@ def test_stuffing_round_trips_and_hides_the_header(params):
     body = b"\x03" + params + b"\xff\xff\xfd"
     stuffed = dynamixel.stuff(body)
     assert dynamixel.unstuff(stuffed) == body
-    assert dynamixel.parse_packet(dynamixel.build_packet(7, 0x03, params + b"\xff\xff\xfd"))[2] == params + b"\xff\xff\xfd"
+    assert (
+        dynamixel.parse_packet(dynamixel.build_packet(7, 0x03, params + b"\xff\xff\xfd"))[2] == params + b"\xff\xff\xfd"
+    )
 
 
 def test_dynamixel_rejects_a_corrupted_packet():

@@ -57,7 +57,11 @@ def rig(robot, protocol, clock):
 
 @pytest.mark.parametrize(
     "target,head_deg",
-    [((1.0, 0.55, 0.05), (25.0, -2.0, 0.0)), ((0.7, -0.6, -0.35), (-35.0, 18.0, 3.0)), ((2.0, 0.1, 0.3), (2.0, -8.0, 0.0))],
+    [
+        ((1.0, 0.55, 0.05), (25.0, -2.0, 0.0)),
+        ((0.7, -0.6, -0.35), (-35.0, 18.0, 3.0)),
+        ((2.0, 0.1, 0.3), (2.0, -8.0, 0.0)),
+    ],
 )
 def test_simulated_head_reaches_the_target_in_time_with_gaze_held(rig, robot, shift_to, target, head_deg):
     shift = shift_to(target, head_deg)
@@ -150,8 +154,12 @@ def test_real_time_loop_runs_and_shuts_down_to_rest(robot, protocol, shift_to):
     with ServoSimulator(protocol) as sim:
         fixated = threading.Event()
         bus = open_bus(protocol, sim.path)
-        controller = Controller(robot, ServoBackend(robot, bus), ControlSettings(),
-                                on_state=lambda s: s.mode == "fixation" and fixated.set())
+        controller = Controller(
+            robot,
+            ServoBackend(robot, bus),
+            ControlSettings(),
+            on_state=lambda s: s.mode == "fixation" and fixated.set(),
+        )
         controller.start()
         controller.submit(shift_to((1.0, 0.4, 0.0), (15.0, 0.0, 0.0)))
         assert fixated.wait(5.0)

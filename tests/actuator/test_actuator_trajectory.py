@@ -48,7 +48,11 @@ def test_quintic_meets_its_boundary_conditions():
 def _plan(robot, target, head_final_deg, eye0=(0.0, 0.0), head0=(0.0, 0.0, 0.0)):
     head_final = np.radians(head_final_deg)
     eye_final = np.array(aim_eyes(head_final, target, robot.eye_offset_m))
-    return plan_shift(robot, np.array(eye0), np.array(head0), eye_final, head_final, np.array(target)), eye_final, head_final
+    return (
+        plan_shift(robot, np.array(eye0), np.array(head0), eye_final, head_final, np.array(target)),
+        eye_final,
+        head_final,
+    )
 
 
 def test_eyes_land_first_and_gaze_stays_on_target_while_the_head_moves(robot):
@@ -102,7 +106,11 @@ def _max_derivatives(plan, dt=0.001):
 
 @settings(max_examples=25, deadline=None)
 @given(
-    st.floats(-60, 60), st.floats(-25, 30), st.floats(0.6, 3.0), st.floats(-60, 60), st.floats(-20, 15),
+    st.floats(-60, 60),
+    st.floats(-25, 30),
+    st.floats(0.6, 3.0),
+    st.floats(-60, 60),
+    st.floats(-20, 15),
 )
 def test_plans_respect_velocity_and_acceleration_limits(az_deg, head_pitch_deg, dist, head_yaw_deg, el_deg):
     robot = load_robot("head")

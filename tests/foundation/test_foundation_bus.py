@@ -75,9 +75,10 @@ def test_queryable_round_trip(make_node):
 def test_robots_do_not_cross_talk(zenoh_router):
     seen: queue.Queue = queue.Queue()
     ready = threading.Event()
-    with open_node(BusConfig(robot="alpha", connect=[zenoh_router]), "a") as a, open_node(
-        BusConfig(robot="beta", connect=[zenoh_router]), "b"
-    ) as b:
+    with (
+        open_node(BusConfig(robot="alpha", connect=[zenoh_router]), "a") as a,
+        open_node(BusConfig(robot="beta", connect=[zenoh_router]), "b") as b,
+    ):
         b.subscribe("shift", None, lambda m, k: seen.put(k))
         a_pub = a.publisher("joint_state", JointState)
         b_pub = b.publisher("estop", EmergencyStop)

@@ -30,20 +30,35 @@ def _start(args: list[str], ready_text: str, stream: str = "stdout") -> subproce
 
 def _shift(cycle: int) -> GazeShift:
     zero_e, zero_h = EyePose(), HeadPose()
-    return GazeShift(cycle=cycle, target_point=(1.0, 0.0, 0.0), eye_start=zero_e, head_start=zero_h,
-                     d_eye=EyePose(yaw=0.1), d_head=zero_h, eye_final=EyePose(yaw=0.1), head_final=zero_h)
+    return GazeShift(
+        cycle=cycle,
+        target_point=(1.0, 0.0, 0.0),
+        eye_start=zero_e,
+        head_start=zero_h,
+        d_eye=EyePose(yaw=0.1),
+        d_head=zero_h,
+        eye_final=EyePose(yaw=0.1),
+        head_final=zero_h,
+    )
 
 
 def test_router_and_echo_across_processes(router_process):
-    echo = _start(["echo", "rgs/head/gaze/**", "--count", "3", "--timeout", "30", "--connect", router_process],
-                  "subscribed", stream="stderr")
+    echo = _start(
+        ["echo", "rgs/head/gaze/**", "--count", "3", "--timeout", "30", "--connect", router_process],
+        "subscribed",
+        stream="stderr",
+    )
     with open_node(BusConfig(connect=[router_process]), "tester") as node:
         pub = node.publisher("shift", GazeShift)
         assert pub.wait_for_subscribers(10)
         pub.put(_shift(1))
         # same priority as the publisher, so the three samples keep their order
-        node.session.put(node.key("shift"), b"\xff\xfenot msgpack", priority=zenoh.Priority.INTERACTIVE_HIGH,
-                         congestion_control=zenoh.CongestionControl.BLOCK)
+        node.session.put(
+            node.key("shift"),
+            b"\xff\xfenot msgpack",
+            priority=zenoh.Priority.INTERACTIVE_HIGH,
+            congestion_control=zenoh.CongestionControl.BLOCK,
+        )
         pub.put(_shift(2))
         out, err = echo.communicate(timeout=30)
     assert echo.returncode == 0, err
@@ -55,22 +70,26 @@ def test_router_and_echo_across_processes(router_process):
 
 
 def test_echo_times_out_with_failure_when_count_not_reached(router_process):
-    result = subprocess.run(RGS + ["echo", "gaze/**", "--count", "1", "--timeout", "0.5", "--connect", router_process],
-                            capture_output=True, text=True, timeout=30)
+    result = subprocess.run(
+        RGS + ["echo", "gaze/**", "--count", "1", "--timeout", "0.5", "--connect", router_process],
+        capture_output=True,
+        text=True,
+        timeout=30,
+    )
     assert result.returncode == 1
 
 
 def test_status_lists_live_services(router_process):
     with open_node(BusConfig(connect=[router_process]), "motion"):
-        result = subprocess.run(RGS + ["status", "--json", "--connect", router_process],
-                                capture_output=True, text=True, timeout=30)
+        result = subprocess.run(
+            RGS + ["status", "--json", "--connect", router_process], capture_output=True, text=True, timeout=30
+        )
     alive = json.loads(result.stdout)["alive"]
     assert "motion" in alive and "router" in alive
 
 
 def test_client_without_router_fails_clearly(free_endpoint):
-    result = subprocess.run(RGS + ["status", "--connect", free_endpoint()],
-                            capture_output=True, text=True, timeout=30)
+    result = subprocess.run(RGS + ["status", "--connect", free_endpoint()], capture_output=True, text=True, timeout=30)
     assert result.returncode == 2 and "cannot open a Zenoh client session" in result.stderr
 
 
@@ -84,6 +103,10 @@ def test_schema_writes_one_file_per_kind(tmp_path: Path):
 
 
 def test_echo_rejects_an_invalid_key_expression_clearly(free_endpoint):
-    result = subprocess.run(RGS + ["echo", "rgs/head/a//b", "--timeout", "1", "--connect", free_endpoint()],
-                            capture_output=True, text=True, timeout=30)
+    result = subprocess.run(
+        RGS + ["echo", "rgs/head/a//b", "--timeout", "1", "--connect", free_endpoint()],
+        capture_output=True,
+        text=True,
+        timeout=30,
+    )
     assert result.returncode == 2 and "invalid key expression" in result.stderr

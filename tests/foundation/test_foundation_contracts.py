@@ -123,7 +123,7 @@ def test_scenario_loads_and_answers_queries(tmp_path):
     [
         (("target: cup}", "target: mug}"), "events.0.target"),
         (("actor: bob, action: leave", "actor: carol, action: leave"), "events.2.actor"),
-        (("text: \"look at the red cup\"", "text: \"\""), "events.1.text"),
+        (('text: "look at the red cup"', 'text: ""'), "events.1.text"),
         (("expect: {t0: 3", "expect: {t0: 9"), "expect.t0"),
         (("action: point", "action: dance"), "events.0.action"),
     ],

@@ -31,8 +31,12 @@ def test_demo_runs_end_to_end_and_writes_its_report(tmp_path):
     scenario = tmp_path / "scene.yaml"
     scenario.write_text(SCENE)
     out = tmp_path / "demo"
-    result = subprocess.run([sys.executable, "-m", "services", "demo", "--scenario", str(scenario), "--out", str(out)],
-                            capture_output=True, text=True, timeout=240)
+    result = subprocess.run(
+        [sys.executable, "-m", "services", "demo", "--scenario", str(scenario), "--out", str(out)],
+        capture_output=True,
+        text=True,
+        timeout=240,
+    )
     assert result.returncode == 0, result.stderr[-2000:]
     assert f"output written to {out.resolve()}" in result.stdout
     rows = [json.loads(line) for line in (out / "timeline.jsonl").read_text().splitlines()]

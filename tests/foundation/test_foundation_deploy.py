@@ -24,8 +24,13 @@ def board_router(tmp_path, free_endpoint):
     creds = tmp_path / "credentials.txt"
     creds.write_text("pc:pc-secret\nboard:board-secret\nviewer:viewer-secret\n")
     endpoint = free_endpoint()
-    bus = BusConfig(mode="router", listen=[endpoint], connect=[], credentials_file=str(creds),
-                    zenoh_config=str(DEPLOY / "zenoh" / "board-router.json5"))
+    bus = BusConfig(
+        mode="router",
+        listen=[endpoint],
+        connect=[],
+        credentials_file=str(creds),
+        zenoh_config=str(DEPLOY / "zenoh" / "board-router.json5"),
+    )
     router = open_session(bus)
     yield endpoint, tmp_path
     router.close()

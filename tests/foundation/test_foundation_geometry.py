@@ -49,8 +49,14 @@ def test_positive_pitch_turns_gaze_down_and_yaw_left():
 
 
 @settings(max_examples=100, deadline=None)
-@given(st.floats(-1.2, 1.2), st.floats(-0.5, 0.6), st.floats(-0.3, 0.3),
-       st.floats(0.4, 3.0), st.floats(-1.0, 1.0), st.floats(-0.8, 0.6))
+@given(
+    st.floats(-1.2, 1.2),
+    st.floats(-0.5, 0.6),
+    st.floats(-0.3, 0.3),
+    st.floats(0.4, 3.0),
+    st.floats(-1.0, 1.0),
+    st.floats(-0.8, 0.6),
+)
 def test_aim_eyes_puts_gaze_on_target(yaw, pitch, roll, x, y, z):
     offset = (0.08, 0.0, 0.10)
     head = (yaw, pitch, roll)

@@ -9,9 +9,13 @@ from services.reasoner.core import Reasoner, ReasonerSettings
 from services.system_eval import run_trial
 
 NEWCOMER = {
-    "name": "system-h2", "regularity": "H2", "cycles": 4,
-    "people": [{"id": "alice", "head": [1.25, 0.30, 0.12]},
-               {"id": "bob", "head": [1.35, -0.36, 0.14], "present_from": 2}],
+    "name": "system-h2",
+    "regularity": "H2",
+    "cycles": 4,
+    "people": [
+        {"id": "alice", "head": [1.25, 0.30, 0.12]},
+        {"id": "bob", "head": [1.35, -0.36, 0.14], "present_from": 2},
+    ],
     "objects": [{"id": "cup", "label": "red cup", "position": [0.65, -0.12, -0.25]}],
     "events": [{"cycle": 0, "actor": "alice", "action": "speak", "text": "hello robot"}],
     "expect": {"t0": 2, "target": "bob"},

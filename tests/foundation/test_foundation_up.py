@@ -25,9 +25,13 @@ def test_up_local_profile_starts_every_service_and_stops_them_all(tmp_path, free
         "actuator: {backend: sim}\n"
         f"memory: {{log_path: {tmp_path / 'memory.log'}}}\n"
     )
-    proc = subprocess.Popen([sys.executable, "-m", "services", "up", "--profile", "local", "--listen", endpoint,
-                             "--config", str(config)], stdout=subprocess.PIPE, stderr=log.open("w"), text=True,
-                            start_new_session=True)
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "services", "up", "--profile", "local", "--listen", endpoint, "--config", str(config)],
+        stdout=subprocess.PIPE,
+        stderr=log.open("w"),
+        text=True,
+        start_new_session=True,
+    )
     try:
         assert "listening on" in proc.stdout.readline()
         session = open_session(BusConfig(connect=[endpoint]))

@@ -4,7 +4,6 @@ from __future__ import annotations
 from services.memory.buffer import MemoryBuffer
 
 
-
 def _helpers():
     import importlib.util
     import pathlib

@@ -32,8 +32,16 @@ def test_shipped_metrics_reproduce_on_the_regenerated_validation_split(shipped):
     robot = load_robot("head")
     data = generate(robot, 805, seed=metrics["train_config"]["seed"])
     _, val = split_indices(len(data), metrics["train_config"]["val_fraction"], metrics["train_config"]["seed"])
-    again = evaluate(ck.model, ck.baseline, data.subset(val), limits_tensor(robot), seed=metrics["train_config"]["seed"])
-    for key in ("recon_mgd_eye_deg", "prior_mgd_head_deg", "best_of_10_mgd_eye_deg", "regression_mgd_head_deg",
-                "nmi_code_style", "gaze_error_refined_deg"):
+    again = evaluate(
+        ck.model, ck.baseline, data.subset(val), limits_tensor(robot), seed=metrics["train_config"]["seed"]
+    )
+    for key in (
+        "recon_mgd_eye_deg",
+        "prior_mgd_head_deg",
+        "best_of_10_mgd_eye_deg",
+        "regression_mgd_head_deg",
+        "nmi_code_style",
+        "gaze_error_refined_deg",
+    ):
         assert again[key] == pytest.approx(metrics[key], abs=1e-6), key
     assert again["codes_used"] == metrics["codes_used"]

@@ -10,9 +10,19 @@ import pytest
 from services.cli import main
 from services.motion.data import read_csv
 
-REQUIRED = ("recon_mgd_eye_deg", "recon_mgd_head_deg", "prior_mgd_eye_deg", "prior_mgd_head_deg",
-            "best_of_10_mgd_eye_deg", "best_of_10_mgd_head_deg", "regression_mgd_eye_deg",
-            "regression_mgd_head_deg", "codes_used", "train_seconds", "nmi_code_style")
+REQUIRED = (
+    "recon_mgd_eye_deg",
+    "recon_mgd_head_deg",
+    "prior_mgd_eye_deg",
+    "prior_mgd_head_deg",
+    "best_of_10_mgd_eye_deg",
+    "best_of_10_mgd_head_deg",
+    "regression_mgd_eye_deg",
+    "regression_mgd_head_deg",
+    "codes_used",
+    "train_seconds",
+    "nmi_code_style",
+)
 
 
 @pytest.fixture(scope="module")
@@ -20,8 +30,24 @@ def trained(tmp_path_factory) -> tuple[Path, Path]:
     root = tmp_path_factory.mktemp("motion")
     data, ck = root / "shifts.csv", root / "ck"
     assert main(["dataset", "motion", "--out", str(data), "--samples", "160", "--seed", "2"]) == 0
-    assert main(["train", "motion", "--data", str(data), "--out", str(ck), "--epochs", "4", "--prior-epochs", "2",
-                 "--no-progress"]) == 0
+    assert (
+        main(
+            [
+                "train",
+                "motion",
+                "--data",
+                str(data),
+                "--out",
+                str(ck),
+                "--epochs",
+                "4",
+                "--prior-epochs",
+                "2",
+                "--no-progress",
+            ]
+        )
+        == 0
+    )
     return data, ck
 
 
@@ -49,8 +75,34 @@ def test_eval_prints_the_metrics_as_json(trained, capsys):
 def test_sample_prints_probabilities_and_decoded_codes(trained, capsys):
     _, ck = trained
     capsys.readouterr()
-    assert main(["sample", "motion", "--checkpoint", str(ck), "--eye", "0", "0", "--head", "0", "5", "0", "--degrees",
-                 "--target", "1", "1", "0.1", "--n", "20", "--seed", "3", "--json"]) == 0
+    assert (
+        main(
+            [
+                "sample",
+                "motion",
+                "--checkpoint",
+                str(ck),
+                "--eye",
+                "0",
+                "0",
+                "--head",
+                "0",
+                "5",
+                "0",
+                "--degrees",
+                "--target",
+                "1",
+                "1",
+                "0.1",
+                "--n",
+                "20",
+                "--seed",
+                "3",
+                "--json",
+            ]
+        )
+        == 0
+    )
     out = json.loads(capsys.readouterr().out)
     assert len(out["samples"]) == 20 and sum(out["probs"]) == pytest.approx(1.0, abs=1e-6)
     assert {s["code"] for s in out["samples"]} <= set(range(10)) and len(out["codes"]) == 10

@@ -50,8 +50,10 @@ def test_every_pose_respects_the_robot_limits(robot, data):
 
 def test_eyes_land_on_the_target_from_their_translated_centre(robot, data):
     offset = robot.eye_offset_m
-    errors = [math.degrees(gaze_error(data.eye[i] + data.d_eye[i], data.head[i] + data.d_head[i], data.target[i], offset))
-              for i in range(len(data))]
+    errors = [
+        math.degrees(gaze_error(data.eye[i] + data.d_eye[i], data.head[i] + data.d_head[i], data.target[i], offset))
+        for i in range(len(data))
+    ]
     assert np.mean(errors) < 1.0 and np.max(errors) < 3.0  # only the 0.5 deg eye noise
     # parallax: aiming from the head centre instead would miss near targets by degrees
     near = np.argmin(np.linalg.norm(data.target, axis=1))
@@ -71,8 +73,12 @@ def test_styles_order_the_head_contribution(data):
     motor = data.d_eye + data.d_head[:, :2] + data.eye  # ≈ target direction in the start head frame
     shift = motor[:, 0] - data.eye[:, 0]
     big = np.abs(shift) > math.radians(25)
-    share = {s: np.median(data.d_head[big & (np.array(data.base_style) == s), 0] / shift[big & (np.array(data.base_style) == s)])
-             for s in ("eye_dominant", "synergistic", "head_dominant", "head_aligned")}
+    share = {
+        s: np.median(
+            data.d_head[big & (np.array(data.base_style) == s), 0] / shift[big & (np.array(data.base_style) == s)]
+        )
+        for s in ("eye_dominant", "synergistic", "head_dominant", "head_aligned")
+    }
     assert share["eye_dominant"] < share["synergistic"] < share["head_dominant"] < share["head_aligned"]
     assert len(set(data.base_style)) == 5
 
@@ -80,7 +86,7 @@ def test_styles_order_the_head_contribution(data):
 def test_csv_round_trip_is_exact(tmp_path, data):
     path = write_csv(data, tmp_path / "shifts.csv")
     header = path.read_text().splitlines()[0].split(",")
-    assert tuple(header[: len(COLUMNS)]) == COLUMNS and header[len(COLUMNS):] == ["style", "subject"]
+    assert tuple(header[: len(COLUMNS)]) == COLUMNS and header[len(COLUMNS) :] == ["style", "subject"]
     back = read_csv(path)
     np.testing.assert_array_equal(back.target, data.target)
     np.testing.assert_array_equal(back.d_eye, data.d_eye)
@@ -104,12 +110,16 @@ def test_split_is_eight_to_two_and_disjoint():
 
 
 def test_import_per_shift_rows_in_degrees(tmp_path, data):
-    rows = ["eye0_yaw,eye0_pitch,head0_yaw,head0_pitch,head0_roll,eye1_yaw,eye1_pitch,head1_yaw,head1_pitch,head1_roll,"
-            "target_x,target_y,target_z,subject"]
+    rows = [
+        "eye0_yaw,eye0_pitch,head0_yaw,head0_pitch,head0_roll,eye1_yaw,eye1_pitch,head1_yaw,head1_pitch,head1_roll,"
+        "target_x,target_y,target_z,subject"
+    ]
     for i in range(20):
         e1, h1 = data.eye[i] + data.d_eye[i], data.head[i] + data.d_head[i]
         vals = np.degrees(np.concatenate([data.eye[i], data.head[i], e1, h1]))
-        rows.append(",".join(repr(float(v)) for v in vals) + "," + ",".join(repr(float(v)) for v in data.target[i]) + ",p1")
+        rows.append(
+            ",".join(repr(float(v)) for v in vals) + "," + ",".join(repr(float(v)) for v in data.target[i]) + ",p1"
+        )
     src = tmp_path / "rec.csv"
     src.write_text("\n".join(rows) + "\n")
     out = import_recording(src, "shifts", ImportConfig(degrees=True))

@@ -101,7 +101,9 @@ def test_geodesic_loss_is_zero_for_the_truth_and_grows_with_error(batch):
 
 def test_focal_loss_with_gamma_zero_is_cross_entropy():
     logits, target = torch.randn(16, 10), torch.randint(0, 10, (16,))
-    assert float(focal_loss(logits, target, 0.0)) == pytest.approx(float(torch.nn.functional.cross_entropy(logits, target)), rel=1e-6)
+    assert float(focal_loss(logits, target, 0.0)) == pytest.approx(
+        float(torch.nn.functional.cross_entropy(logits, target)), rel=1e-6
+    )
     assert float(focal_loss(logits, target, 2.0)) < float(focal_loss(logits, target, 0.0))
 
 
@@ -109,11 +111,15 @@ def test_argmax_estimators_have_the_argmax_value_and_a_gradient(batch):
     model, b = batch
     logits = torch.randn(len(b["y"]), model.vq.codes, requires_grad=True)
     st = argmax_straight_through(logits)
-    assert torch.equal(st.detach().argmax(-1), logits.argmax(-1)) and torch.allclose(st.detach().sum(-1), torch.ones(len(st)))
+    assert torch.equal(st.detach().argmax(-1), logits.argmax(-1)) and torch.allclose(
+        st.detach().sum(-1), torch.ones(len(st))
+    )
     h_c = model.vq.cond_encoder(b["f"]).detach()
     cfg = TrainConfig(mc_in_degrees=False)
     onehot, expected = mc_onehot(model, h_c, logits, b, cfg), mc_expected(model, h_c, logits, b, cfg)
-    assert float(onehot.detach()) == pytest.approx(float(expected.detach()), rel=1e-5)  # same forward value: L_mc of the arg-max
+    assert float(onehot.detach()) == pytest.approx(
+        float(expected.detach()), rel=1e-5
+    )  # same forward value: L_mc of the arg-max
     for loss in (onehot, expected):
         (grad,) = torch.autograd.grad(loss, logits)
         assert grad.abs().sum() > 0
@@ -177,8 +183,12 @@ def test_numpy_inference_equals_the_torch_model(batch, robot):
         y = fast.decode(f, k)
         np.testing.assert_allclose(y, ys[i, k], atol=1e-5)
         for refine in (False, True):
-            te, th, tm = final_pose(*(torch.as_tensor(a, dtype=torch.float64)[None] for a in (e, h, t, y)),
-                                    limits.double(), torch.tensor(OFFSET, dtype=torch.float64), refine)
+            te, th, tm = final_pose(
+                *(torch.as_tensor(a, dtype=torch.float64)[None] for a in (e, h, t, y)),
+                limits.double(),
+                torch.tensor(OFFSET, dtype=torch.float64),
+                refine,
+            )
             ne, nh, nm = final_pose_np(e, h, t, y, limits.double().numpy(), np.array(OFFSET), refine)
             np.testing.assert_allclose(ne, te[0].numpy(), atol=1e-9)
             np.testing.assert_allclose(nh, th[0].numpy(), atol=1e-9)

@@ -43,8 +43,12 @@ def test_shift_from_the_latest_joint_state(running):
     assert shift.cycle == 7 and not shift.rest_pose_assumed and shift.refined
     assert shift.eye_start.as_tuple() == (0.05, 0.02) and shift.head_start.as_tuple() == (0.2, 0.1, 0.01)
     robot = load_robot("head")
-    assert math.degrees(gaze_error(shift.eye_final.as_tuple(), shift.head_final.as_tuple(), shift.target_point,
-                                   robot.eye_offset_m)) < 0.01
+    assert (
+        math.degrees(
+            gaze_error(shift.eye_final.as_tuple(), shift.head_final.as_tuple(), shift.target_point, robot.eye_offset_m)
+        )
+        < 0.01
+    )
     assert shift.code == max(range(10), key=lambda k: shift.code_probs[k])  # arg-max mode
     assert shift.latency_s > 0
 

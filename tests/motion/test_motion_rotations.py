@@ -13,7 +13,11 @@ from services.motion import rotations as rot
 @pytest.fixture
 def angles() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     rng = np.random.default_rng(7)
-    return rng.uniform(-1.5, 1.5, (200, 3)), rng.uniform(-1.0, 1.0, (200, 2)), rng.uniform(-2, 2, (200, 3)) + [2.5, 0, 0]
+    return (
+        rng.uniform(-1.5, 1.5, (200, 3)),
+        rng.uniform(-1.0, 1.0, (200, 2)),
+        rng.uniform(-2, 2, (200, 3)) + [2.5, 0, 0],
+    )
 
 
 def t64(a: np.ndarray) -> torch.Tensor:
@@ -33,15 +37,22 @@ def test_rotations_match_common_geometry(angles):
 def test_geodesic_and_quaternion_distance_match_common_geometry(angles):
     head, _, _ = angles
     other = head[::-1].copy()
-    expected = g.geodesic_distance(np.stack([g.head_rotation(*h) for h in head]), np.stack([g.head_rotation(*h) for h in other]))
+    expected = g.geodesic_distance(
+        np.stack([g.head_rotation(*h) for h in head]), np.stack([g.head_rotation(*h) for h in other])
+    )
     by_matrix = rot.geodesic_distance(rot.head_rotation(t64(head)), rot.head_rotation(t64(other)), eps=0.0).numpy()
     by_quat = rot.quaternion_distance(rot.head_quaternion(t64(head)), rot.head_quaternion(t64(other)), eps=0.0).numpy()
     np.testing.assert_allclose(by_matrix, expected, atol=1e-9)
     np.testing.assert_allclose(by_quat, expected, atol=1e-7)
     e1, e2 = angles[1], angles[1][::-1].copy()
-    expected_eye = g.geodesic_distance(np.stack([g.eye_rotation(*e) for e in e1]), np.stack([g.eye_rotation(*e) for e in e2]))
-    np.testing.assert_allclose(rot.quaternion_distance(rot.eye_quaternion(t64(e1)), rot.eye_quaternion(t64(e2)), eps=0.0).numpy(),
-                               expected_eye, atol=1e-7)
+    expected_eye = g.geodesic_distance(
+        np.stack([g.eye_rotation(*e) for e in e1]), np.stack([g.eye_rotation(*e) for e in e2])
+    )
+    np.testing.assert_allclose(
+        rot.quaternion_distance(rot.eye_quaternion(t64(e1)), rot.eye_quaternion(t64(e2)), eps=0.0).numpy(),
+        expected_eye,
+        atol=1e-7,
+    )
 
 
 def test_geodesic_is_exact_near_identity_and_has_finite_gradient():
@@ -50,8 +61,10 @@ def test_geodesic_is_exact_near_identity_and_has_finite_gradient():
     d = rot.geodesic_distance(rot.head_rotation(head), rot.head_rotation(head + tiny), eps=0.0)
     assert float(d) == pytest.approx(1e-7, rel=1e-5)
     x = head.clone().requires_grad_(True)
-    for dist in (rot.geodesic_distance(rot.head_rotation(x), rot.head_rotation(head)),
-                 rot.quaternion_distance(rot.head_quaternion(x), rot.head_quaternion(head))):
+    for dist in (
+        rot.geodesic_distance(rot.head_rotation(x), rot.head_rotation(head)),
+        rot.quaternion_distance(rot.head_quaternion(x), rot.head_quaternion(head)),
+    ):
         (grad,) = torch.autograd.grad(dist.sum(), x)
         assert torch.isfinite(grad).all()
 

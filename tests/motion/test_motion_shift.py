@@ -49,7 +49,9 @@ def test_increments_compose_to_final_poses_inside_the_limits(checkpoint, robot, 
 def test_refinement_puts_the_gaze_on_the_target(checkpoint, robot, conditions):
     raw = MotionGenerator.from_checkpoint(checkpoint, robot, ShiftSettings(mode="argmax", refine_eyes=False))
     refined = MotionGenerator.from_checkpoint(checkpoint, robot, ShiftSettings(mode="argmax", refine_eyes=True))
-    err = lambda s: math.degrees(gaze_error(s.eye_final.as_tuple(), s.head_final.as_tuple(), s.target_point, robot.eye_offset_m))  # noqa: E731
+    err = lambda s: math.degrees(
+        gaze_error(s.eye_final.as_tuple(), s.head_final.as_tuple(), s.target_point, robot.eye_offset_m)
+    )  # noqa: E731
     raw_err = [err(raw.shift(*c)) for c in conditions]
     fine = [refined.shift(*c) for c in conditions]
     assert max(err(s) for s in fine) < 0.01  # deg; exact (< 1e-6) unless a joint ends at its limit
@@ -67,7 +69,9 @@ def test_argmax_mode_is_deterministic_and_sampling_is_seeded(checkpoint, robot, 
     assert codes == {int(np.argmax(a.shift(eye, head, target).code_probs))}
     s1 = MotionGenerator.from_checkpoint(checkpoint, robot, ShiftSettings(seed=4))
     s2 = MotionGenerator.from_checkpoint(checkpoint, robot, ShiftSettings(seed=4))
-    assert [s1.shift(eye, head, target).code for _ in range(30)] == [s2.shift(eye, head, target).code for _ in range(30)]
+    assert [s1.shift(eye, head, target).code for _ in range(30)] == [
+        s2.shift(eye, head, target).code for _ in range(30)
+    ]
 
 
 def test_sampled_codes_follow_the_prior(checkpoint, robot):
@@ -80,12 +84,15 @@ def test_sampled_codes_follow_the_prior(checkpoint, robot):
     assert {cold.shift(eye, head, target).code for _ in range(50)} == {int(np.argmax(probs))}
 
 
-@pytest.mark.parametrize("target, reason", [
-    ((float("nan"), 0.0, 1.0), "NaN"),
-    ((0.05, 0.02, 0.03), "inside the head"),
-    ((-1.0, 0.1, 0.0), "behind the head"),
-    ((0.2, 0.0, 3.0), "out of reach"),
-])
+@pytest.mark.parametrize(
+    "target, reason",
+    [
+        ((float("nan"), 0.0, 1.0), "NaN"),
+        ((0.05, 0.02, 0.03), "inside the head"),
+        ((-1.0, 0.1, 0.0), "behind the head"),
+        ((0.2, 0.0, 3.0), "out of reach"),
+    ],
+)
 def test_bad_targets_are_rejected_with_a_reason(checkpoint, robot, target, reason):
     gen = MotionGenerator.from_checkpoint(checkpoint, robot)
     with pytest.raises(RejectedInput, match=reason):

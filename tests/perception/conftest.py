@@ -8,7 +8,6 @@ import numpy as np
 import pytest
 
 
-
 @pytest.fixture(scope="session")
 def sample():
     from services.perception.samples import render_sample

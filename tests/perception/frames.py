@@ -21,4 +21,6 @@ def color_frame(rgb: np.ndarray, index: int, stamp_ns: int) -> ColorFrame:
 
 def depth_frame(raw: np.ndarray, index: int, stamp_ns: int, scale: float = 0.001) -> DepthFrame:
     h, w = raw.shape
-    return DepthFrame(index=index, stamp_ns=stamp_ns, width=w, height=h, depth_scale=scale, data=raw.astype("<u2").tobytes())
+    return DepthFrame(
+        index=index, stamp_ns=stamp_ns, width=w, height=h, depth_scale=scale, data=raw.astype("<u2").tobytes()
+    )

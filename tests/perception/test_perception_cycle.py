@@ -60,7 +60,9 @@ def test_scenes_per_window_with_candidates(sample):
         assert sorted(c.mark for c in scene.candidates) == [1, 2, 3, 4]
         person = people[0]
         assert person.depth_valid and person.point_3d is not None
-        assert person.point_2d == pytest.approx(((person.face_box[0] + person.face_box[2]) / 2, (person.face_box[1] + person.face_box[3]) / 2))
+        assert person.point_2d == pytest.approx(
+            ((person.face_box[0] + person.face_box[2]) / 2, (person.face_box[1] + person.face_box[3]) / 2)
+        )
         # the face is 1.3 m from the camera along its axis
         assert 1.25 < np.linalg.norm(np.subtract(person.point_3d, sample.camera.T_base_cam[:3, 3])) < 1.45
         for obj in objects:
@@ -161,7 +163,9 @@ def test_find_events_looking_and_pointing():
     origin = np.array([-0.375, -0.225, 1.5])
     facing = np.array(cup.point_cam) - origin
     arm = Arm("right", np.array([200.0, 250.0]), np.array([280.0, 290.0]), np.array([340.0, 310.0]), True, False, 60.0)
-    samples = [FrameAnalysis(T0 + k * S // 10, k, 640, 480, [_person("P1", face_box, facing, [arm])]) for k in range(10)]
+    samples = [
+        FrameAnalysis(T0 + k * S // 10, k, 640, 480, [_person("P1", face_box, facing, [arm])]) for k in range(10)
+    ]
     findings = find_events(samples, [cup, other], {"P1": 1.5}, (fx, fy, cx, cy), T0, EventSettings())
     by_type = {f.type: f for f in findings}
     assert by_type["looking"].target.mark == 2 and by_type["looking"].confidence == 1.0
@@ -177,10 +181,16 @@ def test_find_events_waving():
         return Arm("left", np.array([300.0, 300.0]), np.array([320.0, 240.0]), np.array([x, 180.0]), False, True, 80.0)
 
     xs = [300, 350, 300, 350, 300, 350]
-    samples = [FrameAnalysis(T0 + k * S // 10, k, 640, 480, [_person("P1", (280.0, 100.0, 330.0, 150.0), arms=[raised(x)])]) for k, x in enumerate(xs)]
+    samples = [
+        FrameAnalysis(T0 + k * S // 10, k, 640, 480, [_person("P1", (280.0, 100.0, 330.0, 150.0), arms=[raised(x)])])
+        for k, x in enumerate(xs)
+    ]
     findings = find_events(samples, [], {}, (500.0, 500.0, 320.0, 240.0), T0, EventSettings())
     assert [f.type for f in findings] == ["waving"]
-    still = [FrameAnalysis(T0 + k * S // 10, k, 640, 480, [_person("P1", (280.0, 100.0, 330.0, 150.0), arms=[raised(330)])]) for k in range(6)]
+    still = [
+        FrameAnalysis(T0 + k * S // 10, k, 640, 480, [_person("P1", (280.0, 100.0, 330.0, 150.0), arms=[raised(330)])])
+        for k in range(6)
+    ]
     assert find_events(still, [], {}, (500.0, 500.0, 320.0, 240.0), T0, EventSettings()) == []
 
 
@@ -206,7 +216,14 @@ def test_transcript_of_spoken_words_joins_a_scene(sample, tmp_path):
     for i in range(45):
         stamp = T0 + i * S // FPS
         for a in range(2 * i, min(2 * i + 2, n_chunks)):
-            builder.add_audio(AudioChunk(index=a, stamp_ns=T0 + a * S // 20, sample_rate=sr, data=audio[a * chunk : (a + 1) * chunk].tobytes()))
+            builder.add_audio(
+                AudioChunk(
+                    index=a,
+                    stamp_ns=T0 + a * S // 20,
+                    sample_rate=sr,
+                    data=audio[a * chunk : (a + 1) * chunk].tobytes(),
+                )
+            )
         scenes += builder.add_color(color_frame(sample.rgb, i, stamp))
     builder.close()
     assert [s.cycle for s in scenes] == [0, 1]

@@ -15,7 +15,9 @@ from services.perception.render.renderer import SpeechSpan
 
 S = 1_000_000_000
 SCENE = {
-    "name": "eval-test", "cycles": 4, "cycle_s": 1.5,
+    "name": "eval-test",
+    "cycles": 4,
+    "cycle_s": 1.5,
     "people": [{"id": "ann", "head": [1.2, 0.25, 0.12]}, {"id": "ben", "head": [1.3, -0.3, 0.14], "present_from": 2}],
     "objects": [{"id": "cup", "label": "red cup", "position": [0.65, -0.1, -0.25], "size_m": 0.1}],
     "events": [
@@ -34,12 +36,36 @@ def _labels() -> np.ndarray:
 
 
 def _scene(cycle: int, events: list[SceneEvent], transcript: str = "", ben: bool = True) -> SceneObservation:
-    cands = [Candidate(mark=1, category="person", track_id="P1", box=(90, 50, 150, 200), face_box=(100, 60, 140, 100), point_2d=(120, 80)),
-             Candidate(mark=2, category="object", track_id="O1", box=(300, 300, 340, 340), point_2d=(320, 320))]
+    cands = [
+        Candidate(
+            mark=1,
+            category="person",
+            track_id="P1",
+            box=(90, 50, 150, 200),
+            face_box=(100, 60, 140, 100),
+            point_2d=(120, 80),
+        ),
+        Candidate(mark=2, category="object", track_id="O1", box=(300, 300, 340, 340), point_2d=(320, 320)),
+    ]
     if ben:
-        cands.append(Candidate(mark=3, category="person", track_id="P2", box=(490, 50, 550, 200), face_box=(500, 60, 540, 100), point_2d=(520, 80)))
-    return SceneObservation(cycle=cycle, window_start_ns=int(cycle * 1.5 * S), window_end_ns=int((cycle + 1) * 1.5 * S),
-                            candidates=cands, events=events, transcript=transcript)
+        cands.append(
+            Candidate(
+                mark=3,
+                category="person",
+                track_id="P2",
+                box=(490, 50, 550, 200),
+                face_box=(500, 60, 540, 100),
+                point_2d=(520, 80),
+            )
+        )
+    return SceneObservation(
+        cycle=cycle,
+        window_start_ns=int(cycle * 1.5 * S),
+        window_end_ns=int((cycle + 1) * 1.5 * S),
+        candidates=cands,
+        events=events,
+        transcript=transcript,
+    )
 
 
 def test_scoring_rules_on_a_hand_made_run():
@@ -47,12 +73,25 @@ def test_scoring_rules_on_a_hand_made_run():
     ev = SceneEvent
     scenes = [
         _scene(0, [ev(type="speaking", actor="P1", text="look at the red")], "look at the red", ben=False),
-        _scene(1, [ev(type="speaking", actor="P1", text="cup"), ev(type="pointing", actor="P1", target_track="O1")], "cup", ben=False),
-        _scene(2, [ev(type="entered", actor="P2"), ev(type="looking", actor="P1", target_track="O1")]),  # a look nobody made
+        _scene(
+            1,
+            [ev(type="speaking", actor="P1", text="cup"), ev(type="pointing", actor="P1", target_track="O1")],
+            "cup",
+            ben=False,
+        ),
+        _scene(
+            2, [ev(type="entered", actor="P2"), ev(type="looking", actor="P1", target_track="O1")]
+        ),  # a look nobody made
         _scene(3, [ev(type="looking", actor="P2", target_track="P1")]),  # ben looks, at the wrong target
     ]
-    run = ScenarioRun(sc, scenes, {c: _labels() for c in range(4)}, ["background", "table", "ann", "ben", "cup"],
-                      [SpeechSpan("ann", "look at the red cup", 0.2, 1.8, np.zeros(1))], 1.0)
+    run = ScenarioRun(
+        sc,
+        scenes,
+        {c: _labels() for c in range(4)},
+        ["background", "table", "ann", "ben", "cup"],
+        [SpeechSpan("ann", "look at the red cup", 0.2, 1.8, np.zeros(1))],
+        1.0,
+    )
     t = score(run)
     assert (t["entered"].cues, t["entered"].hits) == (1, 1)
     assert (t["speaking"].cues, t["speaking"].hits) == (2, 2)  # the utterance overlaps cycles 0 and 1 by >= 0.2 s

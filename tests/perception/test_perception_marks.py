@@ -7,7 +7,15 @@ import numpy as np
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from services.perception.marks import MarkInstance, PALETTE, draw_marks, interior_point, overlaps, place_labels, text_colour
+from services.perception.marks import (
+    MarkInstance,
+    PALETTE,
+    draw_marks,
+    interior_point,
+    overlaps,
+    place_labels,
+    text_colour,
+)
 
 
 def _rects_disjoint(rects):

@@ -163,7 +163,9 @@ def test_table_pixels_leave_a_person_mask():
     cam = Intrinsics(64, 48, 50.0, 50.0, 32.0, 24.0)  # optical frame = base frame here: z forward
     depth = np.full((48, 64), 1.0, np.float32)
     mask = np.ones((48, 64), bool)
-    plane = Plane(np.array([0.0, 0.0, 1.0]), 0.999, 1000)  # the plane z = 0.999 in the base frame: everything at z = 1 is on it
+    plane = Plane(
+        np.array([0.0, 0.0, 1.0]), 0.999, 1000
+    )  # the plane z = 0.999 in the base frame: everything at z = 1 is on it
     assert not trim_by_plane(mask, depth, cam, plane).any()
     plane = Plane(np.array([0.0, 0.0, 1.0]), 0.5, 1000)  # half a metre below: all kept
     assert trim_by_plane(mask, depth, cam, plane).all()

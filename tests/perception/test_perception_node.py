@@ -28,14 +28,26 @@ class BlockingSender:
         self.session, self.key = node.session, node.key(topic)
 
     def put(self, message) -> None:
-        self.session.put(self.key, encode(message), encoding=zenoh.Encoding(encoding_of(message)), congestion_control=zenoh.CongestionControl.BLOCK)
+        self.session.put(
+            self.key,
+            encode(message),
+            encoding=zenoh.Encoding(encoding_of(message)),
+            congestion_control=zenoh.CongestionControl.BLOCK,
+        )
 
 
 def _camera_info(sample) -> CameraInfo:
     c = sample.camera
     return CameraInfo(
-        width=c.width, height=c.height, fx=c.fx, fy=c.fy, cx=c.cx, cy=c.cy, depth_scale=sample.depth_scale,
-        T_base_cam=tuple(tuple(float(v) for v in row) for row in c.T_base_cam), source="test capture",
+        width=c.width,
+        height=c.height,
+        fx=c.fx,
+        fy=c.fy,
+        cx=c.cx,
+        cy=c.cy,
+        depth_scale=sample.depth_scale,
+        T_base_cam=tuple(tuple(float(v) for v in row) for row in c.T_base_cam),
+        source="test capture",
     )
 
 
@@ -88,13 +100,19 @@ def test_scenes_end_to_end_with_corrupt_input(service, make_node, sample, caplog
     for i in range(36):  # 3.5 s of sensor time at 10 fps
         stamp = t0 + i * S // 10
         if i in (3, 17):
-            capture.session.put(raw_key, b"\x00garbage that is not msgpack", congestion_control=zenoh.CongestionControl.BLOCK)
+            capture.session.put(
+                raw_key, b"\x00garbage that is not msgpack", congestion_control=zenoh.CongestionControl.BLOCK
+            )
         if i in (5, 18):
-            color.put(ColorFrame(index=i, stamp_ns=stamp, width=640, height=480, encoding="jpeg", data=b"\xff\xd8broken"))
+            color.put(
+                ColorFrame(index=i, stamp_ns=stamp, width=640, height=480, encoding="jpeg", data=b"\xff\xd8broken")
+            )
             sent += 1
         else:
             if i == 7:
-                depth.put(DepthFrame(index=i, stamp_ns=stamp, width=64, height=48, depth_scale=0.001, data=b"\x00" * 10))
+                depth.put(
+                    DepthFrame(index=i, stamp_ns=stamp, width=64, height=48, depth_scale=0.001, data=b"\x00" * 10)
+                )
             else:
                 depth.put(depth_frame(sample.depth_raw, i, stamp))
             color.put(color_frame(sample.rgb, i, stamp))

@@ -11,7 +11,9 @@ from services.perception.models.objects import DepthObjectDetector, table_plane
 from services.perception.render import RenderSettings, ScenarioRenderer
 
 SCENE = {
-    "name": "objects-on-table", "cycles": 1, "cycle_s": 1.0,
+    "name": "objects-on-table",
+    "cycles": 1,
+    "cycle_s": 1.0,
     "people": [{"id": "ann", "head": [1.6, 0.0, 0.10]}],
     "objects": [
         {"id": "a", "label": "black bowl", "position": [0.75, 0.30, -0.14], "size_m": 0.09},

@@ -31,13 +31,13 @@ W, H = 640, 480  # every test frame; 4:3, so the letterbox pads top and bottom
 # YOLO anchors in input pixels: (cx, cy, w, h) and per-class weights on the R, G, B channel means
 BOX_A = (100.0, 120.0, 60.0, 80.0)
 ANCHORS = [
-    (BOX_A, (1.0, 0.0, 0.0)),                  # 0: cup
+    (BOX_A, (1.0, 0.0, 0.0)),  # 0: cup
     ((103.0, 121.0, 60.0, 80.0), (0.9, 0.0, 0.0)),  # 1: near-duplicate of 0, lower score: suppressed
     ((220.0, 200.0, 50.0, 40.0), (0.8, 0.0, 0.0)),  # 2: a second cup
     ((250.0, 100.0, 30.0, 30.0), (0.3, 0.0, 0.0)),  # 3: a faint cup (under the default threshold)
-    (BOX_A, (0.0, 1.0, 0.0)),                  # 4: a bottle in box A (another class: kept by per-class NMS)
-    ((60.0, 200.0, 40.0, 90.0), (0.0, 0.0, 1.0)),   # 5: a person (skipped by default)
-    ((0.0, 0.0, 0.0, 0.0), (0.0, 0.0, 0.0)),   # 6, 7: padding columns, score 0
+    (BOX_A, (0.0, 1.0, 0.0)),  # 4: a bottle in box A (another class: kept by per-class NMS)
+    ((60.0, 200.0, 40.0, 90.0), (0.0, 0.0, 1.0)),  # 5: a person (skipped by default)
+    ((0.0, 0.0, 0.0, 0.0), (0.0, 0.0, 0.0)),  # 6, 7: padding columns, score 0
     ((0.0, 0.0, 0.0, 0.0), (0.0, 0.0, 0.0)),
 ]
 SHIFT = (20.0, 0.0, 10.0, 0.0)  # cx and w grow by this times the image's mean (0..1)
@@ -81,8 +81,12 @@ def yolo_model(path, input_shape=(1, 3, 320, 320), metadata=None, extra_rows: in
     boxes = np.array([a[0] for a in ANCHORS], dtype=np.float32).T[None]  # (1, 4, N)
     weights = np.array([a[1] for a in ANCHORS], dtype=np.float32).T[None]  # (1, 3, N)
     shift = np.repeat(np.array(SHIFT, dtype=np.float32)[None, :, None], len(ANCHORS), axis=2)
-    inits = [_const("boxes", boxes), _const("weights", weights), _const("shift", shift),
-             numpy_helper.from_array(np.array([1, 3, 1], dtype=np.int64), "shape3")]
+    inits = [
+        _const("boxes", boxes),
+        _const("weights", weights),
+        _const("shift", shift),
+        numpy_helper.from_array(np.array([1, 3, 1], dtype=np.int64), "shape3"),
+    ]
     nodes = _channel_means() + [
         helper.make_node("Mul", ["chan", "weights"], ["scores"]),
         helper.make_node("Mul", ["mean", "shift"], ["moved"]),
@@ -93,7 +97,9 @@ def yolo_model(path, input_shape=(1, 3, 320, 320), metadata=None, extra_rows: in
         inits.append(_const("coeffs", np.full((1, extra_rows, len(ANCHORS)), 5.0)))
         parts.append("coeffs")
     nodes.append(helper.make_node("Concat", parts, ["output0"], axis=1))
-    out = helper.make_tensor_value_info("output0", TensorProto.FLOAT, list(output_shape or (1, 7 + extra_rows, len(ANCHORS))))
+    out = helper.make_tensor_value_info(
+        "output0", TensorProto.FLOAT, list(output_shape or (1, 7 + extra_rows, len(ANCHORS)))
+    )
     return _save(path, nodes, [_input(input_shape)], [out], inits, metadata)
 
 
@@ -102,7 +108,7 @@ E2E_ROWS = [
     ((40.0, 100.0, 120.0, 180.0), (1.0, 0.0, 0.0), 0),
     ((60.0, 110.0, 140.0, 190.0), (0.95, 0.0, 0.0), 1),  # overlaps row 0: kept (the model suppressed already)
     ((200.0, 150.0, 260.0, 220.0), (0.3, 0.0, 0.0), 0),  # faint
-    ((0.0, 0.0, 0.0, 0.0), (0.0, 0.0, 0.0), 0),          # padding
+    ((0.0, 0.0, 0.0, 0.0), (0.0, 0.0, 0.0), 0),  # padding
 ]
 E2E_SHIFT = (10.0, 0.0, 10.0, 0.0)  # x0 and x1 move by this times the image's mean
 
@@ -111,14 +117,14 @@ def end_to_end_model(path, metadata=None) -> str:
     """An end-to-end-layout model: output0 (1, N, 6)."""
     n = len(E2E_ROWS)
     inits = [
-        _const("boxes", np.array([r[0] for r in E2E_ROWS])[None]),           # (1, N, 4)
-        _const("weights", np.array([r[1] for r in E2E_ROWS])[None]),         # (1, N, 3)
-        _const("classes", np.array([[r[2]] for r in E2E_ROWS])[None]),       # (1, N, 1)
-        _const("shift", np.tile(np.array(E2E_SHIFT), (1, n, 1))),            # (1, N, 4)
+        _const("boxes", np.array([r[0] for r in E2E_ROWS])[None]),  # (1, N, 4)
+        _const("weights", np.array([r[1] for r in E2E_ROWS])[None]),  # (1, N, 3)
+        _const("classes", np.array([[r[2]] for r in E2E_ROWS])[None]),  # (1, N, 1)
+        _const("shift", np.tile(np.array(E2E_SHIFT), (1, n, 1))),  # (1, N, 4)
         numpy_helper.from_array(np.array([1, 3, 1], dtype=np.int64), "shape3"),
     ]
     nodes = _channel_means() + [
-        helper.make_node("MatMul", ["weights", "chan"], ["score"]),          # (1, N, 1)
+        helper.make_node("MatMul", ["weights", "chan"], ["score"]),  # (1, N, 1)
         helper.make_node("Mul", ["mean", "shift"], ["moved"]),
         helper.make_node("Add", ["boxes", "moved"], ["xyxy"]),
         helper.make_node("Concat", ["xyxy", "score", "classes"], ["output0"], axis=2),
@@ -153,7 +159,12 @@ def yolo_expected(index: int, colour, in_h: int = 320, in_w: int = 320) -> tuple
     (cx, cy, bw, bh), weights = ANCHORS[index]
     m = means.mean()
     cx, bw = cx + SHIFT[0] * m, bw + SHIFT[2] * m
-    box = ((cx - bw / 2 - px) / scale, (cy - bh / 2 - py) / scale, (cx + bw / 2 - px) / scale, (cy + bh / 2 - py) / scale)
+    box = (
+        (cx - bw / 2 - px) / scale,
+        (cy - bh / 2 - py) / scale,
+        (cx + bw / 2 - px) / scale,
+        (cy + bh / 2 - py) / scale,
+    )
     return box, float(np.dot(weights, means))
 
 
@@ -185,10 +196,18 @@ def models(tmp_path_factory):
         "yolo": yolo_model(d / "yolo.onnx", metadata=names),
         "plain": yolo_model(d / "plain.onnx"),
         "rect": yolo_model(d / "rect.onnx", input_shape=(1, 3, 256, 320), metadata={"names": str(NAMES)}),
-        "dynamic": yolo_model(d / "dynamic.onnx", input_shape=("batch", 3, "height", "width"), metadata={"names": str(NAMES)},
-                              output_shape=("batch", 7, "anchors")),
-        "dynamic_imgsz": yolo_model(d / "dynamic_imgsz.onnx", input_shape=("batch", 3, "height", "width"),
-                                    metadata={"names": str(NAMES), "imgsz": "[320, 320]"}, output_shape=("batch", 7, "anchors")),
+        "dynamic": yolo_model(
+            d / "dynamic.onnx",
+            input_shape=("batch", 3, "height", "width"),
+            metadata={"names": str(NAMES)},
+            output_shape=("batch", 7, "anchors"),
+        ),
+        "dynamic_imgsz": yolo_model(
+            d / "dynamic_imgsz.onnx",
+            input_shape=("batch", 3, "height", "width"),
+            metadata={"names": str(NAMES), "imgsz": "[320, 320]"},
+            output_shape=("batch", 7, "anchors"),
+        ),
         "seg": yolo_model(d / "seg.onnx", metadata={"names": str(NAMES)}, extra_rows=32),
         "e2e": end_to_end_model(d / "e2e.onnx", metadata={"names": str({0: "cup", 1: "bottle"})}),
         "e2e_plain": end_to_end_model(d / "e2e_plain.onnx"),
@@ -206,7 +225,9 @@ def test_yolo_boxes_come_back_in_frame_pixels_and_nms_removes_the_duplicate(mode
     # score is the green mean (borders only): under 0.4
     assert_found(found, [("cup", 0), ("cup", 2)], RED)
     a = next(d for d in found if d.score > 0.8)
-    assert a.mask.shape == (H, W) and a.mask.sum() == pytest.approx((a.box[2] - a.box[0]) * (a.box[3] - a.box[1]), rel=0.05)
+    assert a.mask.shape == (H, W) and a.mask.sum() == pytest.approx(
+        (a.box[2] - a.box[0]) * (a.box[3] - a.box[1]), rel=0.05
+    )
 
 
 def test_yolo_nms_is_per_class(models):
@@ -214,12 +235,15 @@ def test_yolo_nms_is_per_class(models):
     assert_found(run(detector(models["yolo"]), YELLOW), [("cup", 0), ("cup", 2), ("bottle", 4)], YELLOW)
 
 
-@pytest.mark.parametrize(("min_score", "expected"), [
-    (0.2, [("cup", 0), ("cup", 2), ("cup", 3)]),
-    (0.4, [("cup", 0), ("cup", 2)]),
-    (0.75, [("cup", 0)]),
-    (0.95, []),
-])
+@pytest.mark.parametrize(
+    ("min_score", "expected"),
+    [
+        (0.2, [("cup", 0), ("cup", 2), ("cup", 3)]),
+        (0.4, [("cup", 0), ("cup", 2)]),
+        (0.75, [("cup", 0)]),
+        (0.95, []),
+    ],
+)
 def test_yolo_score_threshold(models, min_score, expected):
     assert_found(run(detector(models["yolo"], min_score=min_score), RED), expected, RED)
 
@@ -236,11 +260,14 @@ def test_people_masks_are_cut_out_of_object_masks(models):
     assert found and all(not (d.mask & exclude).any() for d in found)
 
 
-@pytest.mark.parametrize(("model", "in_h", "in_w"), [
-    ("rect", 256, 320),          # static non-square input
-    ("dynamic", 640, 640),       # dynamic input, no imgsz: 640
-    ("dynamic_imgsz", 320, 320),  # dynamic input, size from the metadata
-])
+@pytest.mark.parametrize(
+    ("model", "in_h", "in_w"),
+    [
+        ("rect", 256, 320),  # static non-square input
+        ("dynamic", 640, 640),  # dynamic input, no imgsz: 640
+        ("dynamic_imgsz", 320, 320),  # dynamic input, size from the metadata
+    ],
+)
 def test_input_size_from_the_model(models, model, in_h, in_w):
     assert_found(run(detector(models[model]), RED), [("cup", 0), ("cup", 2)], RED, in_h, in_w)
 
@@ -260,7 +287,11 @@ def test_names_come_from_a_labels_file_or_are_numbered(models, tmp_path):
 
 
 def test_parse_names_reads_what_ultralytics_writes():
-    assert parse_names("{0: 'person', 1: 'bicycle', 2: 'traffic light'}") == {0: "person", 1: "bicycle", 2: "traffic light"}
+    assert parse_names("{0: 'person', 1: 'bicycle', 2: 'traffic light'}") == {
+        0: "person",
+        1: "bicycle",
+        2: "traffic light",
+    }
     assert parse_names("['a', 'b']") == {0: "a", 1: "b"}
 
 
@@ -302,8 +333,24 @@ def test_rgs_perceive_with_an_onnx_detector_anchors_objects_in_3d(models, tmp_pa
     image, depth_file = tmp_path / "red.png", tmp_path / "depth.npy"
     cv2.imwrite(str(image), cv2.cvtColor(frame(RED), cv2.COLOR_RGB2BGR))
     np.save(depth_file, depth)
-    rc = main(["perceive", "--image", str(image), "--depth", str(depth_file), "--objects", "onnx",
-               "--object-model", models["yolo"], "--faces", "haar", "--json", "--out", str(tmp_path / "marked.jpg")])
+    rc = main(
+        [
+            "perceive",
+            "--image",
+            str(image),
+            "--depth",
+            str(depth_file),
+            "--objects",
+            "onnx",
+            "--object-model",
+            models["yolo"],
+            "--faces",
+            "haar",
+            "--json",
+            "--out",
+            str(tmp_path / "marked.jpg"),
+        ]
+    )
     assert rc == 0
     scene = json.loads(capsys.readouterr().out)
     objects = [c for c in scene["candidates"] if c["category"] == "object"]
@@ -358,7 +405,9 @@ def _plain_output_model(path, out_shape, declared=None) -> str:
 @pytest.mark.parametrize("shape", [(1, 10), (1, 4, 100), (2, 84, 100), (1, 84, 100, 1)])
 def test_unexpected_output_shape_is_named(tmp_path, shape):
     model = _plain_output_model(tmp_path / "odd.onnx", shape)
-    with pytest.raises(ModelError, match=rf"{model}: output 'output0' has shape \({', '.join(map(str, shape))},?\); expected"):
+    with pytest.raises(
+        ModelError, match=rf"{model}: output 'output0' has shape \({', '.join(map(str, shape))},?\); expected"
+    ):
         run(detector(model), RED)
 
 
@@ -370,13 +419,22 @@ def test_unexpected_output_shape_found_when_run(tmp_path):
 
 
 def test_nhwc_input_is_refused(tmp_path):
-    nodes = [helper.make_node("Transpose", ["images"], ["nchw"], perm=[0, 3, 1, 2]),
-             helper.make_node("ReduceMean", ["nchw"], ["m"], axes=[0, 1, 2, 3], keepdims=0),
-             helper.make_node("Expand", ["m", "shape"], ["output0"])]
+    nodes = [
+        helper.make_node("Transpose", ["images"], ["nchw"], perm=[0, 3, 1, 2]),
+        helper.make_node("ReduceMean", ["nchw"], ["m"], axes=[0, 1, 2, 3], keepdims=0),
+        helper.make_node("Expand", ["m", "shape"], ["output0"]),
+    ]
     inits = [numpy_helper.from_array(np.array([1, 7, 10], dtype=np.int64), "shape")]
-    model = _save(tmp_path / "nhwc.onnx", nodes, [_input((1, 320, 320, 3))],
-                  [helper.make_tensor_value_info("output0", TensorProto.FLOAT, [1, 7, 10])], inits)
-    with pytest.raises(ModelError, match=rf"{model}: input 'images' has shape \[1, 320, 320, 3\]; expected \(1, 3, H, W\)"):
+    model = _save(
+        tmp_path / "nhwc.onnx",
+        nodes,
+        [_input((1, 320, 320, 3))],
+        [helper.make_tensor_value_info("output0", TensorProto.FLOAT, [1, 7, 10])],
+        inits,
+    )
+    with pytest.raises(
+        ModelError, match=rf"{model}: input 'images' has shape \[1, 320, 320, 3\]; expected \(1, 3, H, W\)"
+    ):
         run(detector(model), RED)
 
 

@@ -34,9 +34,13 @@ def track(placed: list[tuple[float, str]], seconds: float) -> np.ndarray:
     return np.clip(x, -32768, 32767).astype(np.int16)
 
 
-def windows(audio: np.ndarray, cycle_s: float, vocabulary: list[str], language_model: str = "both", wait_s: float = 10.0) -> list[str]:
+def windows(
+    audio: np.ndarray, cycle_s: float, vocabulary: list[str], language_model: str = "both", wait_s: float = 10.0
+) -> list[str]:
     """Feed 40 ms chunks and close a window every ``cycle_s``; the transcript of each."""
-    tracker = SpeechTracker(SpeechSettings(asr_wait_s=wait_s, language_model=language_model))  # the test waits for recognition
+    tracker = SpeechTracker(
+        SpeechSettings(asr_wait_s=wait_s, language_model=language_model)
+    )  # the test waits for recognition
     chunk = RATE // 25
     n_windows = int(len(audio) / RATE / cycle_s)
     out = []
@@ -46,7 +50,11 @@ def windows(audio: np.ndarray, cycle_s: float, vocabulary: list[str], language_m
             for i in range(int(w * cycle_s * RATE) // chunk, int((w + 1) * cycle_s * RATE) // chunk + 2):
                 stamp = T0 + i * chunk * S // RATE
                 if i * chunk < len(audio) and getattr(tracker, "_fed", -1) < i:
-                    tracker.add(AudioChunk(index=i, stamp_ns=stamp, sample_rate=RATE, data=audio[i * chunk : (i + 1) * chunk].tobytes()))
+                    tracker.add(
+                        AudioChunk(
+                            index=i, stamp_ns=stamp, sample_rate=RATE, data=audio[i * chunk : (i + 1) * chunk].tobytes()
+                        )
+                    )
                     tracker._fed = i
             if wait_s < 1.0 and tracker._worker is not None:  # let the recogniser finish what was asked before
                 tracker._worker.request(False, tracker._vocabulary).result(timeout=10.0)

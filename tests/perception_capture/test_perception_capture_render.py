@@ -23,7 +23,9 @@ def renderer(scene):
 @pytest.fixture(scope="module")
 def clean(scene):
     """No sensor noise: pixel comparisons see only what the scene changes."""
-    return ScenarioRenderer(scene, settings=RenderSettings(fps=FPS, seed=1, color_noise=0, depth_noise_m=0, depth_holes=0))
+    return ScenarioRenderer(
+        scene, settings=RenderSettings(fps=FPS, seed=1, color_noise=0, depth_noise_m=0, depth_holes=0)
+    )
 
 
 def at(r: ScenarioRenderer, t: float):
@@ -140,7 +142,9 @@ def _mesh_facing(frame, renderer, pid):
     from services.perception.events import along_ray
     from services.perception.models.landmarks import MediapipeFaceMesh
 
-    head = transform_points(invert_transform(renderer.camera.T_base_cam), np.asarray(renderer.scenario.person(pid).head))
+    head = transform_points(
+        invert_transform(renderer.camera.T_base_cam), np.asarray(renderer.scenario.person(pid).head)
+    )
     u, v, _ = renderer.camera.project(np.asarray(renderer.scenario.person(pid).head))
     half = 0.09 * renderer.camera.fx / head[2]  # a face box ~18 cm across
     mesh = MediapipeFaceMesh()
@@ -221,5 +225,7 @@ def test_espeak_renders_are_cached_on_disk(say, monkeypatch) -> None:
 
     first = say("the cache keeps this sentence")
     speech._MEMORY.clear()
-    monkeypatch.setattr(speech.subprocess, "run", lambda *a, **k: (_ for _ in ()).throw(AssertionError("espeak called")))
+    monkeypatch.setattr(
+        speech.subprocess, "run", lambda *a, **k: (_ for _ in ()).throw(AssertionError("espeak called"))
+    )
     assert np.array_equal(say("the cache keeps this sentence"), first)  # read from the cache folder

@@ -55,7 +55,9 @@ def test_replay_round_trip_is_exact(small_source, tmp_path) -> None:
     assert replay.read() is None and replay.finished
     back = replay.audio()
     back.open()
-    assert np.array_equal(np.concatenate([b.pcm for b in iter(back.read, None)]), np.concatenate([b.pcm for b in blocks]))
+    assert np.array_equal(
+        np.concatenate([b.pcm for b in iter(back.read, None)]), np.concatenate([b.pcm for b in blocks])
+    )
 
 
 def test_replay_of_a_folder_that_is_not_a_recording(tmp_path) -> None:

@@ -47,8 +47,24 @@ def test_memory_dump(tmp_path, capsys):
 
 def test_eval_reasoning_sweeps_seeds_into_a_summary(capsys, tmp_path):
     out = tmp_path / "sweep.json"
-    assert main(["eval", "reasoning", "--reasoner", "rules", "--noise", "none", "--seeds", "0-1", "--json",
-                 "--out", str(out)]) == 0
+    assert (
+        main(
+            [
+                "eval",
+                "reasoning",
+                "--reasoner",
+                "rules",
+                "--noise",
+                "none",
+                "--seeds",
+                "0-1",
+                "--json",
+                "--out",
+                str(out),
+            ]
+        )
+        == 0
+    )
     data = json.loads(capsys.readouterr().out)
     assert data["seeds"] == [0, 1] and set(data["per_seed"]) == {"0", "1"}
     for row in data["summary"].values():

@@ -17,13 +17,30 @@ from services.reasoner.text import match_label, names_person, similar, tokens
 
 
 def person(mark, track, label, y=0.3, conf=0.9) -> Candidate:
-    return Candidate(mark=mark, category="person", track_id=track, label=label, box=(0, 0, 10, 10),
-                     face_box=(2, 0, 8, 4), point_2d=(5, 2), point_3d=(1.3, y, 0.1), confidence=conf)
+    return Candidate(
+        mark=mark,
+        category="person",
+        track_id=track,
+        label=label,
+        box=(0, 0, 10, 10),
+        face_box=(2, 0, 8, 4),
+        point_2d=(5, 2),
+        point_3d=(1.3, y, 0.1),
+        confidence=conf,
+    )
 
 
 def obj(mark, track, label, y=0.2) -> Candidate:
-    return Candidate(mark=mark, category="object", track_id=track, label=label, box=(20, 20, 30, 30),
-                     point_2d=(25, 25), point_3d=(0.7, y, -0.2), confidence=0.8)
+    return Candidate(
+        mark=mark,
+        category="object",
+        track_id=track,
+        label=label,
+        box=(20, 20, 30, 30),
+        point_2d=(25, 25),
+        point_3d=(0.7, y, -0.2),
+        confidence=0.8,
+    )
 
 
 def scene(cycle, cands, events=(), transcript=None) -> SceneObservation:
@@ -73,8 +90,11 @@ def test_clothing_colour_names_a_person_only_in_a_clothing_phrase():
 
 
 def demo_cands(marks=(1, 2, 3)) -> list[Candidate]:
-    return [person(marks[0], "P1", "person in orange", y=0.4), obj(marks[1], "O1", "medium blue object", y=0.3),
-            obj(marks[2], "O2", "small red object", y=-0.2)]
+    return [
+        person(marks[0], "P1", "person in orange", y=0.4),
+        obj(marks[1], "O1", "medium blue object", y=0.3),
+        obj(marks[2], "O2", "small red object", y=-0.2),
+    ]
 
 
 def test_a_deictic_reference_to_a_present_object_beats_the_speaker():
@@ -105,8 +125,13 @@ def test_a_flickering_colour_name_is_still_matched():
     r = RuleReasoner()
     labels = ["small red object", "small red object", "small orange object"]  # misnamed in the last frame
     for cycle, label in enumerate(labels):
-        d = r.reason(scene(cycle, [person(1, "P1", "person in blue"), obj(2, "O2", label), obj(3, "O3", "medium green object")],
-                           [speak("P1", "look at the red one")] if cycle == 2 else []))
+        d = r.reason(
+            scene(
+                cycle,
+                [person(1, "P1", "person in blue"), obj(2, "O2", label), obj(3, "O3", "medium green object")],
+                [speak("P1", "look at the red one")] if cycle == 2 else [],
+            )
+        )
     assert d.track == "O2"
 
 
@@ -166,31 +191,52 @@ def test_an_ambiguous_reference_prefers_a_detected_candidate_then_the_other_read
 def test_a_low_confidence_newcomer_loses_to_a_confident_one():
     r = RuleReasoner()
     r.reason(scene(0, [person(1, "A", "alice")]))
-    cands = [person(1, "A", "alice"), person(2, "S", "person", y=-0.5, conf=0.62), person(3, "N", "nina", y=0.0, conf=0.9)]
+    cands = [
+        person(1, "A", "alice"),
+        person(2, "S", "person", y=-0.5, conf=0.62),
+        person(3, "N", "nina", y=0.0, conf=0.9),
+    ]
     assert r.reason(scene(1, cands)).track == "N"
 
 
 # --------------------------------------------------------------------------- simulator
 
 
-SCENARIO = parse_scenario({
-    "name": "perception-style", "regularity": "H1", "cycles": 6,
-    "people": [{"id": "alice", "head": [1.2, 0.3, 0.1]}, {"id": "bob", "head": [1.4, -0.3, 0.1], "appearance": "green"}],
-    "objects": [{"id": "cup", "label": "red cup", "position": [0.6, -0.1, -0.2], "size_m": 0.06},
-                {"id": "book", "label": "book", "position": [0.7, 0.15, -0.2], "size_m": 0.25}],
-    "events": [{"cycle": 1, "actor": "bob", "action": "speak", "text": "how was your weekend"},
-               {"cycle": 3, "actor": "alice", "action": "speak", "text": "look at the red cup", "duration": 2}],
-    "expect": {"t0": 3, "target": "cup"},
-})
-LABEL = re.compile(r"^(small|medium|large) (red|orange|yellow|green|cyan|blue|purple|pink|white|grey|black|brown) object$")
+SCENARIO = parse_scenario(
+    {
+        "name": "perception-style",
+        "regularity": "H1",
+        "cycles": 6,
+        "people": [
+            {"id": "alice", "head": [1.2, 0.3, 0.1]},
+            {"id": "bob", "head": [1.4, -0.3, 0.1], "appearance": "green"},
+        ],
+        "objects": [
+            {"id": "cup", "label": "red cup", "position": [0.6, -0.1, -0.2], "size_m": 0.06},
+            {"id": "book", "label": "book", "position": [0.7, 0.15, -0.2], "size_m": 0.25},
+        ],
+        "events": [
+            {"cycle": 1, "actor": "bob", "action": "speak", "text": "how was your weekend"},
+            {"cycle": 3, "actor": "alice", "action": "speak", "text": "look at the red cup", "duration": 2},
+        ],
+        "expect": {"t0": 3, "target": "cup"},
+    }
+)
+LABEL = re.compile(
+    r"^(small|medium|large) (red|orange|yellow|green|cyan|blue|purple|pink|white|grey|black|brown) object$"
+)
 
 
 def test_perception_style_labels_come_from_the_scenario_colours_and_sizes():
     noise = NoiseConfig.preset("none").model_copy(update={"label_style": "perception"})
     for sim in simulate(SCENARIO, noise, seed=0):
         labels = {sim.truth[c.track_id]: c.label for c in sim.scene.candidates}
-        assert labels == {"alice": "person in orange", "bob": "person in green", "cup": "small red object",
-                          "book": "large blue object"}  # a book without a colour word: the renderer's blue
+        assert labels == {
+            "alice": "person in orange",
+            "bob": "person in green",
+            "cup": "small red object",
+            "book": "large blue object",
+        }  # a book without a colour word: the renderer's blue
 
 
 def test_perception_preset_keeps_the_base_noise_and_adds_label_and_speech_noise():
@@ -198,15 +244,22 @@ def test_perception_preset_keeps_the_base_noise_and_adds_label_and_speech_noise(
     styled = simulate(SCENARIO, NoiseConfig(label_style="perception"), seed=5)
     for a, b in zip(plain, styled):  # the same detections, boxes and tracks: only the labels differ
         assert [(c.track_id, c.box) for c in a.scene.candidates] == [(c.track_id, c.box) for c in b.scene.candidates]
-    labels = [c.label for sc in load_suite(SUITE / "H1")[:6] for sim in simulate(sc, NoiseConfig.preset("perception"), 1)
-              for c in sim.scene.candidates if c.category == "object"]
+    labels = [
+        c.label
+        for sc in load_suite(SUITE / "H1")[:6]
+        for sim in simulate(sc, NoiseConfig.preset("perception"), 1)
+        for c in sim.scene.candidates
+        if c.category == "object"
+    ]
     assert labels and all(LABEL.match(x) for x in labels)
 
 
 def test_speech_timing_late_words_and_unknown_speakers():
     late = simulate(SCENARIO, NoiseConfig.preset("none").model_copy(update={"transcript_late": 1.0}), seed=0)
-    speaking = {sim.scene.cycle: [(sim.truth[e.actor], e.text) for e in sim.scene.events if e.type == "speaking"]
-                for sim in late}
+    speaking = {
+        sim.scene.cycle: [(sim.truth[e.actor], e.text) for e in sim.scene.events if e.type == "speaking"]
+        for sim in late
+    }
     assert speaking[1] == [("bob", None)] and speaking[2] == [("bob", "how was your weekend")]
     # an utterance over two cycles: each part's words come a cycle late, on the speaker's own event
     assert speaking[3] == [("alice", None)] and speaking[4] == [("alice", "look at the")]

@@ -10,12 +10,15 @@ from common.scenario import parse_scenario
 from services.reasoner.prompt import build_prompt, load_templates
 from services.reasoner.simulator import NoiseConfig, simulate
 
-SCENARIO = parse_scenario({
-    "name": "prompt-check", "cycles": 4,
-    "people": [{"id": "alice", "head": [1.2, 0.3, 0.1]}, {"id": "bob", "head": [1.4, -0.3, 0.1]}],
-    "objects": [{"id": "cup", "label": "red cup", "position": [0.6, -0.1, -0.2]}],
-    "events": [{"cycle": 2, "actor": "bob", "action": "speak", "text": "look at the red cup"}],
-})
+SCENARIO = parse_scenario(
+    {
+        "name": "prompt-check",
+        "cycles": 4,
+        "people": [{"id": "alice", "head": [1.2, 0.3, 0.1]}, {"id": "bob", "head": [1.4, -0.3, 0.1]}],
+        "objects": [{"id": "cup", "label": "red cup", "position": [0.6, -0.1, -0.2]}],
+        "events": [{"cycle": 2, "actor": "bob", "action": "speak", "text": "look at the red cup"}],
+    }
+)
 
 
 def scenes():
@@ -27,18 +30,26 @@ def test_text_prompt_has_regularities_description_previous_target_and_history():
     scene, prev = cycles[2].scene, cycles[1].scene
     alice = next(c for c in scene.candidates if c.label == "alice")
     history = InteractionHistory(
-        k=10, last_cycle=1, previous_scene=prev,
+        k=10,
+        last_cycle=1,
+        previous_scene=prev,
         previous_target=GazeTarget(cycle=1, mark=9, track_id=alice.track_id, label="alice", category="person"),
-        entries=[HistoryEntry(cycle=0, transcript="how was your weekend",
-                              events=[SceneEvent(type="speaking", actor=alice.track_id, text="how was your weekend")],
-                              target_track=alice.track_id, target_label="alice")],
+        entries=[
+            HistoryEntry(
+                cycle=0,
+                transcript="how was your weekend",
+                events=[SceneEvent(type="speaking", actor=alice.track_id, text="how was your weekend")],
+                target_track=alice.track_id,
+                target_label="alice",
+            )
+        ],
     )
     prompt = build_prompt(scene, history)
     for rule in ("Deictic", "Social orienting", "Turn-taking", "Joint attention"):
         assert rule in prompt.system
     assert scene.description in prompt.text
     assert f"[{alice.mark}] person 'alice' (track {alice.track_id}), chosen in cycle 1" in prompt.text
-    assert f'[{alice.mark}] person \'alice\' said "how was your weekend"' in prompt.text
+    assert f"[{alice.mark}] person 'alice' said \"how was your weekend\"" in prompt.text
     assert "- cycle 0:" in prompt.text
     assert prompt.marks == sorted(c.mark for c in scene.candidates)
     assert ", ".join(map(str, prompt.marks)) in prompt.text

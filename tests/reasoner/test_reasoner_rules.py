@@ -12,13 +12,29 @@ from services.reasoner.text import match_label, names_person, tokens
 
 
 def person(mark, track, name, x=1.2, y=0.0, conf=0.9) -> Candidate:
-    return Candidate(mark=mark, category="person", track_id=track, label=name, box=(0, 0, 10, 10),
-                     face_box=(2, 0, 8, 4), point_2d=(5, 2), point_3d=(x, y, 0.1), confidence=conf)
+    return Candidate(
+        mark=mark,
+        category="person",
+        track_id=track,
+        label=name,
+        box=(0, 0, 10, 10),
+        face_box=(2, 0, 8, 4),
+        point_2d=(5, 2),
+        point_3d=(x, y, 0.1),
+        confidence=conf,
+    )
 
 
 def obj(mark, track, label, y=0.0) -> Candidate:
-    return Candidate(mark=mark, category="object", track_id=track, label=label, box=(20, 20, 30, 30),
-                     point_2d=(25, 25), point_3d=(0.6, y, -0.2))
+    return Candidate(
+        mark=mark,
+        category="object",
+        track_id=track,
+        label=label,
+        box=(20, 20, 30, 30),
+        point_2d=(25, 25),
+        point_3d=(0.6, y, -0.2),
+    )
 
 
 def scene(cycle, cands, events=()) -> SceneObservation:
@@ -64,7 +80,10 @@ def test_speech_reference_beats_the_speaker_and_persists():
 def test_pointing_and_naming_corefer():
     r = RuleReasoner()
     cands = [person(1, "t1", "alice"), obj(2, "t2", "red cup"), obj(3, "t3", "blue book", y=0.3)]
-    events = [speak("t1", "look at the red cup"), SceneEvent(type="pointing", actor="t1", target_track="t3", target_mark=3)]
+    events = [
+        speak("t1", "look at the red cup"),
+        SceneEvent(type="pointing", actor="t1", target_track="t3", target_mark=3),
+    ]
     assert r.reason(scene(0, cands, events)).track == "t2"
 
 
@@ -100,7 +119,10 @@ def test_joint_attention_needs_two_lookers():
     r = RuleReasoner()
     a, b, c = person(1, "t1", "alice", y=0.4), person(2, "t2", "bob"), person(3, "t3", "carol", y=-0.4)
     book, cup = obj(4, "t4", "blue book"), obj(5, "t5", "red cup", y=0.2)
-    looks = [SceneEvent(type="looking", actor="t1", target_track="t4"), SceneEvent(type="looking", actor="t3", target_track="t4")]
+    looks = [
+        SceneEvent(type="looking", actor="t1", target_track="t4"),
+        SceneEvent(type="looking", actor="t3", target_track="t4"),
+    ]
     r.reason(scene(0, [a, b, c, book, cup], [speak("t2", "nice day")]))
     d = r.reason(scene(1, [a, b, c, book, cup], looks))
     assert (d.track, d.regularity) == ("t4", "H4")

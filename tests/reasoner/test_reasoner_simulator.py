@@ -9,15 +9,24 @@ from common.scenario import load_suite, parse_scenario
 from services.reasoner.evaluate import SUITE
 from services.reasoner.simulator import NoiseConfig, simulate
 
-SCENARIO = parse_scenario({
-    "name": "sim-check", "regularity": "H1", "cycles": 6,
-    "people": [{"id": "alice", "head": [1.2, 0.3, 0.1]}, {"id": "bob", "head": [1.4, -0.3, 0.1], "present_from": 2},
-               {"id": "ghost", "head": [-1.0, 0.0, 0.1]}],  # behind the robot: never in view
-    "objects": [{"id": "cup", "label": "red cup", "position": [0.6, -0.1, -0.2]}],
-    "events": [{"cycle": 3, "actor": "alice", "action": "point", "target": "cup"},
-               {"cycle": 3, "actor": "alice", "action": "speak", "text": "look at the red cup", "duration": 2}],
-    "expect": {"t0": 3, "target": "cup"},
-})
+SCENARIO = parse_scenario(
+    {
+        "name": "sim-check",
+        "regularity": "H1",
+        "cycles": 6,
+        "people": [
+            {"id": "alice", "head": [1.2, 0.3, 0.1]},
+            {"id": "bob", "head": [1.4, -0.3, 0.1], "present_from": 2},
+            {"id": "ghost", "head": [-1.0, 0.0, 0.1]},
+        ],  # behind the robot: never in view
+        "objects": [{"id": "cup", "label": "red cup", "position": [0.6, -0.1, -0.2]}],
+        "events": [
+            {"cycle": 3, "actor": "alice", "action": "point", "target": "cup"},
+            {"cycle": 3, "actor": "alice", "action": "speak", "text": "look at the red cup", "duration": 2},
+        ],
+        "expect": {"t0": 3, "target": "cup"},
+    }
+)
 
 
 def wire(cycles) -> list[bytes]:
@@ -63,8 +72,12 @@ def test_candidates_project_with_the_robot_camera():
 
 def test_marks_change_but_tracks_stay():
     cycles = simulate(SCENARIO, NoiseConfig.preset("none"), seed=3)
-    marks = {tuple((sim.truth[c.track_id], c.mark) for c in sorted(sim.scene.candidates, key=lambda c: sim.truth[c.track_id]))
-             for sim in cycles[2:]}
+    marks = {
+        tuple(
+            (sim.truth[c.track_id], c.mark) for c in sorted(sim.scene.candidates, key=lambda c: sim.truth[c.track_id])
+        )
+        for sim in cycles[2:]
+    }
     tracks = {c.track_id for sim in cycles for c in sim.scene.candidates if sim.truth[c.track_id] == "alice"}
     assert len(marks) > 1 and len(tracks) == 1
 

@@ -14,12 +14,15 @@ from services.reasoner.core import Reasoner, ReasonerSettings
 from services.reasoner.simulator import NoiseConfig, simulate
 from services.reasoner.vlm_double import ChatServer, Reply, user_text
 
-SCENARIO = parse_scenario({
-    "name": "vlm-check", "cycles": 3,
-    "people": [{"id": "alice", "head": [1.2, 0.3, 0.1]}],
-    "objects": [{"id": "cup", "label": "red cup", "position": [0.6, -0.1, -0.2]}],
-    "events": [{"cycle": 0, "actor": "alice", "action": "speak", "text": "look at the red cup"}],
-})
+SCENARIO = parse_scenario(
+    {
+        "name": "vlm-check",
+        "cycles": 3,
+        "people": [{"id": "alice", "head": [1.2, 0.3, 0.1]}],
+        "objects": [{"id": "cup", "label": "red cup", "position": [0.6, -0.1, -0.2]}],
+        "events": [{"cycle": 0, "actor": "alice", "action": "speak", "text": "look at the red cup"}],
+    }
+)
 SECRET = "sk-test-0123456789-secret"
 
 
@@ -116,8 +119,10 @@ def test_a_slow_server_is_abandoned_when_the_budget_runs_out(scene, style):
         if style == "delay":
             release.wait(10)  # answers only after the test has its target
             return answer(mark_of(scene, "red cup"))
-        return Reply(content=json.dumps({"mark": mark_of(scene, "red cup"), "category": "object",
-                                         "reason": "x" * 400}), trickle_s=0.02)
+        return Reply(
+            content=json.dumps({"mark": mark_of(scene, "red cup"), "category": "object", "reason": "x" * 400}),
+            trickle_s=0.02,
+        )
 
     with ChatServer(policy) as server:
         r = reasoner(server, budget_s=0.3)

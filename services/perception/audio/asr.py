@@ -138,7 +138,9 @@ class DualStream:
 LANGUAGE_MODELS = ("both", "scene", "general")
 
 
-def open_stream(recognizer: SpeechRecognizer, vocabulary: list[str] | None = None, language_model: str = "both") -> RecognitionStream:
+def open_stream(
+    recognizer: SpeechRecognizer, vocabulary: list[str] | None = None, language_model: str = "both"
+) -> RecognitionStream:
     """A recognition stream of ``recognizer`` (its own when it has one, else a BufferedStream).
 
     ``language_model``: "scene" (the vocabulary's scene LM), "general" (the recogniser's own
@@ -175,12 +177,35 @@ def words_of(phrases: Iterable[str]) -> list[str]:
 
 
 TEMPLATES = (
-    "look at the {}", "look at {}", "please look at the {}", "can you see the {}", "where is the {}",
-    "hello {}", "hi {}", "this is the {}", "the {} is here", "pass me the {}", "give me the {}", "{}",
+    "look at the {}",
+    "look at {}",
+    "please look at the {}",
+    "can you see the {}",
+    "where is the {}",
+    "hello {}",
+    "hi {}",
+    "this is the {}",
+    "the {} is here",
+    "pass me the {}",
+    "give me the {}",
+    "{}",
 )
 PHRASES = (
-    "hello robot", "hi robot", "can you see me", "look at me", "look here", "look over there", "hello",
-    "thank you", "yes", "no", "okay", "good morning", "come here", "what is that", "over here",
+    "hello robot",
+    "hi robot",
+    "can you see me",
+    "look at me",
+    "look here",
+    "look over there",
+    "hello",
+    "thank you",
+    "yes",
+    "no",
+    "okay",
+    "good morning",
+    "come here",
+    "what is that",
+    "over here",
 )
 
 
@@ -368,8 +393,14 @@ class WhisperRecognizer:
 
     name = "whisper"
 
-    def __init__(self, model_dir: str | None = None, device: str = "cpu", compute_type: str = "int8",
-                 language: str = "en", beam_size: int = 1):
+    def __init__(
+        self,
+        model_dir: str | None = None,
+        device: str = "cpu",
+        compute_type: str = "int8",
+        language: str = "en",
+        beam_size: int = 1,
+    ):
         if not model_dir or not Path(model_dir).is_dir():
             raise ConfigError(f"whisper needs model_dir: a CTranslate2 Whisper model folder (got {model_dir!r})")
         fw = require("faster_whisper", "pip install 'rgs[whisper]'")
@@ -382,8 +413,9 @@ class WhisperRecognizer:
         x = resample(_check_pcm(pcm), sample_rate, BUS_RATE).astype(np.float32) / 32768.0
         prompt = ", ".join(vocabulary) if vocabulary else None
         with self._lock:
-            segments, _ = self._model.transcribe(x, language=self._language, beam_size=self._beam,
-                                                 initial_prompt=prompt, vad_filter=False)
+            segments, _ = self._model.transcribe(
+                x, language=self._language, beam_size=self._beam, initial_prompt=prompt, vad_filter=False
+            )
             text = " ".join(s.text for s in segments)
         return " ".join(_WORD.findall(text.lower()))
 

@@ -20,7 +20,9 @@ def _inside(t: np.ndarray, segments: Sequence[tuple[float, float]]) -> np.ndarra
     return mask
 
 
-def mouth_motion(samples: Sequence[tuple[float, float]], segments: Sequence[tuple[float, float]]) -> tuple[float, float]:
+def mouth_motion(
+    samples: Sequence[tuple[float, float]], segments: Sequence[tuple[float, float]]
+) -> tuple[float, float]:
     """(motion while voice is active, motion otherwise): mean |Δopenness| per sample pair.
 
     ``samples`` are (t_s, openness) pairs of one track in time order; a pair belongs to the

@@ -97,7 +97,9 @@ class WebRtcGatedVad:
         energy_db, voicing = frame_features(x, sample_rate, frame)
         raw = x[: len(energy_db) * frame].tobytes()
         step = frame * 2
-        vad = np.array([self._vad.is_speech(raw[i * step:(i + 1) * step], sample_rate) for i in range(len(energy_db))])
+        vad = np.array(
+            [self._vad.is_speech(raw[i * step : (i + 1) * step], sample_rate) for i in range(len(energy_db))]
+        )
         loud = (energy_db >= self._floor(energy_db) + self.margin_db) & (energy_db >= self.min_level_db)
         return self._smooth(vad & loud, voicing >= self.voicing, self.frame_ms / 1000.0)
 

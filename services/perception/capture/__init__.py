@@ -5,10 +5,30 @@ AUDIO_SOURCES registries; ``run_capture(bus, settings)`` runs the node (``rgs ru
 """
 
 from services.perception.capture.base import AudioBlock, AudioSource, FrameSource, Intrinsics, RgbdFrame
-from services.perception.capture.node import Capture, CaptureSettings, camera_info, decode_color, decode_depth, run_capture
+from services.perception.capture.node import (
+    Capture,
+    CaptureSettings,
+    camera_info,
+    decode_color,
+    decode_depth,
+    run_capture,
+)
 from services.perception.capture.sources import AUDIO_SOURCES, SOURCES, make_audio, make_source
 
 __all__ = [
-    "AUDIO_SOURCES", "SOURCES", "AudioBlock", "AudioSource", "Capture", "CaptureSettings", "FrameSource",
-    "Intrinsics", "RgbdFrame", "camera_info", "decode_color", "decode_depth", "make_audio", "make_source", "run_capture",
+    "AUDIO_SOURCES",
+    "SOURCES",
+    "AudioBlock",
+    "AudioSource",
+    "Capture",
+    "CaptureSettings",
+    "FrameSource",
+    "Intrinsics",
+    "RgbdFrame",
+    "camera_info",
+    "decode_color",
+    "decode_depth",
+    "make_audio",
+    "make_source",
+    "run_capture",
 ]

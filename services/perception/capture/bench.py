@@ -11,8 +11,13 @@ from typing import Any
 
 import numpy as np
 
-SENTENCES = ["look at the red cup", "please look at the blue book on the table", "hello robot can you see me",
-             "alice look at the green bottle", "can you see the red cup"]
+SENTENCES = [
+    "look at the red cup",
+    "please look at the blue book on the table",
+    "hello robot can you see me",
+    "alice look at the green bottle",
+    "can you see the red cup",
+]
 VOCAB = ["red cup", "blue book", "green bottle", "alice", "bob"]
 
 
@@ -40,8 +45,11 @@ def bench_render(n: int) -> dict[str, Any]:
     i = iter(range(10**9))
     full = _times(lambda: r.frame(int(8.0 * 15) + next(i) % 30), n)
     base = _times(lambda: Canvas.copy_of(r.static_background()), n)
-    return {"frame_640x480": full, "baseline_background_copy": base,
-            "ratio": round(full["median_ms"] / max(base["median_ms"], 1e-6), 1)}
+    return {
+        "frame_640x480": full,
+        "baseline_background_copy": base,
+        "ratio": round(full["median_ms"] / max(base["median_ms"], 1e-6), 1),
+    }
 
 
 def bench_encode(n: int) -> dict[str, Any]:
@@ -68,21 +76,31 @@ def bench_audio() -> dict[str, Any]:
 
     rng = np.random.default_rng(0)
     speech = [synthesize(s) for s in SENTENCES]
-    padded = [np.clip(np.concatenate([np.zeros(5000), x, np.zeros(5000)]) + rng.normal(0, 100, len(x) + 10000),
-                      -32768, 32767).astype(np.int16) for x in speech]
+    padded = [
+        np.clip(
+            np.concatenate([np.zeros(5000), x, np.zeros(5000)]) + rng.normal(0, 100, len(x) + 10000), -32768, 32767
+        ).astype(np.int16)
+        for x in speech
+    ]
     seconds = sum(len(x) for x in padded) / 16000
     vad, raw = VoiceActivityDetector(), webrtcvad.Vad(2)
     allx = np.concatenate(padded)
     gated = _times(lambda: vad.segments(allx, 16000), 5)
-    frames = [allx[i:i + 480].tobytes() for i in range(0, len(allx) - 480, 480)]
+    frames = [allx[i : i + 480].tobytes() for i in range(0, len(allx) - 480, 480)]
     plain = _times(lambda: [raw.is_speech(f, 16000) for f in frames], 5)
     rec = make_recognizer()
-    rows: dict[str, Any] = {"audio_s": round(seconds, 2), "vad_gated_ms_per_s": round(gated["median_ms"] / seconds, 3),
-                            "vad_webrtc_only_ms_per_s": round(plain["median_ms"] / seconds, 3)}
+    rows: dict[str, Any] = {
+        "audio_s": round(seconds, 2),
+        "vad_gated_ms_per_s": round(gated["median_ms"] / seconds, 3),
+        "vad_webrtc_only_ms_per_s": round(plain["median_ms"] / seconds, 3),
+    }
     for name, vocab in (("asr_default_lm", None), ("asr_scene_lm", VOCAB)):
         t = time.perf_counter()
         wer = [word_error_rate(s, rec.transcribe(x, 16000, vocab)) for s, x in zip(SENTENCES, padded)]
-        rows[name] = {"wer": round(float(np.mean(wer)), 3), "real_time_factor": round((time.perf_counter() - t) / seconds, 3)}
+        rows[name] = {
+            "wer": round(float(np.mean(wer)), 3),
+            "real_time_factor": round((time.perf_counter() - t) / seconds, 3),
+        }
     return rows
 
 
@@ -114,7 +132,11 @@ def bench_transport(n: int) -> dict[str, Any]:
                         done.set()
 
                 sub_node.subscribe("color", ColorFrame, on)
-                pub = ShmPublisher(pub_node.session, pub_node.key("color"), ColorFrame, 64 << 20) if shm else pub_node.publisher("color", ColorFrame)
+                pub = (
+                    ShmPublisher(pub_node.session, pub_node.key("color"), ColorFrame, 64 << 20)
+                    if shm
+                    else pub_node.publisher("color", ColorFrame)
+                )
                 pub.wait_for_subscribers(5.0)
                 t = time.perf_counter()
                 sent = 0
@@ -135,8 +157,12 @@ def bench_transport(n: int) -> dict[str, Any]:
 def run_bench(args: argparse.Namespace) -> dict[str, Any]:
     n = int(args.frames)
     result: dict[str, Any] = {"date": time.strftime("%Y-%m-%d"), "machine": {"cpus": __import__("os").cpu_count()}}
-    for name, fn in (("render", lambda: bench_render(n)), ("encode", lambda: bench_encode(n)), ("audio", bench_audio),
-                     ("transport_rgb8_640x480", lambda: bench_transport(n))):
+    for name, fn in (
+        ("render", lambda: bench_render(n)),
+        ("encode", lambda: bench_encode(n)),
+        ("audio", bench_audio),
+        ("transport_rgb8_640x480", lambda: bench_transport(n)),
+    ):
         result[name] = fn()
         _print(name, {k: v for k, v in result[name].items()})
     return result

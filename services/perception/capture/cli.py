@@ -30,12 +30,26 @@ def cmd_render(args: argparse.Namespace) -> int:
         audio.open()
         while (block := audio.read()) is not None and block.t_s < n / args.fps:
             writer.add_audio(block)
-    speech = [{"actor": s.actor, "text": s.text, "start_s": round(s.start_s, 3), "end_s": round(s.end_s, 3)}
-              for s in source.renderer.speech]
-    (Path(args.out) / "annotations.json").write_text(json.dumps({
-        "scenario": source.renderer.scenario.name, "labels": source.renderer.label_ids, "speech": speech,
-        **({"t0": source.renderer.scenario.expect.t0, "target": source.renderer.scenario.expect.target}
-           if source.renderer.scenario.expect else {})}, indent=2) + "\n")
+    speech = [
+        {"actor": s.actor, "text": s.text, "start_s": round(s.start_s, 3), "end_s": round(s.end_s, 3)}
+        for s in source.renderer.speech
+    ]
+    (Path(args.out) / "annotations.json").write_text(
+        json.dumps(
+            {
+                "scenario": source.renderer.scenario.name,
+                "labels": source.renderer.label_ids,
+                "speech": speech,
+                **(
+                    {"t0": source.renderer.scenario.expect.t0, "target": source.renderer.scenario.expect.target}
+                    if source.renderer.scenario.expect
+                    else {}
+                ),
+            },
+            indent=2,
+        )
+        + "\n"
+    )
     print(json.dumps({"out": str(args.out), "frames": n, "speech": speech}))
     return 0
 
@@ -60,8 +74,19 @@ def cmd_record(args: argparse.Namespace) -> int:
         if info is None:
             print("rgs record: sensor/info gave no valid CameraInfo", flush=True)
             return 1
-        k = Intrinsics(info.width, info.height, info.fx, info.fy, info.cx, info.cy, info.depth_scale, info.has_depth,
-                       list(info.distortion), np.asarray(info.T_base_cam), info.source)
+        k = Intrinsics(
+            info.width,
+            info.height,
+            info.fx,
+            info.fy,
+            info.cx,
+            info.cy,
+            info.depth_scale,
+            info.has_depth,
+            list(info.distortion),
+            np.asarray(info.T_base_cam),
+            info.source,
+        )
         writer = RecordingWriter(args.out, k, args.fps, args.color_ext)
         lock, depth_by_index, state = threading.Lock(), {}, {"t0": None, "frames": 0}
         done = threading.Event()
@@ -132,6 +157,8 @@ def register(cli: Any) -> None:
     p.add_argument("--timeout", type=float, default=10.0, help="seconds to wait for the capture node")
     p.add_argument("--color-ext", dest="color_ext", choices=["png", "jpg"], default="png")
 
-    p = cli.add("capture", "capture side: renderer, encoders, VAD, ASR, shared-memory vs TCP frames", cmd_bench, group="bench")
+    p = cli.add(
+        "capture", "capture side: renderer, encoders, VAD, ASR, shared-memory vs TCP frames", cmd_bench, group="bench"
+    )
     p.add_argument("--out", default="out/bench/capture.json")
     p.add_argument("--frames", type=int, default=30, help="frames per measurement")

@@ -63,8 +63,19 @@ def camera_info(k: Intrinsics, robot_model: str = "head") -> CameraInfo:
 
         T = load_robot(robot_model).camera.T_base_cam()
     matrix = tuple(tuple(float(v) for v in row) for row in np.asarray(T, dtype=np.float64))
-    return CameraInfo(width=k.width, height=k.height, fx=k.fx, fy=k.fy, cx=k.cx, cy=k.cy, distortion=list(k.distortion),
-                      depth_scale=k.depth_scale, has_depth=k.has_depth, T_base_cam=matrix, source=k.source)  # type: ignore[arg-type]
+    return CameraInfo(
+        width=k.width,
+        height=k.height,
+        fx=k.fx,
+        fy=k.fy,
+        cx=k.cx,
+        cy=k.cy,
+        distortion=list(k.distortion),
+        depth_scale=k.depth_scale,
+        has_depth=k.has_depth,
+        T_base_cam=matrix,
+        source=k.source,
+    )  # type: ignore[arg-type]
 
 
 def color_message(frame: RgbdFrame, stamp_ns: int, encoding: str = "jpeg", quality: int = 90) -> ColorFrame:
@@ -94,8 +105,15 @@ def depth_message(frame: RgbdFrame, stamp_ns: int, depth_scale: float) -> DepthF
     if depth.shape != frame.color.shape[:2]:
         raise RgsError(f"frame {frame.index}: depth {depth.shape} is not aligned to colour {frame.color.shape[:2]}")
     h, w = depth.shape
-    return DepthFrame(stamp_ns=stamp_ns, index=frame.index, width=w, height=h, depth_scale=depth_scale,
-                      aligned_to_color=True, data=np.ascontiguousarray(depth).astype("<u2").tobytes())
+    return DepthFrame(
+        stamp_ns=stamp_ns,
+        index=frame.index,
+        width=w,
+        height=h,
+        depth_scale=depth_scale,
+        aligned_to_color=True,
+        data=np.ascontiguousarray(depth).astype("<u2").tobytes(),
+    )
 
 
 def decode_color(msg: ColorFrame) -> np.ndarray:
@@ -136,7 +154,9 @@ class Rechunker:
         while len(self._buf) >= self.size:
             piece, self._buf = self._buf[: self.size], self._buf[self.size :]
             stamp = start_ns + int(round(self._t0 * 1e9))
-            out.append(AudioChunk(stamp_ns=stamp, index=self.index, sample_rate=self.rate, data=piece.astype("<i2").tobytes()))
+            out.append(
+                AudioChunk(stamp_ns=stamp, index=self.index, sample_rate=self.rate, data=piece.astype("<i2").tobytes())
+            )
             self.index += 1
             self._t0 += self.size / self.rate
         return out
@@ -181,7 +201,9 @@ class Capture:
         stamp = self.start_ns + int(round(frame.t_s * 1e9))
         try:
             color = color_message(frame, stamp, s.color_encoding, s.jpeg_quality)
-            depth = depth_message(frame, stamp, k.depth_scale) if (frame.depth is not None and k and k.has_depth) else None
+            depth = (
+                depth_message(frame, stamp, k.depth_scale) if (frame.depth is not None and k and k.has_depth) else None
+            )
         except RgsError as exc:
             self.counts["dropped"] += 1
             log.warning("dropped a frame: %s", exc)
@@ -200,7 +222,9 @@ class Capture:
             self.counts["audio"] += 1
 
     def _frames_done(self) -> bool:
-        return bool(self.settings.max_frames) and self.counts["color"] + self.counts["dropped"] >= self.settings.max_frames
+        return (
+            bool(self.settings.max_frames) and self.counts["color"] + self.counts["dropped"] >= self.settings.max_frames
+        )
 
     def _pace(self, t_s: float, stop: threading.Event) -> bool:
         """Wait until media time ``t_s`` in real-time mode; False when stopped."""
@@ -253,8 +277,12 @@ class Capture:
         """One thread per source; offline parts (e.g. a WAV) are paced in real time."""
         threads = []
         if self.audio is not None:
-            t = threading.Thread(target=self._loop, name="capture-audio", daemon=True,
-                                 args=(self.audio.read, self.publish_audio, self.audio, stop, not self.audio.live))
+            t = threading.Thread(
+                target=self._loop,
+                name="capture-audio",
+                daemon=True,
+                args=(self.audio.read, self.publish_audio, self.audio, stop, not self.audio.live),
+            )
             t.start()
             threads.append(t)
         self._loop(self.frames.read, self.publish_frame, self.frames, stop, not self.frames.live)
@@ -283,9 +311,12 @@ class ShmPublisher:
         import zenoh
         from zenoh.shm import ShmProvider
 
-        self._pub = session.declare_publisher(key, encoding=zenoh.Encoding(encoding_of(message_type)),
-                                              congestion_control=zenoh.CongestionControl.DROP,
-                                              priority=zenoh.Priority.DATA_LOW)
+        self._pub = session.declare_publisher(
+            key,
+            encoding=zenoh.Encoding(encoding_of(message_type)),
+            congestion_control=zenoh.CongestionControl.DROP,
+            priority=zenoh.Priority.DATA_LOW,
+        )
         self._provider = ShmProvider.default_backend(pool_bytes)
         self.key = key
         self._warned = False
@@ -322,7 +353,13 @@ class BusSink:
 
     TYPES: dict[str, type[Message]] = {"color": ColorFrame, "depth": DepthFrame, "audio": AudioChunk}
 
-    def __init__(self, node: Any, shared_memory: bool = False, pool_mb: int = 64, topics: tuple[str, ...] = ("color", "depth", "audio")):
+    def __init__(
+        self,
+        node: Any,
+        shared_memory: bool = False,
+        pool_mb: int = 64,
+        topics: tuple[str, ...] = ("color", "depth", "audio"),
+    ):
         self._own: list[ShmPublisher] = []
         self.pubs: dict[str, Any] = {}
         for topic in topics:
@@ -349,7 +386,9 @@ class BusSink:
             pub.undeclare()
 
 
-def run_capture(bus: Any, settings: CaptureSettings, stop: threading.Event | None = None, session: Any = None) -> dict[str, int]:
+def run_capture(
+    bus: Any, settings: CaptureSettings, stop: threading.Event | None = None, session: Any = None
+) -> dict[str, int]:
     """Run the capture service until the source ends, ``stop`` is set or a signal arrives."""
     from common.bus import open_node
     from services.perception.capture.sources import make_audio, make_source
@@ -366,9 +405,15 @@ def run_capture(bus: Any, settings: CaptureSettings, stop: threading.Event | Non
         topics = ("color",) + (("depth",) if info.has_depth else ()) + (("audio",) if audio is not None else ())
         sink = BusSink(node, bus.shared_memory, settings.shm_pool_mb, topics)
         capture.sink = sink
-        log.info("capture: %s %dx%d (depth %s), audio %s, %s", info.source, info.width, info.height,
-                 "yes" if info.has_depth else "missing", audio.name if audio else "none",
-                 "real time" if settings.realtime else "as fast as possible")
+        log.info(
+            "capture: %s %dx%d (depth %s), audio %s, %s",
+            info.source,
+            info.width,
+            info.height,
+            "yes" if info.has_depth else "missing",
+            audio.name if audio else "none",
+            "real time" if settings.realtime else "as fast as possible",
+        )
         try:
             sink.wait_for_subscribers(settings.wait_subscribers_s)
             capture.run(stop)

@@ -30,17 +30,35 @@ FORMAT, VERSION = "rgs-recording", 1
 
 def intrinsics_to_json(k: Intrinsics) -> dict:
     return {
-        "width": k.width, "height": k.height, "fx": k.fx, "fy": k.fy, "cx": k.cx, "cy": k.cy,
-        "depth_scale": k.depth_scale, "has_depth": k.has_depth, "distortion": list(k.distortion),
-        "T_base_cam": None if k.T_base_cam is None else np.asarray(k.T_base_cam).tolist(), "source": k.source,
+        "width": k.width,
+        "height": k.height,
+        "fx": k.fx,
+        "fy": k.fy,
+        "cx": k.cx,
+        "cy": k.cy,
+        "depth_scale": k.depth_scale,
+        "has_depth": k.has_depth,
+        "distortion": list(k.distortion),
+        "T_base_cam": None if k.T_base_cam is None else np.asarray(k.T_base_cam).tolist(),
+        "source": k.source,
     }
 
 
 def intrinsics_from_json(d: dict) -> Intrinsics:
     T = d.get("T_base_cam")
-    return Intrinsics(int(d["width"]), int(d["height"]), float(d["fx"]), float(d["fy"]), float(d["cx"]), float(d["cy"]),
-                      float(d.get("depth_scale", 0.001)), bool(d.get("has_depth", True)), list(d.get("distortion", [])),
-                      None if T is None else np.asarray(T, dtype=np.float64), str(d.get("source", "")))
+    return Intrinsics(
+        int(d["width"]),
+        int(d["height"]),
+        float(d["fx"]),
+        float(d["fy"]),
+        float(d["cx"]),
+        float(d["cy"]),
+        float(d.get("depth_scale", 0.001)),
+        bool(d.get("has_depth", True)),
+        list(d.get("distortion", [])),
+        None if T is None else np.asarray(T, dtype=np.float64),
+        str(d.get("source", "")),
+    )
 
 
 class RecordingWriter:
@@ -101,7 +119,9 @@ class Recording:
         try:
             meta = json.loads(meta_path.read_text())
             if meta.get("format") != FORMAT or int(meta.get("version", 0)) != VERSION:
-                raise ConfigError(f"{meta_path}: format {meta.get('format')!r} v{meta.get('version')} is not {FORMAT} v{VERSION}")
+                raise ConfigError(
+                    f"{meta_path}: format {meta.get('format')!r} v{meta.get('version')} is not {FORMAT} v{VERSION}"
+                )
             self.intrinsics = intrinsics_from_json(meta["camera"])
             self.fps = float(meta.get("fps", 15.0))
         except (ValueError, KeyError, TypeError) as exc:

@@ -103,8 +103,14 @@ class MicrophoneSource:
             log.info("microphone does not take 16 kHz; opening at %d Hz and resampling", self._rate)
         self._t0 = time.monotonic()
         try:
-            self._stream = self._sd.InputStream(device=self.device, channels=1, dtype="int16", samplerate=self._rate,
-                                                blocksize=self._rate * self.chunk_ms // 1000, callback=self._callback)
+            self._stream = self._sd.InputStream(
+                device=self.device,
+                channels=1,
+                dtype="int16",
+                samplerate=self._rate,
+                blocksize=self._rate * self.chunk_ms // 1000,
+                callback=self._callback,
+            )
             self._stream.start()
         except Exception as exc:
             raise DeviceError(f"cannot open microphone {self.device!r}: {exc}") from None
@@ -145,8 +151,19 @@ class ScenarioSource:
     def open(self) -> Intrinsics:
         cam = self.renderer.camera
         self._i, self.finished = 0, False
-        return Intrinsics(cam.width, cam.height, cam.fx, cam.fy, cam.cx, cam.cy, cam.depth_scale, True, [],
-                          cam.T_base_cam.copy(), self.name)
+        return Intrinsics(
+            cam.width,
+            cam.height,
+            cam.fx,
+            cam.fy,
+            cam.cx,
+            cam.cy,
+            cam.depth_scale,
+            True,
+            [],
+            cam.T_base_cam.copy(),
+            self.name,
+        )
 
     def read(self) -> RgbdFrame | None:
         n = self.renderer.n_frames
@@ -214,8 +231,19 @@ def _camera_spec(robot: str) -> Any:
 def spec_intrinsics(spec: Any, width: int, height: int, has_depth: bool, source: str) -> Intrinsics:
     """Intrinsics of the robot model's camera, scaled to the actual frame size."""
     sx, sy = width / spec.width, height / spec.height
-    return Intrinsics(width, height, spec.fx * sx, spec.fy * sy, spec.cx * sx, spec.cy * sy, spec.depth_scale,
-                      has_depth, [], None, source)
+    return Intrinsics(
+        width,
+        height,
+        spec.fx * sx,
+        spec.fy * sy,
+        spec.cx * sx,
+        spec.cy * sy,
+        spec.depth_scale,
+        has_depth,
+        [],
+        None,
+        source,
+    )
 
 
 class OpenCVSource:
@@ -225,7 +253,9 @@ class OpenCVSource:
     streams that end make ``read`` return None and set ``finished``.
     """
 
-    def __init__(self, device: str | int = 0, width: int = 640, height: int = 480, fps: float = 15.0, robot: str = "head"):
+    def __init__(
+        self, device: str | int = 0, width: int = 640, height: int = 480, fps: float = 15.0, robot: str = "head"
+    ):
         self.device = int(device) if isinstance(device, str) and device.isdigit() else device
         self.width, self.height, self.fps, self.robot = width, height, fps, robot
         self.live = isinstance(self.device, int)
@@ -249,7 +279,9 @@ class OpenCVSource:
         file_fps = self._cap.get(cv2.CAP_PROP_FPS)
         if not self.live and file_fps and file_fps > 0:
             self.fps = float(file_fps)
-        log.warning("%s gives colour only: depth is missing (DepthFrame not published, CameraInfo.has_depth false)", self.name)
+        log.warning(
+            "%s gives colour only: depth is missing (DepthFrame not published, CameraInfo.has_depth false)", self.name
+        )
         self._t0 = time.monotonic()
         return spec_intrinsics(_camera_spec(self.robot), w or self.width, h or self.height, False, self.name)
 
@@ -277,8 +309,9 @@ class RealSenseSource:
     ``bag`` plays a .bag file instead of a device (deterministic, not real time).
     """
 
-    def __init__(self, serial: str | None = None, width: int = 640, height: int = 480, fps: float = 15.0,
-                 bag: str | None = None):
+    def __init__(
+        self, serial: str | None = None, width: int = 640, height: int = 480, fps: float = 15.0, bag: str | None = None
+    ):
         self.rs = require("pyrealsense2", "pip install 'rgs[realsense]' (and Debian libusb-1.0-0)")
         self.serial, self.width, self.height, self.fps, self.bag = serial, width, height, int(fps), bag
         self.live = bag is None
@@ -307,8 +340,19 @@ class RealSenseSource:
         self._align = rs.align(rs.stream.color)
         scale = profile.get_device().first_depth_sensor().get_depth_scale()
         intr = profile.get_stream(rs.stream.color).as_video_stream_profile().get_intrinsics()
-        return Intrinsics(intr.width, intr.height, intr.fx, intr.fy, intr.ppx, intr.ppy, float(scale), True,
-                          list(intr.coeffs), None, self.name)
+        return Intrinsics(
+            intr.width,
+            intr.height,
+            intr.fx,
+            intr.fy,
+            intr.ppx,
+            intr.ppy,
+            float(scale),
+            True,
+            list(intr.coeffs),
+            None,
+            self.name,
+        )
 
     def read(self) -> RgbdFrame | None:
         try:
@@ -325,8 +369,12 @@ class RealSenseSource:
         t_ms = color.get_timestamp()
         self._t0 = t_ms if self._t0 is None else self._t0
         self._i += 1
-        return RgbdFrame(self._i - 1, (t_ms - self._t0) / 1000.0, np.asanyarray(color.get_data()).copy(),
-                         np.asanyarray(depth.get_data()).astype(np.uint16, copy=True))
+        return RgbdFrame(
+            self._i - 1,
+            (t_ms - self._t0) / 1000.0,
+            np.asanyarray(color.get_data()).copy(),
+            np.asanyarray(depth.get_data()).astype(np.uint16, copy=True),
+        )
 
     def audio(self) -> AudioSource | None:
         return None
@@ -363,8 +411,19 @@ class OrbbecSource:
             raise DeviceError(f"Orbbec: cannot start ({exc})") from None
         self._align = ob.AlignFilter(align_to_stream=ob.OBStreamType.COLOR_STREAM)
         k = self._pipe.get_camera_param().rgb_intrinsic
-        return Intrinsics(int(k.width), int(k.height), float(k.fx), float(k.fy), float(k.cx), float(k.cy), 0.001, True,
-                          [], None, self.name)
+        return Intrinsics(
+            int(k.width),
+            int(k.height),
+            float(k.fx),
+            float(k.fy),
+            float(k.cx),
+            float(k.cy),
+            0.001,
+            True,
+            [],
+            None,
+            self.name,
+        )
 
     def read(self) -> RgbdFrame | None:
         frames = self._pipe.wait_for_frames(1000)

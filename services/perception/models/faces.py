@@ -91,7 +91,11 @@ class HaarFaceDetector:
 
         gray = cv2.equalizeHist(cv2.cvtColor(rgb, cv2.COLOR_RGB2GRAY))
         boxes, _, weights = self._load().detectMultiScale3(
-            gray, scaleFactor=1.15, minNeighbors=5, minSize=(self.min_size_px, self.min_size_px), outputRejectLevels=True
+            gray,
+            scaleFactor=1.15,
+            minNeighbors=5,
+            minSize=(self.min_size_px, self.min_size_px),
+            outputRejectLevels=True,
         )
         faces = []
         for (x, y, bw, bh), weight in zip(np.asarray(boxes).reshape(-1, 4), np.asarray(weights).reshape(-1)):

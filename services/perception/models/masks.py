@@ -137,7 +137,10 @@ def split_person_mask(people_mask: np.ndarray, face_boxes: list[Box], body_boxes
         nearest = np.argmin(d, axis=-1)
         for k, i in enumerate(idx):
             result[i] = component & (nearest == k)
-    return [main_piece(m, face_boxes[i]) if m is not None else _box_mask((h, w), face_boxes[i]) for i, m in enumerate(result)]
+    return [
+        main_piece(m, face_boxes[i]) if m is not None else _box_mask((h, w), face_boxes[i])
+        for i, m in enumerate(result)
+    ]
 
 
 SEGMENTERS: dict[str, Callable[..., PersonSegmenter]] = {

@@ -36,7 +36,17 @@ class ObjectDetector(Protocol):
 # --------------------------------------------------------------------------- colour names
 
 # (name, upper hue bound) on OpenCV's 0..180 hue scale, for saturated colours
-_HUES = (("red", 8), ("orange", 20), ("yellow", 34), ("green", 85), ("cyan", 100), ("blue", 130), ("purple", 150), ("pink", 170), ("red", 181))
+_HUES = (
+    ("red", 8),
+    ("orange", 20),
+    ("yellow", 34),
+    ("green", 85),
+    ("cyan", 100),
+    ("blue", 130),
+    ("purple", 150),
+    ("pink", 170),
+    ("red", 181),
+)
 
 
 def colour_name(rgb_pixels: np.ndarray) -> str:
@@ -283,7 +293,9 @@ class DepthObjectDetector:
             return None
         step = self.work_step
         mask = np.zeros(rgb.shape[:2], dtype=bool)
-        sub = upsample_mask(local, step, (min(h * step, rgb.shape[0] - y * step), min(w * step, rgb.shape[1] - x * step)))
+        sub = upsample_mask(
+            local, step, (min(h * step, rgb.shape[0] - y * step), min(w * step, rgb.shape[1] - x * step))
+        )
         mask[y * step : y * step + sub.shape[0], x * step : x * step + sub.shape[1]] = sub
         box = mask_box(mask)
         colour = colour_name(rgb[y * step : y * step + sub.shape[0], x * step : x * step + sub.shape[1]][sub][::4])

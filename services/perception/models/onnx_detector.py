@@ -145,23 +145,35 @@ class OnnxDetector:
             options = ort.SessionOptions()
             options.log_severity_level = 3  # errors only; warnings about the graph would flood the log
             try:
-                session = ort.InferenceSession(self.model_path, sess_options=options, providers=["CPUExecutionProvider"])
+                session = ort.InferenceSession(
+                    self.model_path, sess_options=options, providers=["CPUExecutionProvider"]
+                )
             except Exception as exc:  # onnxruntime raises its own untyped errors
                 raise ModelError(f"cannot load ONNX model {self.model_path}: {exc}") from None
             meta = session.get_modelmeta().custom_metadata_map
             self._check_io(session, meta)
             self._names = self._read_names(meta)
             self._session = session
-            log.info("ONNX detector %s: input %dx%d, %d class names", self.model_path, self._size[1], self._size[0], len(self._names))
+            log.info(
+                "ONNX detector %s: input %dx%d, %d class names",
+                self.model_path,
+                self._size[1],
+                self._size[0],
+                len(self._names),
+            )
         return self._session
 
     def _check_io(self, session: Any, meta: dict[str, str]) -> None:
         inp, out = session.get_inputs()[0], session.get_outputs()[0]
         shape = list(inp.shape)
         if len(shape) != 4 or isinstance(shape[1], int) and shape[1] != 3:
-            raise ModelError(f"ONNX model {self.model_path}: input {inp.name!r} has shape {shape}; expected (1, 3, H, W) NCHW RGB")
+            raise ModelError(
+                f"ONNX model {self.model_path}: input {inp.name!r} has shape {shape}; expected (1, 3, H, W) NCHW RGB"
+            )
         if inp.type not in INPUT_TYPES:
-            raise ModelError(f"ONNX model {self.model_path}: input {inp.name!r} is {inp.type}; expected float or float16")
+            raise ModelError(
+                f"ONNX model {self.model_path}: input {inp.name!r} is {inp.type}; expected float or float16"
+            )
         self._dtype = INPUT_TYPES[inp.type]
         if output_layout(tuple(out.shape)) is None:
             raise ModelError(self._shape_message(out.name, out.shape))
@@ -175,13 +187,20 @@ class OnnxDetector:
             imgsz = ast.literal_eval(meta["imgsz"]) if "imgsz" in meta else DEFAULT_SIZE
             h, w = (imgsz, imgsz) if isinstance(imgsz, int) else (int(imgsz[0]), int(imgsz[-1]))
         except (ValueError, SyntaxError, TypeError, IndexError):
-            log.warning("ONNX model %s: metadata imgsz %r is not a size; using %d", self.model_path, meta.get("imgsz"), DEFAULT_SIZE)
+            log.warning(
+                "ONNX model %s: metadata imgsz %r is not a size; using %d",
+                self.model_path,
+                meta.get("imgsz"),
+                DEFAULT_SIZE,
+            )
             h = w = DEFAULT_SIZE
         return h, w
 
     def _shape_message(self, name: str, shape: Any) -> str:
-        return (f"ONNX model {self.model_path}: output {name!r} has shape {tuple(shape)}; expected (1, 4 + C, N) "
-                "(YOLOv8/v11: box + C class scores per column) or (1, N, 6) (end-to-end: x0, y0, x1, y1, score, class)")
+        return (
+            f"ONNX model {self.model_path}: output {name!r} has shape {tuple(shape)}; expected (1, 4 + C, N) "
+            "(YOLOv8/v11: box + C class scores per column) or (1, N, 6) (end-to-end: x0, y0, x1, y1, score, class)"
+        )
 
     def _read_names(self, meta: dict[str, str]) -> dict[int, str]:
         if self.labels_path:
@@ -196,7 +215,11 @@ class OnnxDetector:
                 self._num_classes = max(names) + 1 if names else None
                 return names
             except (ValueError, SyntaxError, TypeError) as exc:
-                log.warning("ONNX model %s: metadata 'names' is not readable (%s); classes will be numbered", self.model_path, exc)
+                log.warning(
+                    "ONNX model %s: metadata 'names' is not readable (%s); classes will be numbered",
+                    self.model_path,
+                    exc,
+                )
         return {}
 
     def class_name(self, cls: int) -> str:
@@ -230,7 +253,12 @@ class OnnxDetector:
             name = self.class_name(cls)
             if name in self.skip_classes:
                 continue
-            x0, y0, x1, y1 = ((box[0] - pad[0]) / scale, (box[1] - pad[1]) / scale, (box[2] - pad[0]) / scale, (box[3] - pad[1]) / scale)
+            x0, y0, x1, y1 = (
+                (box[0] - pad[0]) / scale,
+                (box[1] - pad[1]) / scale,
+                (box[2] - pad[0]) / scale,
+                (box[3] - pad[1]) / scale,
+            )
             b = clip_box((x0, y0, x1, y1), w, h)
             if b[2] - b[0] < 2 or b[3] - b[1] < 2:
                 continue

@@ -31,7 +31,9 @@ from services.perception.models.pose import POSE_MODELS
 from services.perception.tracker import Tracker
 
 log = logging.getLogger(__name__)
-PERSON_DEPTH_BAND_M = 0.15  # a person's mask pixel nearer than face depth minus this is not theirs (a torso is ~0.1 m deep)
+PERSON_DEPTH_BAND_M = (
+    0.15  # a person's mask pixel nearer than face depth minus this is not theirs (a torso is ~0.1 m deep)
+)
 BRIDGE_SCORE = 0.5  # confidence given to a face kept by the landmark model when the detector missed it
 SUPPORT_CLEARANCE_M = 0.025  # mask pixels this close to the table plane (or below it) are table, not person
 
@@ -146,7 +148,9 @@ class FramePipeline:
         if self.landmarks is not None:
             with result.timings.measure("landmarks"):
                 for person in result.people:
-                    person.landmarks = known.get(id(person.face)) or self.landmarks.landmarks(rgb, person.track_id, person.face.box)
+                    person.landmarks = known.get(id(person.face)) or self.landmarks.landmarks(
+                        rgb, person.track_id, person.face.box
+                    )
                 self.landmarks.forget(set(self.people_tracker.tracks))
         if self.pose is not None:
             with result.timings.measure("pose"):
@@ -156,10 +160,14 @@ class FramePipeline:
                 self.pose.forget(set(self.people_tracker.tracks))
         for person in result.people:
             pose_box = person.pose.box() if person.pose is not None else None
-            person.body_box = _union(pose_box, person.face.box) if pose_box else body_box_from_face(person.face.box, w, h)
+            person.body_box = (
+                _union(pose_box, person.face.box) if pose_box else body_box_from_face(person.face.box, w, h)
+            )
         return result
 
-    def _bridge(self, rgb: np.ndarray, faces: list[FaceDetection], stamp_ns: int, timings: Timings) -> list[tuple[FaceDetection, FaceLandmarks]]:
+    def _bridge(
+        self, rgb: np.ndarray, faces: list[FaceDetection], stamp_ns: int, timings: Timings
+    ) -> list[tuple[FaceDetection, FaceLandmarks]]:
         """Faces the detector missed this frame, found by the landmark model at a confirmed
         track's last box (small or cut-off faces make the detector flicker; the mesh on a
         close-up crop keeps them). Score ``BRIDGE_SCORE``; the mesh's extent is the box."""
@@ -170,7 +178,10 @@ class FramePipeline:
             for track in list(self.people_tracker.tracks.values()):
                 if track.hits < self.people_tracker.min_hits or track.age_s(stamp_ns) > self.settings.person_max_age_s:
                     continue
-                if any(box_iou(track.box, f.box) > 0.2 for f in faces) or len(faces) + len(out) >= self.settings.max_people:
+                if (
+                    any(box_iou(track.box, f.box) > 0.2 for f in faces)
+                    or len(faces) + len(out) >= self.settings.max_people
+                ):
                     continue
                 lm = self.landmarks.landmarks(rgb, track.id, track.box)
                 if lm is None:
@@ -183,14 +194,18 @@ class FramePipeline:
         return out
 
     # ------------------------------------------------------------------ the final frame of a cycle
-    def finish(self, result: FrameAnalysis, rgb: np.ndarray, depth_m: np.ndarray | None, camera: Intrinsics) -> FrameAnalysis:
+    def finish(
+        self, result: FrameAnalysis, rgb: np.ndarray, depth_m: np.ndarray | None, camera: Intrinsics
+    ) -> FrameAnalysis:
         """Add person masks and objects to a frame already analysed by ``people``."""
         h, w = rgb.shape[:2]
         people_mask = None
         if self.masks is not None:
             with result.timings.measure("masks"):
                 people_mask = self.masks.mask(rgb)
-                split = split_person_mask(people_mask, [p.face.box for p in result.people], [p.body_box for p in result.people])
+                split = split_person_mask(
+                    people_mask, [p.face.box for p in result.people], [p.body_box for p in result.people]
+                )
                 plane = getattr(self.objects, "last_plane", None)  # the table, from the last cycle
                 for person, mask in zip(result.people, split):
                     trimmed = trim_by_plane(trim_by_depth(mask, depth_m, person), depth_m, camera, plane)

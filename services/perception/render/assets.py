@@ -20,9 +20,18 @@ import numpy as np
 Px = tuple[float, float]
 
 COLORS: dict[str, tuple[int, int, int]] = {
-    "red": (200, 30, 35), "green": (40, 150, 60), "blue": (35, 70, 190), "yellow": (230, 200, 40),
-    "orange": (235, 120, 30), "purple": (120, 50, 150), "pink": (230, 120, 170), "white": (235, 235, 230),
-    "black": (30, 30, 32), "brown": (120, 75, 40), "grey": (128, 128, 128), "gray": (128, 128, 128),
+    "red": (200, 30, 35),
+    "green": (40, 150, 60),
+    "blue": (35, 70, 190),
+    "yellow": (230, 200, 40),
+    "orange": (235, 120, 30),
+    "purple": (120, 50, 150),
+    "pink": (230, 120, 170),
+    "white": (235, 235, 230),
+    "black": (30, 30, 32),
+    "brown": (120, 75, 40),
+    "grey": (128, 128, 128),
+    "gray": (128, 128, 128),
 }
 INTEROCULAR_M = 0.063
 
@@ -71,10 +80,27 @@ def _astronaut() -> tuple[np.ndarray, np.ndarray]:
     from skimage import data
 
     img = data.astronaut()[:430, :372].copy()
-    probable = [np.array([(150, 20), (290, 20), (300, 140), (350, 230), (365, 330), (365, 430), (20, 430),
-                          (30, 300), (100, 230), (150, 150)], float)]
-    sure = [np.array([(180, 60), (270, 60), (270, 170), (230, 200), (180, 170)], float),
-            np.array([(120, 260), (320, 270), (330, 420), (60, 420)], float)]
+    probable = [
+        np.array(
+            [
+                (150, 20),
+                (290, 20),
+                (300, 140),
+                (350, 230),
+                (365, 330),
+                (365, 430),
+                (20, 430),
+                (30, 300),
+                (100, 230),
+                (150, 150),
+            ],
+            float,
+        )
+    ]
+    sure = [
+        np.array([(180, 60), (270, 60), (270, 170), (230, 200), (180, 170)], float),
+        np.array([(120, 260), (320, 270), (330, 420), (60, 420)], float),
+    ]
     alpha = _grabcut(img, probable, sure)
     return _extend_down(img, alpha, 300)
 
@@ -96,8 +122,10 @@ def _coffee() -> tuple[np.ndarray, np.ndarray]:
 
     img = data.coffee()
     probable = [cv2.ellipse2Poly((265, 215), (200, 165), 0, 0, 360, 10).astype(float)]
-    sure = [cv2.ellipse2Poly((270, 130), (90, 90), 0, 0, 360, 10).astype(float),
-            cv2.ellipse2Poly((265, 300), (120, 40), 0, 0, 360, 10).astype(float)]
+    sure = [
+        cv2.ellipse2Poly((270, 130), (90, 90), 0, 0, 360, 10).astype(float),
+        cv2.ellipse2Poly((265, 300), (120, 40), 0, 0, 360, 10).astype(float),
+    ]
     alpha = _grabcut(img, probable, sure)
     ys, xs = np.nonzero(alpha > 0.5)
     y0, y1, x0, x1 = ys.min(), ys.max() + 1, xs.min(), xs.max() + 1
@@ -144,9 +172,19 @@ def person_sprite(variant: int = 0) -> Sprite:
         shoulders = {"image_left": (w - 1 - 306.0, 257.0), "image_right": (w - 1 - 113.0, 240.0)}
     from services.perception.render.head import measure_mesh
 
-    return Sprite(rgb=img, alpha=alpha, anchor_px=face, metres_per_px=INTEROCULAR_M / 62.1, mouth_px=mouth,
-                  mouth_width_px=44.1, shoulders_px=shoulders, skin_rgb=skin, sleeve_rgb=sleeve,  # type: ignore[arg-type]
-                  sleeve_texture=sleeve_texture, mesh=measure_mesh(img))
+    return Sprite(
+        rgb=img,
+        alpha=alpha,
+        anchor_px=face,
+        metres_per_px=INTEROCULAR_M / 62.1,
+        mouth_px=mouth,
+        mouth_width_px=44.1,
+        shoulders_px=shoulders,
+        skin_rgb=skin,
+        sleeve_rgb=sleeve,  # type: ignore[arg-type]
+        sleeve_texture=sleeve_texture,
+        mesh=measure_mesh(img),
+    )
 
 
 def color_of(label: str, hint: str | None, default: str) -> tuple[int, int, int]:
@@ -175,8 +213,12 @@ def _finish(rgb_float: np.ndarray, alpha: np.ndarray, size_m: float) -> Sprite:
     h, w = alpha.shape
     ys, xs = np.nonzero(alpha >= 0.5)
     anchor = (float(np.median(xs)), float(np.median(ys))) if len(xs) else ((w - 1) / 2.0, (h - 1) / 2.0)
-    return Sprite(rgb=np.clip(rgb_float, 0, 255).astype(np.uint8), alpha=alpha.astype(np.float32),
-                  anchor_px=anchor, metres_per_px=size_m / max(h, w))
+    return Sprite(
+        rgb=np.clip(rgb_float, 0, 255).astype(np.uint8),
+        alpha=alpha.astype(np.float32),
+        anchor_px=anchor,
+        metres_per_px=size_m / max(h, w),
+    )
 
 
 def _cup(color: tuple[int, int, int] | None, size_m: float) -> Sprite:
@@ -236,10 +278,21 @@ def _box(color: tuple[int, int, int], size_m: float) -> Sprite:
 
 # label keyword → (builder, default colour); the first keyword found in the label wins
 OBJECT_SHAPES: dict[str, tuple[Callable[..., Sprite], str]] = {
-    "cup": (_cup, "red"), "mug": (_cup, "red"), "coffee": (_cup, "red"), "espresso": (_cup, "red"),
-    "glass": (_cup, "white"), "book": (_book, "blue"), "notebook": (_book, "green"), "bottle": (_bottle, "green"),
-    "ball": (_ball, "orange"), "apple": (_ball, "red"), "orange": (_ball, "orange"), "box": (_box, "brown"),
-    "block": (_box, "yellow"), "cube": (_box, "yellow"), "phone": (_box, "black"),
+    "cup": (_cup, "red"),
+    "mug": (_cup, "red"),
+    "coffee": (_cup, "red"),
+    "espresso": (_cup, "red"),
+    "glass": (_cup, "white"),
+    "book": (_book, "blue"),
+    "notebook": (_book, "green"),
+    "bottle": (_bottle, "green"),
+    "ball": (_ball, "orange"),
+    "apple": (_ball, "red"),
+    "orange": (_ball, "orange"),
+    "box": (_box, "brown"),
+    "block": (_box, "yellow"),
+    "cube": (_box, "yellow"),
+    "phone": (_box, "black"),
 }
 
 

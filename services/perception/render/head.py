@@ -76,8 +76,14 @@ def _control_points(mesh: np.ndarray, yaw: float, pitch: float) -> tuple[np.ndar
     turned = (pts - centre) @ R.T + centre
     ang = np.linspace(0.0, 2 * math.pi, 48, endpoint=False)
     half = 0.5 * size
-    shell = np.stack([c2[0] + SHELL_SCALE * half[0] * np.cos(ang), c2[1] - 0.1 * size[1] + SHELL_SCALE * half[1] * np.sin(ang),
-                      np.full(len(ang), centre[2] - 0.25 * size[0])], axis=1)
+    shell = np.stack(
+        [
+            c2[0] + SHELL_SCALE * half[0] * np.cos(ang),
+            c2[1] - 0.1 * size[1] + SHELL_SCALE * half[1] * np.sin(ang),
+            np.full(len(ang), centre[2] - 0.25 * size[0]),
+        ],
+        axis=1,
+    )
     shell_t = (shell - centre) @ R.T + centre
     jaw = np.sin(ang) > 0.5  # the lower shell (jaw, neck) follows only partly
     shell_t[jaw] = shell[jaw] + 0.3 * (shell_t[jaw] - shell[jaw])
@@ -123,8 +129,9 @@ def turn_head(rgb: np.ndarray, mesh: np.ndarray, yaw: float, pitch: float) -> np
         if x1 <= x0 or y1 <= y0:
             continue
         M = cv2.getAffineTransform((d3 - [x0, y0]).astype(np.float32), s3)
-        patch = cv2.warpAffine(rgb, M, (x1 - x0, y1 - y0), flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
-                               borderMode=cv2.BORDER_REFLECT)
+        patch = cv2.warpAffine(
+            rgb, M, (x1 - x0, y1 - y0), flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP, borderMode=cv2.BORDER_REFLECT
+        )
         inside = np.zeros((y1 - y0, x1 - x0), np.uint8)
         cv2.fillConvexPoly(inside, np.round(d3 - [x0, y0]).astype(np.int32), 1)
         sel = inside.astype(bool)

@@ -187,7 +187,9 @@ class ScenarioRenderer:
             xs = [o.position[0] for o in self.scenario.objects] or [0.6]
             behind = [p.head[0] + 0.35 for p in self.scenario.people]
             table_x = (max(0.15, min(xs) - 0.35), max([x + 0.45 for x in xs] + behind))
-            self._background = background(self.camera, self.table_z, table_x, 0.9, self.settings.wall_x, self.settings.floor_z)
+            self._background = background(
+                self.camera, self.table_z, table_x, 0.9, self.settings.wall_x, self.settings.floor_z
+            )
         return self._background
 
     # ------------------------------------------------------------------ audio
@@ -272,7 +274,9 @@ class ScenarioRenderer:
         pitch = max(-math.radians(s.max_tilt_deg), min(math.radians(s.max_tilt_deg), pitch))
         return yaw * progress, pitch * progress
 
-    def _face_pixels(self, variant: int, sprite: Sprite, openness: float, yaw: float, pitch: float) -> tuple[np.ndarray, np.ndarray | None]:
+    def _face_pixels(
+        self, variant: int, sprite: Sprite, openness: float, yaw: float, pitch: float
+    ) -> tuple[np.ndarray, np.ndarray | None]:
         """The person photo (RGB, and alpha when it changed) with the mouth open by
         ``openness`` and the head turned (the head's outline turns with it)."""
         rgb = open_mouth(sprite, openness)
@@ -345,20 +349,39 @@ class ScenarioRenderer:
             along = _unit(math.cos(swing) * UP + math.sin(swing) * out)
             wrist = elbow + FOREARM_M * along
             self._limb(canvas, shoulder, elbow, wrist, sprite, label)
-            draw_capsule(canvas, self.camera, wrist, wrist + 0.09 * along, 0.032, 0.036, sprite.skin_rgb, label)  # open palm
+            draw_capsule(
+                canvas, self.camera, wrist, wrist + 0.09 * along, 0.032, 0.036, sprite.skin_rgb, label
+            )  # open palm
             for k in (-1.5, -0.5, 0.5, 1.5):  # fingers spread
                 base = wrist + 0.09 * along + 0.016 * k * board.right
-                draw_capsule(canvas, self.camera, base, base + 0.07 * _unit(along + 0.12 * k * board.right), 0.009, 0.008, sprite.skin_rgb, label)
+                draw_capsule(
+                    canvas,
+                    self.camera,
+                    base,
+                    base + 0.07 * _unit(along + 0.12 * k * board.right),
+                    0.009,
+                    0.008,
+                    sprite.skin_rgb,
+                    label,
+                )
 
-    def _limb(self, canvas: Canvas, shoulder: np.ndarray, elbow: np.ndarray, wrist: np.ndarray, sprite: Sprite, label: int) -> None:
+    def _limb(
+        self, canvas: Canvas, shoulder: np.ndarray, elbow: np.ndarray, wrist: np.ndarray, sprite: Sprite, label: int
+    ) -> None:
         """Upper arm and forearm in the sleeve's photo texture, a skin-coloured wrist."""
         tex, m = sprite.sleeve_texture, sprite.metres_per_px
-        draw_capsule(canvas, self.camera, shoulder, shoulder, 0.052, 0.052, sprite.sleeve_rgb, label, tex, m)  # the shoulder joint
+        draw_capsule(
+            canvas, self.camera, shoulder, shoulder, 0.052, 0.052, sprite.sleeve_rgb, label, tex, m
+        )  # the shoulder joint
         draw_capsule(canvas, self.camera, shoulder, elbow, 0.055, 0.045, sprite.sleeve_rgb, label, tex, m)
         draw_capsule(canvas, self.camera, elbow, wrist, 0.045, 0.034, sprite.sleeve_rgb, label, tex, m)
-        draw_capsule(canvas, self.camera, wrist - 0.02 * _unit(wrist - elbow), wrist, 0.026, 0.025, sprite.skin_rgb, label)
+        draw_capsule(
+            canvas, self.camera, wrist - 0.02 * _unit(wrist - elbow), wrist, 0.026, 0.025, sprite.skin_rgb, label
+        )
 
-    def _pointing_hand(self, canvas: Canvas, wrist: np.ndarray, direction: np.ndarray, right: np.ndarray, sprite: Sprite, label: int) -> None:
+    def _pointing_hand(
+        self, canvas: Canvas, wrist: np.ndarray, direction: np.ndarray, right: np.ndarray, sprite: Sprite, label: int
+    ) -> None:
         """A fist with the index finger out along ``direction`` and the thumb on top (human sizes, m)."""
         skin, cam = sprite.skin_rgb, self.camera
         side = _unit(np.cross(direction, UP)) if abs(float(direction @ UP)) < 0.95 else right
@@ -385,8 +408,14 @@ class ScenarioRenderer:
         t = index / s.fps
         canvas = Canvas.copy_of(self.static_background())
         cam_pos = self.camera_position
-        items = [(float(np.linalg.norm(self.object_position(o) - cam_pos)), "object", i) for i, o in enumerate(self.scenario.objects)]
-        items += [(float(np.linalg.norm(np.asarray(p.head) - cam_pos)), "person", i) for i, p in enumerate(self.scenario.people)]
+        items = [
+            (float(np.linalg.norm(self.object_position(o) - cam_pos)), "object", i)
+            for i, o in enumerate(self.scenario.objects)
+        ]
+        items += [
+            (float(np.linalg.norm(np.asarray(p.head) - cam_pos)), "person", i)
+            for i, p in enumerate(self.scenario.people)
+        ]
         for _, kind, i in sorted(items, reverse=True):  # far to near, so soft edges blend right
             self._draw_person(canvas, i, t) if kind == "person" else self._draw_object(canvas, i)
         return self._sensor(canvas, index, t)

@@ -37,7 +37,9 @@ class RenderCamera(PinholeCamera):
             self._rays = np.stack([(u - self.cx) / self.fx, (v - self.cy) / self.fy, np.ones_like(u)], axis=-1)
         return self._rays
 
-    def plane_depth(self, normal_base: np.ndarray, point_base: np.ndarray, rays: np.ndarray | None = None) -> np.ndarray:
+    def plane_depth(
+        self, normal_base: np.ndarray, point_base: np.ndarray, rays: np.ndarray | None = None
+    ) -> np.ndarray:
         """Z (m) where each pixel ray meets the plane through ``point_base`` with ``normal_base``.
 
         inf where the ray is parallel to the plane or meets it behind the camera.
@@ -114,8 +116,14 @@ class Billboard:
         return self.origin + (px[0] - ax) * m * self.right + (px[1] - ay) * m * np.array([0.0, 0.0, -1.0])
 
 
-def draw_billboard(canvas: Canvas, cam: RenderCamera, board: Billboard, label: int, rgb: np.ndarray | None = None,
-                   alpha: np.ndarray | None = None) -> None:
+def draw_billboard(
+    canvas: Canvas,
+    cam: RenderCamera,
+    board: Billboard,
+    label: int,
+    rgb: np.ndarray | None = None,
+    alpha: np.ndarray | None = None,
+) -> None:
     """Warp the sprite (or ``rgb``/``alpha`` of its size in its place) onto the image through
     the homography of its plane, z-tested."""
     import cv2
@@ -139,9 +147,18 @@ def draw_billboard(canvas: Canvas, cam: RenderCamera, board: Billboard, label: i
     canvas.put(region, colour.astype(np.float32), alpha, z, label)
 
 
-def draw_capsule(canvas: Canvas, cam: RenderCamera, p0: np.ndarray, p1: np.ndarray, r0_m: float, r1_m: float,
-                 rgb: tuple[int, int, int], label: int, texture: np.ndarray | None = None,
-                 texture_m_per_px: float = 0.001) -> None:
+def draw_capsule(
+    canvas: Canvas,
+    cam: RenderCamera,
+    p0: np.ndarray,
+    p1: np.ndarray,
+    r0_m: float,
+    r1_m: float,
+    rgb: tuple[int, int, int],
+    label: int,
+    texture: np.ndarray | None = None,
+    texture_m_per_px: float = 0.001,
+) -> None:
     """A tapered limb from p0 to p1 (base, m), radii in metres, perspective-correct depth.
 
     With ``texture`` (an (h, w, 3) photo patch: rows along the limb, columns across it) the
@@ -164,7 +181,9 @@ def draw_capsule(canvas: Canvas, cam: RenderCamera, p0: np.ndarray, p1: np.ndarr
     radius = (1 - s) * ra + s * rb
     inside = dist < radius
     z = 1.0 / ((1 - s) / a[2] + s / b[2])
-    z = np.where(inside, z - 0.7 * ((1 - s) * r0_m + s * r1_m) * np.sqrt(np.clip(1 - (dist / radius) ** 2, 0, 1)), np.inf)
+    z = np.where(
+        inside, z - 0.7 * ((1 - s) * r0_m + s * r1_m) * np.sqrt(np.clip(1 - (dist / radius) ** 2, 0, 1)), np.inf
+    )
     across = np.clip(dist / np.maximum(radius, 1e-6), 0, 1)
     shade = (1.0 - 0.35 * across**2)[..., None].astype(np.float32)
     if texture is None:
@@ -177,19 +196,31 @@ def draw_capsule(canvas: Canvas, cam: RenderCamera, p0: np.ndarray, p1: np.ndarr
         length_m = float(np.linalg.norm(np.asarray(p1) - np.asarray(p0)))
         col = ((side * across + 1.0) / 2.0 * (tw - 1)).astype(np.float32)
         row = np.mod(s * length_m / texture_m_per_px, th - 1).astype(np.float32)
-        colour = cv2.remap(texture, col, row, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REFLECT).astype(np.float32) * shade
+        colour = (
+            cv2.remap(texture, col, row, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REFLECT).astype(np.float32) * shade
+        )
     canvas.put(region, colour, inside.astype(np.float32), z, label)
 
 
-def background(cam: RenderCamera, table_z: float, table_x: tuple[float, float], table_half_width: float,
-               wall_x: float, floor_z: float) -> Canvas:
+def background(
+    cam: RenderCamera,
+    table_z: float,
+    table_x: tuple[float, float],
+    table_half_width: float,
+    wall_x: float,
+    floor_z: float,
+) -> Canvas:
     """Wall, floor and a wooden table top, textured in world coordinates (static)."""
     z_wall = cam.plane_depth(np.array([1.0, 0.0, 0.0]), np.array([wall_x, 0.0, 0.0]))
     z_floor = cam.plane_depth(np.array([0.0, 0.0, 1.0]), np.array([0.0, 0.0, floor_z]))
     z_table = cam.plane_depth(np.array([0.0, 0.0, 1.0]), np.array([0.0, 0.0, table_z]))
     p_table = cam.base_points(np.where(np.isfinite(z_table), z_table, 0.0))
-    on_table = (np.isfinite(z_table) & (p_table[..., 0] >= table_x[0]) & (p_table[..., 0] <= table_x[1])
-                & (np.abs(p_table[..., 1]) <= table_half_width))
+    on_table = (
+        np.isfinite(z_table)
+        & (p_table[..., 0] >= table_x[0])
+        & (p_table[..., 0] <= table_x[1])
+        & (np.abs(p_table[..., 1]) <= table_half_width)
+    )
     z_room = np.minimum(z_wall, z_floor)
     p_room = cam.base_points(np.where(np.isfinite(z_room), z_room, 0.0))
     wall = z_wall <= z_floor
@@ -197,7 +228,9 @@ def background(cam: RenderCamera, table_z: float, table_x: tuple[float, float], 
     color = np.empty((h, w, 3), np.float32)
     height = np.clip((p_room[..., 2] - floor_z) / 2.5, 0, 1)[..., None]
     color[:] = np.where(wall[..., None], (205, 195, 175) + 25 * height, (110, 105, 100))
-    grain = 0.5 + 0.5 * np.sin(p_table[..., 1] * 90.0 + 2.5 * np.sin(p_table[..., 0] * 7.0) + 0.8 * np.sin(p_table[..., 1] * 13.0))
+    grain = 0.5 + 0.5 * np.sin(
+        p_table[..., 1] * 90.0 + 2.5 * np.sin(p_table[..., 0] * 7.0) + 0.8 * np.sin(p_table[..., 1] * 13.0)
+    )
     wood = np.stack([150 + 35 * grain, 95 + 25 * grain, 55 + 15 * grain], axis=-1)
     color = np.where(on_table[..., None], wood, color).astype(np.float32)
     depth = np.where(on_table, z_table, z_room)

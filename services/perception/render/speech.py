@@ -44,8 +44,9 @@ def cache_dir(override: str | os.PathLike | None = None) -> Path:
 _MEMORY: dict[str, np.ndarray] = {}
 
 
-def synthesize(text: str, voice: str = "en-us", pitch: int = 50, speed: int = 165,
-               cache: str | os.PathLike | None = None) -> np.ndarray:
+def synthesize(
+    text: str, voice: str = "en-us", pitch: int = 50, speed: int = 165, cache: str | os.PathLike | None = None
+) -> np.ndarray:
     """16 kHz mono int16 speech of ``text`` by espeak-ng (cached on disk and in memory)."""
     exe = espeak_binary()
     if exe is None:
