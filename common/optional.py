@@ -14,3 +14,8 @@ def require(module: str, install: str) -> ModuleType:
         return importlib.import_module(module)
     except ImportError as exc:
         raise MissingDependency(f"'{module}' is not installed: {install} ({exc})") from exc
+
+
+def load_mediapipe() -> ModuleType:
+    """Import mediapipe (the legacy ``mp.solutions`` API), or say how to install it."""
+    return require("mediapipe", "pip install mediapipe==0.10.21 --no-deps")

@@ -10,11 +10,9 @@ with ``rgs run <service>`` are listed in SERVICES as ``module`` paths exposing
 from __future__ import annotations
 
 import argparse
-import base64
 import importlib
 import json
 import logging
-import os
 import subprocess
 import sys
 import threading
@@ -22,9 +20,10 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from common.config import DEFAULT_ENDPOINT, BusConfig, load_settings, read_config_file
-from common.errors import RgsError
+from common.cli import bus_config, bus_flags, forward_bus_flags, guarded, json_default
+from common.config import DEFAULT_ENDPOINT
 from common.logging_setup import setup_logging
+from common.process import start_child, stop_all
 
 log = logging.getLogger("rgs")
 
@@ -46,7 +45,7 @@ PLUGINS = (
     "services.system_eval",
 )
 SERVICES: dict[str, str] = {
-    "capture": "services.perception.capture_node",
+    "capture": "services.capture.node",
     "perception": "services.perception.node",
     "memory": "services.memory.node",
     "reasoner": "services.reasoner.node",
@@ -62,43 +61,6 @@ Handler = Callable[[argparse.Namespace], int]
 
 
 # --------------------------------------------------------------------------- shared flags
-
-
-def bus_flags() -> argparse.ArgumentParser:
-    parent = argparse.ArgumentParser(add_help=False)
-    g = parent.add_argument_group("bus")
-    g.add_argument("--robot", help="robot name: keys live under rgs/<robot>/ (default head)")
-    g.add_argument("--connect", action="append", metavar="EP", help="Zenoh endpoint to connect to (repeatable)")
-    g.add_argument("--listen", action="append", metavar="EP", help="Zenoh endpoint to listen on (repeatable)")
-    g.add_argument("--mode", choices=["client", "peer", "router"], help="Zenoh session mode (default client)")
-    g.add_argument("--config", metavar="FILE", help="YAML config file (default $RGS_CONFIG)")
-    g.add_argument("--log-level", default=None, help="DEBUG, INFO, WARNING (default $RGS_LOG_LEVEL or INFO)")
-    return parent
-
-
-def file_config(args: argparse.Namespace) -> dict[str, Any]:
-    """The config file named by --config or $RGS_CONFIG ({} if none)."""
-    return read_config_file(getattr(args, "config", None))
-
-
-def bus_config(args: argparse.Namespace, **overrides: Any) -> BusConfig:
-    """BusConfig layered file → environment → flags (→ overrides)."""
-    flags = {k: getattr(args, k, None) for k in ("robot", "connect", "listen", "mode")}
-    flags.update(overrides)
-    return load_settings(BusConfig, "bus", file_config(args), flags)
-
-
-def forward_bus_flags(args: argparse.Namespace, endpoints: bool = True) -> list[str]:
-    """The bus flags of ``args`` as a command line, to pass on to child processes."""
-    out: list[str] = []
-    for name in ("robot", "mode", "config", "log_level"):
-        value = getattr(args, name, None)
-        if value:
-            out += [f"--{name.replace('_', '-')}", str(value)]
-    for name in ("connect", "listen") if endpoints else ():
-        for value in getattr(args, name, None) or []:
-            out += [f"--{name}", value]
-    return out
 
 
 class Cli:
@@ -138,12 +100,6 @@ def cmd_run(args: argparse.Namespace) -> int:
     return int(_load_service(args.service).main(args) or 0)
 
 
-def _json_default(value: Any, binary: bool) -> Any:
-    if isinstance(value, (bytes, bytearray)):
-        return base64.b64encode(value).decode() if binary else {"bytes": len(value)}
-    raise TypeError(f"not JSON serialisable: {type(value).__name__}")
-
-
 def echo_line(key: str, payload: bytes, binary: bool = False) -> str:
     """One JSON line for a sample: key, kind and data, or an ``error`` field."""
     from common.codec import from_plain, unpack
@@ -155,7 +111,7 @@ def echo_line(key: str, payload: bytes, binary: bool = False) -> str:
     except DecodeError as exc:
         return json.dumps({"key": key, "kind": None, "error": str(exc)})
     data = to_plain(message)
-    return json.dumps({"key": key, "kind": data["kind"], "data": data}, default=lambda v: _json_default(v, binary))
+    return json.dumps({"key": key, "kind": data["kind"], "data": data}, default=lambda v: json_default(v, binary))
 
 
 def cmd_echo(args: argparse.Namespace) -> int:
@@ -245,19 +201,6 @@ def _child_command(name: str, args: argparse.Namespace, listen: list[str]) -> li
     return ["run", name, *[f"--connect={ep}" for ep in connect]]
 
 
-def start_child(cmd: list[str], wait_for: str | None) -> subprocess.Popen:
-    """Start a child; with ``wait_for``, block until its first stdout line has that text."""
-    if wait_for is None:
-        return subprocess.Popen(cmd)
-    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, text=True)
-    first = proc.stdout.readline()  # type: ignore[union-attr]
-    sys.stdout.write(first)
-    threading.Thread(target=lambda: [sys.stdout.write(line) for line in proc.stdout], daemon=True).start()  # type: ignore[union-attr]
-    if wait_for not in first:
-        raise RgsError(f"{cmd[3]} did not start: {first.strip() or 'no output'}")
-    return proc
-
-
 def cmd_up(args: argparse.Namespace) -> int:
     """Start the services of a profile as separate processes; stop them all on Ctrl-C."""
     from common.bus import stop_on_signals
@@ -288,18 +231,6 @@ def _supervise(procs: dict[str, subprocess.Popen], stop: threading.Event) -> Non
                 print(f"{name} exited with {proc.returncode}", file=sys.stderr, flush=True)
         if len(reported) == len(procs):
             return
-
-
-def stop_all(procs: dict[str, subprocess.Popen]) -> None:
-    """SIGTERM every child (last started first), then wait; kill what does not stop in 10 s."""
-    for proc in reversed(list(procs.values())):
-        if proc.poll() is None:
-            proc.terminate()
-    for proc in procs.values():
-        try:
-            proc.wait(timeout=10)
-        except subprocess.TimeoutExpired:
-            proc.kill()
 
 
 # --------------------------------------------------------------------------- parser
@@ -344,16 +275,7 @@ def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     setup_logging(args.log_level)
-    try:
-        return int(args.func(args) or 0)
-    except RgsError as exc:
-        print(f"rgs: error: {exc}", file=sys.stderr)
-        return 2
-    except KeyboardInterrupt:
-        return 130
-    except BrokenPipeError:  # output piped into e.g. `head`, which closed early
-        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
-        return 0
+    return guarded(args.func, args)
 
 
 if __name__ == "__main__":

@@ -29,10 +29,11 @@ import numpy as np
 from common.config import BusConfig
 from common.errors import RgsError
 from common.messages import GazeShift, GazeTarget, JointState, SceneObservation
+from simulation import DEMO_SCENARIO
 
 log = logging.getLogger(__name__)
 ORDER = ("memory", "reasoner", "motion", "actuator", "perception")
-DEFAULT_SCENARIO = Path(__file__).resolve().parent / "perception" / "render" / "scenarios" / "demo.yaml"
+DEFAULT_SCENARIO = DEMO_SCENARIO
 
 
 @dataclass
@@ -87,8 +88,8 @@ def _start(cmd: list[str], log_file: Path) -> subprocess.Popen:
 
 def run_demo(args: argparse.Namespace) -> int:
     from common.bus import free_local_endpoint, open_node, wait_for_service
+    from common.process import start_child, stop_all
     from common.scenario import load_scenario
-    from services.cli import start_child, stop_all
 
     scenario = load_scenario(args.scenario)
     out = Path(args.out)

@@ -17,12 +17,14 @@ import logging
 from pathlib import Path
 from typing import Any
 
+from simulation import SUITE_DIR
+
 log = logging.getLogger(__name__)
 
 
 def run_trial(scenario: Any, make_reasoner: Any, fps: float = 10.0, seed: int = 0, k: int = 10) -> Any:
     """Render, perceive and reason over one scenario; the scored Trial."""
-    from services.memory.buffer import MemoryBuffer
+    from common.history import MemoryBuffer
     from services.perception.evaluate import run_scenario, track_map
     from services.reasoner.evaluate import Trial
 
@@ -50,8 +52,8 @@ def run_trial(scenario: Any, make_reasoner: Any, fps: float = 10.0, seed: int = 
 
 
 def cmd_eval_system(args: argparse.Namespace) -> int:
+    from common.cli import file_config
     from common.config import load_settings
-    from services.cli import file_config
     from services.perception.evaluate import pick
     from services.reasoner.core import Reasoner, ReasonerSettings
     from services.reasoner.evaluate import SuiteResult, format_table
@@ -98,7 +100,7 @@ def register(cli: Any) -> None:
         cmd_eval_system,
         group="eval",
     )
-    p.add_argument("--suite", default=str(Path(__file__).resolve().parent / "reasoner" / "suite"))
+    p.add_argument("--suite", default=str(SUITE_DIR))
     p.add_argument("--limit", type=int, default=None, help="at most N scenarios per regularity")
     p.add_argument("--reasoner", choices=["rules", "vlm", "auto"], default="rules")
     p.add_argument("--fps", type=float, default=10.0, help="rendered frames per second")

@@ -10,7 +10,7 @@ In-process use (demo, tests)::
     controller.stop()                        # rest pose, then torque off
 
 ``servo_controller(protocol, port)`` does the same on a real or simulated servo bus
-(``services.actuator.simulator.ServoSimulator`` gives a pty).
+(``services.actuator.servo_sim.ServoSimulator`` gives a pty).
 """
 
 from __future__ import annotations
@@ -19,7 +19,7 @@ from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:
     from common.robot import RobotModel
-    from services.actuator.controller import ControlSettings, Controller
+    from services.actuator.controller import Controller, ControlSettings
 
 
 def sim_controller(
@@ -27,8 +27,8 @@ def sim_controller(
 ) -> "Controller":
     """A Controller on the in-process kinematic backend (``kwargs`` go to Controller)."""
     from common.robot import load_robot
-    from services.actuator.backend import KinematicBackend
     from services.actuator.controller import Controller
+    from services.actuator.joints import KinematicBackend
 
     robot = robot or load_robot("head")
     return Controller(robot, KinematicBackend(robot), settings, **kwargs)
@@ -45,8 +45,8 @@ def servo_controller(
 ) -> "Controller":
     """A Controller on a servo bus (``protocol`` feetech or dynamixel, ``port`` a device or pty)."""
     from common.robot import load_robot
-    from services.actuator.backend import make_backend
     from services.actuator.controller import Controller
+    from services.actuator.joints import make_backend
 
     robot = robot or load_robot("head")
     backend = make_backend(protocol, robot, port=port, timeout_s=timeout_s, retries=retries)

@@ -1,5 +1,6 @@
-import sys
+"""``python -m services.actuator``: the actuator service on its own (same flags as ``rgs run actuator``)."""
 
-from services.cli import main
+from common.cli import run_service
+from services.actuator import node
 
-raise SystemExit(main(["run", "actuator", *sys.argv[1:]]))
+raise SystemExit(run_service(node, "actuator"))

@@ -24,7 +24,7 @@ IDS = (1, 2, 3, 4, 5)
 
 def _serve(protocol: str, conn, stop, priority: int) -> None:
     from services.actuator.controller import set_realtime
-    from services.actuator.simulator import ServoSimulator
+    from services.actuator.servo_sim import ServoSimulator
 
     set_realtime(priority)  # the simulator thread inherits it
     with ServoSimulator(protocol, IDS) as sim:
@@ -119,7 +119,7 @@ def controller_jitter(protocol: str, port: str, seconds: float, priority: int = 
 
 def round_trips(protocol: str, port: str, n: int) -> dict[str, dict[str, float]]:
     """Sync write (goals) + sync read (present) for 5 servos, and a one-servo READ, n times each."""
-    from services.actuator.buses import open_bus
+    from services.actuator.families import open_bus
 
     with open_bus(protocol, port, timeout_s=0.05) as bus:
         goals = {i: 2048 for i in IDS}

@@ -27,7 +27,7 @@ def _ids(text: str) -> list[int]:
 
 def cmd_servo_sim(args: argparse.Namespace) -> int:
     from common.bus import stop_on_signals
-    from services.actuator.simulator import FaultPlan, ServoParams, ServoSimulator
+    from services.actuator.servo_sim import FaultPlan, ServoParams, ServoSimulator
 
     rates = {"drop": args.drop_rate, "corrupt": args.corrupt_rate, "late": args.late_rate}
     faults = FaultPlan(rates={k: v for k, v in rates.items() if v}, late_s=args.late_ms / 1000.0)
@@ -65,7 +65,7 @@ def _add_servo_sim(cli) -> None:
 
 def _open(args: argparse.Namespace):
     from common.robot import load_robot
-    from services.actuator.buses import open_bus
+    from services.actuator.families import open_bus
 
     robot = load_robot(args.robot_file)
     protocol = args.protocol or robot.bus.protocol
@@ -213,8 +213,8 @@ def cmd_bench(args: argparse.Namespace) -> int:
 def cmd_estop(args: argparse.Namespace) -> int:
     """Publish an EmergencyStop (engage, or --release to clear it) and wait for the actuator."""
     from common.bus import open_node
+    from common.cli import bus_config
     from common.messages import EmergencyStop
-    from services.cli import bus_config
 
     with open_node(bus_config(args), "estop-cli") as node:
         pub = node.publisher("estop", EmergencyStop)

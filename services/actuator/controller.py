@@ -26,9 +26,9 @@ from pydantic import BaseModel, ConfigDict, Field
 from common.errors import DeviceError, RejectedInput
 from common.messages import EmergencyStop, EyePose, GazeShift, HeadPose, JointState
 from common.robot import JOINTS, RobotModel
-from services.actuator.backend import JointBackend, Reading
-from services.actuator.bus import BusDisconnected
+from services.actuator.joints import JointBackend, Reading
 from services.actuator.safety import Limiter, Watchdog
+from services.actuator.servo_bus import BusDisconnected
 from services.actuator.trajectory import ShiftPlan, TrajectorySettings, plan_shift
 
 log = logging.getLogger(__name__)

@@ -13,7 +13,7 @@ from __future__ import annotations
 from typing import ClassVar
 
 from common.errors import ProtocolError
-from services.actuator.bus import PingResult, ServoBus, Status
+from services.actuator.servo_bus import PingResult, ServoBus, Status
 from services.actuator.tables import XL_SERIES, ControlTable
 
 HEADER = b"\xff\xff\xfd\x00"

@@ -11,7 +11,7 @@ from __future__ import annotations
 from typing import ClassVar
 
 from common.errors import ProtocolError
-from services.actuator.bus import PingResult, ServoBus, Status
+from services.actuator.servo_bus import PingResult, ServoBus, Status
 from services.actuator.tables import STS3215, ControlTable
 
 HEADER = b"\xff\xff"

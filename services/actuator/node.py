@@ -83,8 +83,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def build_controller(settings: ActuatorSettings, on_state=None):
     """The controller for ``settings`` (not connected yet)."""
     from common.robot import load_robot
-    from services.actuator.backend import make_backend
-    from services.actuator.controller import ControlSettings, Controller
+    from services.actuator.controller import Controller, ControlSettings
+    from services.actuator.joints import make_backend
 
     robot = load_robot(settings.robot_file)
     backend = make_backend(
@@ -143,8 +143,8 @@ def serve(settings: ActuatorSettings, node) -> None:
 
 def main(args: argparse.Namespace) -> int:
     from common.bus import open_node
+    from common.cli import bus_config, file_config
     from common.config import load_settings
-    from services.cli import bus_config, file_config
 
     settings = load_settings(ActuatorSettings, "actuator", file_config(args), vars(args))
     with open_node(bus_config(args), "actuator") as node:

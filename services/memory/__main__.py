@@ -1,5 +1,6 @@
-import sys
+"""``python -m services.memory``: the memory service on its own (same flags as ``rgs run memory``)."""
 
-from services.cli import main
+from common.cli import run_service
+from services.memory import node
 
-raise SystemExit(main(["run", "memory", *sys.argv[1:]]))
+raise SystemExit(run_service(node, "memory"))

@@ -16,26 +16,26 @@ def register(cli) -> None:
 
 
 def cmd_memory(args: argparse.Namespace) -> int:
+    from common.cli import json_default
     from common.messages import to_plain
-    from services.cli import _json_default
 
     if args.action == "dump":
         messages = _dump(args)
         for message in messages:
-            print(json.dumps(to_plain(message), default=lambda v: _json_default(v, False)))
+            print(json.dumps(to_plain(message), default=lambda v: json_default(v, False)))
         return 0
     history = _get(args)
     if history is None:
         print(json.dumps({"error": "no memory service answered"}))
         return 1
-    print(json.dumps(to_plain(history), default=lambda v: _json_default(v, False), indent=2))
+    print(json.dumps(to_plain(history), default=lambda v: json_default(v, False), indent=2))
     return 0
 
 
 def _dump(args: argparse.Namespace):
+    from common.cli import file_config
     from common.config import load_settings
     from common.errors import ConfigError
-    from services.cli import file_config
     from services.memory.store import MemorySettings, dump_log
 
     path = args.log or load_settings(MemorySettings, "memory", file_config(args), {}).log_path
@@ -46,8 +46,8 @@ def _dump(args: argparse.Namespace):
 
 def _get(args: argparse.Namespace):
     from common.bus import open_node
+    from common.cli import bus_config
     from common.messages import InteractionHistory
-    from services.cli import bus_config
 
     params = ";".join(
         p for p in (f"before={args.before}" if args.before is not None else "", "images=1" if args.images else "") if p

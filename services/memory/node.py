@@ -20,8 +20,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def main(args: argparse.Namespace) -> int:
     from common.bus import open_node
+    from common.cli import bus_config, file_config
     from common.config import load_settings
-    from services.cli import bus_config, file_config
     from services.memory.store import MemorySettings, MemoryStore
 
     settings = load_settings(MemorySettings, "memory", file_config(args), vars(args))

@@ -8,8 +8,8 @@ from pathlib import Path
 
 from pydantic import BaseModel, ConfigDict, Field
 
+from common.history import MemoryBuffer
 from common.messages import GazeTarget, InteractionHistory, Message, SceneObservation
-from services.memory.buffer import MemoryBuffer
 from services.memory.journal import Journal
 
 log = logging.getLogger(__name__)

@@ -1,5 +1,6 @@
-import sys
+"""``python -m services.motion``: the motion service on its own (same flags as ``rgs run motion``)."""
 
-from services.cli import main
+from common.cli import run_service
+from services.motion import node
 
-raise SystemExit(main(["run", "motion", *sys.argv[1:]]))
+raise SystemExit(run_service(node, "motion"))

@@ -144,8 +144,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def main(args: argparse.Namespace) -> int:
     from common.bus import open_node
+    from common.cli import bus_config, file_config
     from common.config import load_settings
-    from services.cli import bus_config, file_config
 
     settings = load_settings(MotionSettings, "motion", file_config(args), vars(args))
     bus = bus_config(args)

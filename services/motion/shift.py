@@ -22,7 +22,6 @@ from typing import Literal
 import numpy as np
 import torch
 from pydantic import BaseModel, ConfigDict, Field
-
 from torch import nn
 
 from common.errors import RejectedInput

@@ -29,8 +29,8 @@ from common.errors import ConfigError
 from services.motion.data import GazeShiftData, split_indices
 from services.motion.evaluate import evaluate, mgd_deg, tensors
 from services.motion.model import (
-    MotionModel,
     ModelConfig,
+    MotionModel,
     RegressionBaseline,
     RobotInfo,
     geodesic_loss,

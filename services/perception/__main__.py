@@ -1,5 +1,6 @@
-import sys
+"""``python -m services.perception``: the perception service on its own (same flags as ``rgs run perception``)."""
 
-from services.cli import main
+from common.cli import run_service
+from services.perception import node
 
-raise SystemExit(main(["run", "perception", *sys.argv[1:]]))
+raise SystemExit(run_service(node, "perception"))

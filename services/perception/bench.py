@@ -1,6 +1,7 @@
 """``rgs bench perception``: per-model and per-frame cost at 640×480, beside baselines measured
 in the same run (JPEG decode of the frame; OpenCV's Haar face cascade), the time a window
-takes to close (final-frame work + scene), and the 3-D anchor error on synthetic depth.
+takes to close (final-frame work + scene), the 3-D anchor error on synthetic depth, and speech
+(voice detection cost, word error of recognition; ``audio/bench.py``).
 
 The frame is the sample RGB-D frame (a real photograph of a person behind a table with
 boxes, ray-cast depth). Each model runs on consecutive frames as it would in a stream
@@ -181,6 +182,7 @@ def run_bench(frames: int = 40, cycles: int = 6) -> dict:
         "ratios": ratios,
         "window_close": close,
         "anchor_error": anchor_error(),
+        "speech": _speech(),
         "targets": {
             "per_frame_total_ms": 100.0,
             "scene_after_window_ms": 200.0,
@@ -191,6 +193,12 @@ def run_bench(frames: int = 40, cycles: int = 6) -> dict:
             "window_close": bool(close) and close["median_ms"] <= 200.0,
         },
     }
+
+
+def _speech() -> dict:
+    from services.perception.audio.bench import bench_speech
+
+    return bench_speech()
 
 
 def format_report(r: dict) -> str:
@@ -208,5 +216,10 @@ def format_report(r: dict) -> str:
     a = r["anchor_error"]
     lines.append(
         f"  anchor error at 1 m, 10% invalid: median {a['median_m'] * 100:.2f} cm, max {a['max_m'] * 100:.2f} cm (target <= 2 cm)"
+    )
+    s = r["speech"]
+    lines.append(
+        f"  speech word error: {s['asr_scene_lm']['wer']:.3f} with the scene language model, "
+        f"{s['asr_default_lm']['wer']:.3f} with the default one"
     )
     return "\n".join(lines)

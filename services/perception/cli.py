@@ -68,8 +68,8 @@ def register(cli: Any) -> None:
     e.add_argument("--out", default="out/eval/perception.json", help="JSON file (default out/eval/perception.json)")
     e.add_argument("--json", action="store_true", help="print the JSON report instead of the table")
 
-    if importlib.util.find_spec("services.perception.capture.cli") is not None:
-        importlib.import_module("services.perception.capture.cli").register(cli)
+    if importlib.util.find_spec("services.capture.cli") is not None:
+        importlib.import_module("services.capture.cli").register(cli)
 
 
 # --------------------------------------------------------------------------- rgs perceive

@@ -105,7 +105,7 @@ def run_scenario(scenario: Scenario, fps: float = 10.0, seed: int = 0, perceptio
     import cv2
 
     from services.perception.cycle import CycleBuilder, PerceptionSettings
-    from services.perception.render import RenderSettings, ScenarioRenderer
+    from simulation.render import RenderSettings, ScenarioRenderer
 
     started = time.perf_counter()
     renderer = ScenarioRenderer(scenario, settings=RenderSettings(fps=fps, seed=seed))

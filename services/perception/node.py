@@ -146,7 +146,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def settings_from_args(args: argparse.Namespace) -> Any:
     """PerceptionSettings layered file → environment → flags."""
-    from services.cli import file_config
+    from common.cli import file_config
     from services.perception.cycle import PerceptionSettings
 
     settings = load_settings(PerceptionSettings, "perception", file_config(args), vars(args))
@@ -159,7 +159,7 @@ def settings_from_args(args: argparse.Namespace) -> Any:
 
 
 def main(args: argparse.Namespace) -> int:
-    from services.cli import bus_config
+    from common.cli import bus_config
     from services.perception.cycle import CycleBuilder
 
     settings = settings_from_args(args)

@@ -2,9 +2,8 @@
 
 from __future__ import annotations
 
-from dataclasses import replace
-
 import argparse
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -117,8 +116,8 @@ def perceive_image(args: argparse.Namespace) -> dict[str, Any]:
 
 
 def perceive_audio(args: argparse.Namespace) -> dict[str, Any]:
+    from common.audio import read_wav
     from services.perception.audio import VoiceActivityDetector, make_recognizer
-    from services.perception.audio.wav import read_wav
 
     if not Path(args.audio).exists():
         raise ConfigError(f"--audio {args.audio} does not exist")

@@ -201,7 +201,7 @@ class StreamWorker:
                 self.current = None
 
     def _audio(self, stamp_ns: int, pcm: np.ndarray, rate: int) -> None:
-        from services.perception.audio.wav import BUS_RATE, resample
+        from common.audio import BUS_RATE, resample
 
         if rate != BUS_RATE:  # the recognisers decode 16 kHz
             pcm, rate = resample(pcm, rate, BUS_RATE), BUS_RATE

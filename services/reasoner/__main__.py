@@ -1,5 +1,6 @@
-import sys
+"""``python -m services.reasoner``: the reasoner service on its own (same flags as ``rgs run reasoner``)."""
 
-from services.cli import main
+from common.cli import run_service
+from services.reasoner import node
 
-raise SystemExit(main(["run", "reasoner", *sys.argv[1:]]))
+raise SystemExit(run_service(node, "reasoner"))

@@ -20,12 +20,12 @@ import time
 from pathlib import Path
 
 from common.codec import decode, encode
+from common.history import MemoryBuffer
 from common.messages import GazeTarget, SceneObservation
 from common.scenario import load_suite
-from services.memory.buffer import MemoryBuffer
 from services.reasoner.core import Reasoner, ReasonerSettings
-from services.reasoner.simulator import NoiseConfig, simulate
 from services.reasoner.vlm_double import ChatServer
+from simulation.observations import NoiseConfig, simulate
 
 TARGET_MS = 5.0
 

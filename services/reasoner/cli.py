@@ -7,8 +7,10 @@ import json
 import sys
 from pathlib import Path
 
-DEFAULT_SUITE = Path(__file__).resolve().parent / "suite"
-NOISE_CHOICES = ["default", "none", "heavy", "perception"]  # services.reasoner.simulator.NOISE_PRESETS
+from simulation import SUITE_DIR
+
+DEFAULT_SUITE = SUITE_DIR
+NOISE_CHOICES = ["default", "none", "heavy", "perception"]  # simulation.observations.NOISE_PRESETS
 
 
 def register(cli) -> None:
@@ -66,12 +68,12 @@ def _vlm_flags(p: argparse.ArgumentParser) -> None:
 
 
 def cmd_eval(args: argparse.Namespace) -> int:
+    from common.cli import file_config
     from common.config import load_settings
     from common.scenario import load_suite
-    from services.cli import file_config
     from services.reasoner.core import Reasoner, ReasonerSettings
     from services.reasoner.evaluate import evaluate, format_table, write_details
-    from services.reasoner.simulator import NoiseConfig
+    from simulation.observations import NoiseConfig
 
     flags = {k: v for k, v in vars(args).items() if k not in ("reasoner", "seed", "json", "out", "suite", "noise")}
     settings = load_settings(ReasonerSettings, "reasoner", file_config(args), {**flags, "backend": args.reasoner})
@@ -106,7 +108,7 @@ def cmd_eval(args: argparse.Namespace) -> int:
 def _sweep(args: argparse.Namespace, scenarios, settings) -> int:
     from services.reasoner.core import Reasoner
     from services.reasoner.evaluate import evaluate, format_sweep, format_table, parse_seeds, sweep_summary
-    from services.reasoner.simulator import NoiseConfig
+    from simulation.observations import NoiseConfig
 
     try:
         seeds = parse_seeds(args.seeds)
@@ -153,7 +155,7 @@ def cmd_bench(args: argparse.Namespace) -> int:
 
 
 def cmd_suite(args: argparse.Namespace) -> int:
-    from services.reasoner.suite_gen import write_suite
+    from simulation.suite_gen import write_suite
 
     paths = write_suite(args.out, args.seed, args.per)
     print(f"wrote {len(paths)} scenarios to {args.out}")
@@ -161,11 +163,11 @@ def cmd_suite(args: argparse.Namespace) -> int:
 
 
 def cmd_simulate(args: argparse.Namespace) -> int:
+    from common.cli import json_default
     from common.messages import to_plain
     from common.scenario import load_scenario
-    from services.cli import _json_default
-    from services.reasoner.simulator import NoiseConfig, simulate
+    from simulation.observations import NoiseConfig, simulate
 
     for sim in simulate(load_scenario(args.scenario), NoiseConfig.preset(args.noise), args.seed):
-        print(json.dumps({"scene": to_plain(sim.scene), "truth": sim.truth}, default=lambda v: _json_default(v, False)))
+        print(json.dumps({"scene": to_plain(sim.scene), "truth": sim.truth}, default=lambda v: json_default(v, False)))
     return 0

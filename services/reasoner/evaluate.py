@@ -14,13 +14,14 @@ from collections.abc import Callable, Iterable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
+from common.history import MemoryBuffer
 from common.messages import GazeTarget
 from common.scenario import Scenario
-from services.memory.buffer import MemoryBuffer
 from services.reasoner.core import Reasoner
-from services.reasoner.simulator import NoiseConfig, simulate
+from simulation import SUITE_DIR
+from simulation.observations import NoiseConfig, simulate
 
-SUITE = Path(__file__).resolve().parent / "suite"
+SUITE = SUITE_DIR
 REGULARITY_NAMES = {
     "H1": "(H1) Deictic orienting of attention",
     "H2": "(H2) Social orienting reflex",

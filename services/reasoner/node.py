@@ -94,8 +94,8 @@ def serve(node, reasoner, history_timeout_s: float = 0.15) -> threading.Thread:
 
 def main(args: argparse.Namespace) -> int:
     from common.bus import open_node
+    from common.cli import bus_config, file_config
     from common.config import load_settings
-    from services.cli import bus_config, file_config
     from services.reasoner.core import Reasoner, ReasonerSettings
 
     settings = load_settings(ReasonerSettings, "reasoner", file_config(args), vars(args))

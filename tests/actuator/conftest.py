@@ -11,7 +11,7 @@ import pytest
 from common.geometry import aim_eyes
 from common.messages import EyePose, GazeShift, HeadPose
 from common.robot import RobotModel, load_robot
-from services.actuator.simulator import ServoSimulator
+from services.actuator.servo_sim import ServoSimulator
 
 
 class FakeClock:

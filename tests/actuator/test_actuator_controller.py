@@ -12,8 +12,8 @@ from common.errors import RejectedInput
 from common.geometry import gaze_error
 from common.messages import EmergencyStop
 from common.robot import JOINTS
-from services.actuator.backend import KinematicBackend
-from services.actuator.controller import ControlSettings, Controller
+from services.actuator.controller import Controller, ControlSettings
+from services.actuator.joints import KinematicBackend
 from services.actuator.trajectory import joint_limits
 
 DT = 0.01

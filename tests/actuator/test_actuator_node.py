@@ -14,7 +14,7 @@ import pytest
 from common.config import load_settings
 from common.messages import EmergencyStop, GazeShift, JointState
 from services.actuator.node import ActuatorSettings, serve
-from services.actuator.simulator import ServoSimulator
+from services.actuator.servo_sim import ServoSimulator
 
 
 def wait_for(states: queue.Queue, predicate, timeout_s: float = 5.0) -> JointState:

@@ -9,7 +9,7 @@ from hypothesis import strategies as st
 
 from common.errors import ProtocolError
 from services.actuator import dynamixel, feetech
-from services.actuator.buses import make_bus
+from services.actuator.families import make_bus
 from services.actuator.tables import STS3215, XL_SERIES, decode_sign_magnitude, encode_sign_magnitude
 
 # ------------------------------------------------------------------ Feetech STS (SCS protocol)

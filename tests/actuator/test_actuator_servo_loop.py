@@ -10,10 +10,10 @@ import numpy as np
 import pytest
 
 from common.geometry import gaze_error
-from services.actuator.backend import ServoBackend
-from services.actuator.buses import open_bus
-from services.actuator.controller import ControlSettings, Controller
-from services.actuator.simulator import FaultPlan, ServoSimulator
+from services.actuator.controller import Controller, ControlSettings
+from services.actuator.families import open_bus
+from services.actuator.joints import ServoBackend
+from services.actuator.servo_sim import FaultPlan, ServoSimulator
 
 DT = 0.01
 

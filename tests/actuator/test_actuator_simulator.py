@@ -8,8 +8,8 @@ import select
 import pytest
 
 from common.errors import DeviceError, DeviceTimeout, ProtocolError
-from services.actuator.buses import open_bus
-from services.actuator.simulator import ServoSimulator
+from services.actuator.families import open_bus
+from services.actuator.servo_sim import ServoSimulator
 
 IDS = [1, 2, 3, 4, 5]
 
@@ -189,7 +189,7 @@ def test_vanished_servo_fails_alone_and_comes_back(sim, protocol):
 
 
 def test_closed_port_raises_bus_disconnected(protocol):
-    from services.actuator.bus import BusDisconnected
+    from services.actuator.servo_bus import BusDisconnected
 
     sim = ServoSimulator(protocol, IDS).start()
     bus = open_bus(protocol, sim.path)

@@ -14,7 +14,6 @@ from common.bus import open_node
 from common.config import BusConfig
 from common.messages import MESSAGE_TYPES, EyePose, GazeShift, HeadPose, kind_of
 
-
 RGS = [sys.executable, "-m", "services"]
 
 

@@ -8,7 +8,7 @@ from hypothesis import HealthCheck, given, settings
 
 from common.codec import decode, encode, encoding_of
 from common.errors import DecodeError
-from common.messages import BY_KIND, MESSAGE_TYPES, ColorFrame, GazeTarget, JointState, EyePose, HeadPose
+from common.messages import BY_KIND, MESSAGE_TYPES, ColorFrame, EyePose, GazeTarget, HeadPose, JointState
 
 from .strategies import for_model
 

@@ -1,7 +1,6 @@
 from __future__ import annotations
 
-
-from services.memory.buffer import MemoryBuffer
+from common.history import MemoryBuffer
 
 
 def _helpers():

@@ -198,7 +198,7 @@ def test_find_events_waving():
 @pytest.mark.skipif(shutil.which("espeak-ng") is None, reason="espeak-ng is not installed")
 def test_transcript_of_spoken_words_joins_a_scene(sample, tmp_path):
     """espeak-ng says 'look at the red cup' during cycle 0; its transcript comes with a scene."""
-    from services.perception.audio.wav import read_wav
+    from common.audio import read_wav
 
     wav = tmp_path / "cup.wav"
     subprocess.run(["espeak-ng", "-w", str(wav), "look at the red cup"], check=True)

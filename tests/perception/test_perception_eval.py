@@ -11,7 +11,7 @@ import pytest
 from common.messages import Candidate, SceneEvent, SceneObservation
 from common.scenario import parse_scenario
 from services.perception.evaluate import ScenarioRun, keywords, run_scenario, score
-from services.perception.render.renderer import SpeechSpan
+from simulation.render.renderer import SpeechSpan
 
 S = 1_000_000_000
 SCENE = {

@@ -8,8 +8,8 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from services.perception.marks import (
-    MarkInstance,
     PALETTE,
+    MarkInstance,
     draw_marks,
     interior_point,
     overlaps,

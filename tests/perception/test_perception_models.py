@@ -7,10 +7,11 @@ import math
 import numpy as np
 import pytest
 
+from common.facemesh import FRONTAL_PITCH_DEG, facing_direction, head_angles
 from services.perception.anchors import depth_to_metres
 from services.perception.models.base import box_iou
 from services.perception.models.faces import FACE_DETECTORS
-from services.perception.models.landmarks import FRONTAL_PITCH_DEG, MediapipeFaceMesh, facing_direction, head_angles
+from services.perception.models.landmarks import MediapipeFaceMesh
 from services.perception.models.objects import DepthObjectDetector, colour_name
 from services.perception.models.pipeline import FramePipeline, ModelSettings
 from services.perception.models.pose import read_arm

@@ -7,7 +7,6 @@ import threading
 
 import numpy as np
 import pytest
-
 import zenoh
 
 from common.codec import encode, encoding_of

@@ -8,7 +8,7 @@ import numpy as np
 
 from common.scenario import parse_scenario
 from services.perception.models.objects import DepthObjectDetector, table_plane
-from services.perception.render import RenderSettings, ScenarioRenderer
+from simulation.render import RenderSettings, ScenarioRenderer
 
 SCENE = {
     "name": "objects-on-table",

@@ -18,7 +18,7 @@ RATE = 16000
 
 
 def say(text: str) -> np.ndarray:
-    from services.perception.render.speech import synthesize
+    from simulation.render.voice import synthesize
 
     return synthesize(text)
 

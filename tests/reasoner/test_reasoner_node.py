@@ -10,8 +10,9 @@ from services.memory.node import serve as serve_memory
 from services.memory.store import MemorySettings, MemoryStore
 from services.reasoner.core import Reasoner, ReasonerSettings
 from services.reasoner.evaluate import SUITE
-from services.reasoner.node import Mailbox, serve as serve_reasoner
-from services.reasoner.simulator import NoiseConfig, simulate
+from services.reasoner.node import Mailbox
+from services.reasoner.node import serve as serve_reasoner
+from simulation.observations import NoiseConfig, simulate
 
 
 def run_loop(make_node, with_memory: bool):

@@ -12,8 +12,8 @@ from common.scenario import load_suite, parse_scenario
 from services.reasoner.core import Reasoner, ReasonerSettings
 from services.reasoner.evaluate import SUITE, run_trial
 from services.reasoner.rules import RuleReasoner
-from services.reasoner.simulator import NoiseConfig, simulate
 from services.reasoner.text import match_label, names_person, similar, tokens
+from simulation.observations import NoiseConfig, simulate
 
 
 def person(mark, track, label, y=0.3, conf=0.9) -> Candidate:

@@ -8,7 +8,7 @@ from common.errors import ConfigError
 from common.messages import GazeTarget, HistoryEntry, InteractionHistory, SceneEvent
 from common.scenario import parse_scenario
 from services.reasoner.prompt import build_prompt, load_templates
-from services.reasoner.simulator import NoiseConfig, simulate
+from simulation.observations import NoiseConfig, simulate
 
 SCENARIO = parse_scenario(
     {

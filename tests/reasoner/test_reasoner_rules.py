@@ -7,8 +7,8 @@ from common.scenario import load_suite
 from services.reasoner.core import Reasoner, ReasonerSettings
 from services.reasoner.evaluate import SUITE, run_trial
 from services.reasoner.rules import RuleReasoner
-from services.reasoner.simulator import NoiseConfig
 from services.reasoner.text import match_label, names_person, tokens
+from simulation.observations import NoiseConfig
 
 
 def person(mark, track, name, x=1.2, y=0.0, conf=0.9) -> Candidate:

@@ -11,8 +11,8 @@ import pytest
 
 from common.scenario import parse_scenario
 from services.reasoner.core import Reasoner, ReasonerSettings
-from services.reasoner.simulator import NoiseConfig, simulate
 from services.reasoner.vlm_double import ChatServer, Reply, user_text
+from simulation.observations import NoiseConfig, simulate
 
 SCENARIO = parse_scenario(
     {

@@ -28,9 +28,9 @@ from typing import Protocol
 
 import numpy as np
 
+from common.audio import BUS_RATE, resample
 from common.errors import ConfigError, RejectedInput
 from common.optional import require
-from services.perception.audio.wav import BUS_RATE, resample
 
 log = logging.getLogger(__name__)
 

@@ -22,9 +22,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from common.audio import resample
 from common.errors import ConfigError, RejectedInput
 from common.optional import require
-from services.perception.audio.wav import resample
 
 log = logging.getLogger(__name__)
 Segment = tuple[float, float]

@@ -21,13 +21,6 @@ from common.geometry import PinholeCamera
 Box = tuple[float, float, float, float]
 
 
-def load_mediapipe():
-    """Import mediapipe (the legacy ``mp.solutions`` API), or say how to install it."""
-    from common.optional import require
-
-    return require("mediapipe", "pip install mediapipe==0.10.21 --no-deps")
-
-
 class ModelPool:
     """One model instance per key (a tracked face or person), at most ``capacity`` of them;
     the least recently used is closed first. ``factory()`` makes a new instance."""

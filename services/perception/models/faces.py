@@ -11,7 +11,8 @@ from typing import Protocol
 
 import numpy as np
 
-from services.perception.models.base import FaceDetection, clip_box, load_mediapipe
+from common.optional import load_mediapipe
+from services.perception.models.base import FaceDetection, clip_box
 
 log = logging.getLogger(__name__)
 

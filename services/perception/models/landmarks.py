@@ -9,22 +9,14 @@ It is a proxy for gaze: eyes can deviate from the head by up to ~15° without a 
 
 from __future__ import annotations
 
-import math
 from collections.abc import Callable
 from typing import Protocol
 
 import numpy as np
 
-from services.perception.models.base import Box, FaceLandmarks, ModelPool, load_mediapipe
-
-# mediapipe Face Mesh indices
-UPPER_LIP, LOWER_LIP, MOUTH_LEFT, MOUTH_RIGHT = 13, 14, 308, 78
-RIGHT_EYE_OUTER, LEFT_EYE_OUTER = 33, 263  # the person's own right/left
-FOREHEAD, CHIN = 10, 152
-# Raw pitch (down) of the forehead-chin normal on faces looking into the camera: 10.9° on
-# scikit-image's astronaut portrait, 5.6° on matplotlib's Grace Hopper portrait; their mean
-# is taken off every reading.
-FRONTAL_PITCH_DEG = 8.3
+from common.facemesh import facing_direction, head_angles, mouth_openness
+from common.optional import load_mediapipe
+from services.perception.models.base import Box, FaceLandmarks, ModelPool
 
 
 class LandmarkModel(Protocol):
@@ -44,43 +36,6 @@ def face_crop(face_box: Box, width: int, height: int, scale: float = 2.2) -> tup
     cx, cy = (face_box[0] + face_box[2]) / 2, (face_box[1] + face_box[3]) / 2
     half = scale * max(face_box[2] - face_box[0], face_box[3] - face_box[1]) / 2
     return int(max(0, cx - half)), int(max(0, cy - half)), int(min(width, cx + half)), int(min(height, cy + half))
-
-
-def mouth_openness(points: np.ndarray) -> float:
-    """Inner-lip gap divided by mouth width (scale-free)."""
-    gap = float(np.linalg.norm(points[UPPER_LIP, :2] - points[LOWER_LIP, :2]))
-    width = float(np.linalg.norm(points[MOUTH_LEFT, :2] - points[MOUTH_RIGHT, :2]))
-    return gap / width if width > 1e-6 else 0.0
-
-
-def facing_direction(points: np.ndarray, pitch_offset_deg: float = FRONTAL_PITCH_DEG) -> np.ndarray:
-    """Unit vector out of the face in the crop's frame ((0, 0, -1) faces the camera).
-
-    The forehead→chin axis leans forward at the chin, so the raw normal of a face looking
-    straight at the camera points down by a few degrees; it is tilted up by
-    ``pitch_offset_deg`` about the face's right axis.
-    """
-    right = points[LEFT_EYE_OUTER] - points[RIGHT_EYE_OUTER]
-    down = points[CHIN] - points[FOREHEAD]
-    out = np.cross(down, right)
-    n = float(np.linalg.norm(out))
-    if n <= 1e-9:
-        return np.array([0.0, 0.0, -1.0])
-    out = out / n
-    k = right / max(float(np.linalg.norm(right)), 1e-9)
-    a = -math.radians(pitch_offset_deg)
-    out = out * math.cos(a) + np.cross(k, out) * math.sin(a) + k * float(k @ out) * (1.0 - math.cos(a))
-    return out / max(float(np.linalg.norm(out)), 1e-9)
-
-
-def head_angles(facing_cam: np.ndarray) -> tuple[float, float]:
-    """(yaw, pitch) of the facing direction relative to 'facing the camera', radians.
-
-    Yaw is positive when the face turns towards image left (the person's right); pitch is
-    positive DOWN, as everywhere in RGS.
-    """
-    x, y, z = (float(v) for v in facing_cam)
-    return math.atan2(-x, -z), math.atan2(y, math.hypot(x, z))
 
 
 class MediapipeFaceMesh:

@@ -16,7 +16,8 @@ from typing import Protocol
 
 import numpy as np
 
-from services.perception.models.base import Box, load_mediapipe
+from common.optional import load_mediapipe
+from services.perception.models.base import Box
 
 
 class PersonSegmenter(Protocol):

@@ -19,7 +19,8 @@ from typing import Protocol
 
 import numpy as np
 
-from services.perception.models.base import Arm, BodyPose, Box, ModelPool, load_mediapipe
+from common.optional import load_mediapipe
+from services.perception.models.base import Arm, BodyPose, Box, ModelPool
 
 # mediapipe Pose indices: (shoulder, elbow, wrist) per side of the person
 ARMS = {"left": (11, 13, 15), "right": (12, 14, 16)}

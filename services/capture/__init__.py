@@ -1,0 +1,34 @@
+"""Capture: camera/microphone sources behind one interface, the recording format, the capture node.
+
+``make_source(settings)`` / ``make_audio(settings, frames)`` build sources from the SOURCES and
+AUDIO_SOURCES registries; ``run_capture(bus, settings)`` runs the node (``rgs run capture``).
+"""
+
+from services.capture.base import AudioBlock, AudioSource, FrameSource, Intrinsics, RgbdFrame
+from services.capture.core import (
+    Capture,
+    CaptureSettings,
+    camera_info,
+    decode_color,
+    decode_depth,
+    run_capture,
+)
+from services.capture.sources import AUDIO_SOURCES, SOURCES, make_audio, make_source
+
+__all__ = [
+    "AUDIO_SOURCES",
+    "SOURCES",
+    "AudioBlock",
+    "AudioSource",
+    "Capture",
+    "CaptureSettings",
+    "FrameSource",
+    "Intrinsics",
+    "RgbdFrame",
+    "camera_info",
+    "decode_color",
+    "decode_depth",
+    "make_audio",
+    "make_source",
+    "run_capture",
+]
