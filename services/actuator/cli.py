@@ -67,7 +67,7 @@ def _open(args: argparse.Namespace):
     from common.robot import load_robot
     from services.actuator.families import open_bus
 
-    robot = load_robot(args.robot_file)
+    robot = load_robot(args.robot_model)
     protocol = args.protocol or robot.bus.protocol
     bus = open_bus(
         protocol,
@@ -173,7 +173,7 @@ def _add_servo(cli) -> None:
     g.add_argument("--protocol", choices=["feetech", "dynamixel"], help="default: the robot file's")
     g.add_argument("--port", help="serial device, pty path or pyserial URL (default: the robot file's)")
     g.add_argument("--baudrate", type=int)
-    g.add_argument("--robot-file", dest="robot_file", default="head", help="robot model name or YAML path")
+    g.add_argument("--robot-model", dest="robot_model", default="head", help="robot model name or YAML path")
     g.add_argument("--timeout-ms", dest="timeout_ms", type=float, default=20.0)
     g.add_argument("--retries", type=int, default=2)
     g.add_argument("--ids", type=_ids, help="servo ids (default: the robot's)")

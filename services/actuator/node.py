@@ -27,7 +27,7 @@ class ActuatorSettings(BaseModel):
     backend: Literal["feetech", "dynamixel", "sim"] = "sim"
     port: str | None = None  # default: the robot file's bus port
     baudrate: int | None = Field(None, gt=0)  # default: the robot file's baud rate
-    robot_file: str = "head"  # robot model name or path (deploy/robots/<name>.yaml)
+    robot_model: str = "head"  # robot model name or path (deploy/robots/<name>.yaml)
     rate_hz: float = Field(100.0, gt=0, le=1000)
     state_rate_hz: float = Field(50.0, gt=0)
     timeout_ms: float = Field(10.0, gt=0)
@@ -59,7 +59,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     g.add_argument("--backend", choices=["feetech", "dynamixel", "sim"], help="servo bus, or sim (no serial; default)")
     g.add_argument("--port", help="serial device, pty path or pyserial URL (default: the robot file's)")
     g.add_argument("--baudrate", type=int, help="baud rate (default: the robot file's)")
-    g.add_argument("--robot-file", dest="robot_file", help="robot model name or YAML path (default head)")
+    g.add_argument("--robot-model", dest="robot_model", help="robot model name or YAML path (default head)")
     g.add_argument("--rate-hz", dest="rate_hz", type=float, help="control rate (default 100)")
     g.add_argument("--state-rate-hz", dest="state_rate_hz", type=float, help="joint/state publish rate (default 50)")
     g.add_argument("--timeout-ms", dest="timeout_ms", type=float, help="servo reply timeout (default 10)")
@@ -86,7 +86,7 @@ def build_controller(settings: ActuatorSettings, on_state=None):
     from services.actuator.controller import Controller, ControlSettings
     from services.actuator.joints import make_backend
 
-    robot = load_robot(settings.robot_file)
+    robot = load_robot(settings.robot_model)
     backend = make_backend(
         settings.backend,
         robot,

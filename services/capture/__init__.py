@@ -4,13 +4,11 @@
 AUDIO_SOURCES registries; ``run_capture(bus, settings)`` runs the node (``rgs run capture``).
 """
 
-from services.capture.base import AudioBlock, AudioSource, FrameSource, Intrinsics, RgbdFrame
+from services.capture.base import AudioBlock, AudioSource, CameraCalibration, FrameSource, RgbdFrame
 from services.capture.core import (
     Capture,
     CaptureSettings,
     camera_info,
-    decode_color,
-    decode_depth,
     run_capture,
 )
 from services.capture.sources import AUDIO_SOURCES, SOURCES, make_audio, make_source
@@ -23,11 +21,9 @@ __all__ = [
     "Capture",
     "CaptureSettings",
     "FrameSource",
-    "Intrinsics",
+    "CameraCalibration",
     "RgbdFrame",
     "camera_info",
-    "decode_color",
-    "decode_depth",
     "make_audio",
     "make_source",
     "run_capture",

@@ -14,7 +14,7 @@ import numpy as np
 
 
 @dataclass
-class Intrinsics:
+class CameraCalibration:
     """Pinhole intrinsics in pixels; ``T_base_cam`` only when the source knows it."""
 
     width: int
@@ -53,7 +53,7 @@ class FrameSource(Protocol):
     name: str
     live: bool
 
-    def open(self) -> Intrinsics: ...
+    def open(self) -> CameraCalibration: ...
 
     def read(self) -> RgbdFrame | None:
         """The next frame, or None at the end of the stream (or on a read timeout, live)."""

@@ -60,9 +60,9 @@ def cmd_record(args: argparse.Namespace) -> int:
 
     from common.bus import open_node
     from common.cli import bus_config
+    from common.frames import decode_color, decode_depth
     from common.messages import AudioChunk, CameraInfo, ColorFrame, DepthFrame
-    from services.capture.base import AudioBlock, Intrinsics, RgbdFrame
-    from services.capture.core import decode_color, decode_depth
+    from services.capture.base import AudioBlock, CameraCalibration, RgbdFrame
     from services.capture.recording import RecordingWriter
 
     bus = bus_config(args)
@@ -74,7 +74,7 @@ def cmd_record(args: argparse.Namespace) -> int:
         if info is None:
             print("rgs record: sensor/info gave no valid CameraInfo", flush=True)
             return 1
-        k = Intrinsics(
+        k = CameraCalibration(
             info.width,
             info.height,
             info.fx,

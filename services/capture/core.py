@@ -20,7 +20,7 @@ from pydantic import BaseModel, ConfigDict, Field
 from common.codec import encode, encoding_of
 from common.errors import RgsError
 from common.messages import AudioChunk, CameraInfo, ColorFrame, DepthFrame, Message, now_ns
-from services.capture.base import AudioBlock, AudioSource, FrameSource, Intrinsics, RgbdFrame, ended
+from services.capture.base import AudioBlock, AudioSource, CameraCalibration, FrameSource, RgbdFrame, ended
 
 log = logging.getLogger(__name__)
 
@@ -55,7 +55,7 @@ class CaptureSettings(BaseModel):
 # --------------------------------------------------------------------------- messages
 
 
-def camera_info(k: Intrinsics, robot_model: str = "head") -> CameraInfo:
+def camera_info(k: CameraCalibration, robot_model: str = "head") -> CameraInfo:
     """CameraInfo from source intrinsics; T_base_cam from the robot model unless the source has one."""
     T = k.T_base_cam
     if T is None:
@@ -116,26 +116,6 @@ def depth_message(frame: RgbdFrame, stamp_ns: int, depth_scale: float) -> DepthF
     )
 
 
-def decode_color(msg: ColorFrame) -> np.ndarray:
-    """RGB pixels of a ColorFrame."""
-    import cv2
-
-    if msg.encoding in ("rgb8", "bgr8"):
-        img = np.frombuffer(msg.data, np.uint8).reshape(msg.height, msg.width, 3)
-        return img if msg.encoding == "rgb8" else img[:, :, ::-1]
-    bgr = cv2.imdecode(np.frombuffer(msg.data, np.uint8), cv2.IMREAD_COLOR)
-    if bgr is None:
-        raise RgsError(f"ColorFrame {msg.index}: {msg.encoding} data does not decode")
-    return bgr[:, :, ::-1]
-
-
-def decode_depth(msg: DepthFrame) -> np.ndarray:
-    """uint16 depth of a DepthFrame (metres = value · msg.depth_scale)."""
-    if len(msg.data) != msg.width * msg.height * 2:
-        raise RgsError(f"DepthFrame {msg.index}: {len(msg.data)} bytes for {msg.width}x{msg.height}")
-    return np.frombuffer(msg.data, "<u2").reshape(msg.height, msg.width)
-
-
 class Rechunker:
     """Cuts a stream of audio blocks into AudioChunks of exactly ``chunk_ms`` (bus rate)."""
 
@@ -176,7 +156,7 @@ class Capture:
         self.settings, self.frames, self.audio, self.sink = settings, frames, audio, sink
         self.start_ns = now_ns()
         self._t0 = time.monotonic()
-        self.intrinsics: Intrinsics | None = None
+        self.intrinsics: CameraCalibration | None = None
         self.info: CameraInfo | None = None
         self.counts = {"color": 0, "depth": 0, "audio": 0, "dropped": 0}
         self._chunks = Rechunker(settings.chunk_ms)

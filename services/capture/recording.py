@@ -23,12 +23,12 @@ import numpy as np
 
 from common.audio import BUS_RATE, read_wav, resample
 from common.errors import ConfigError
-from services.capture.base import AudioBlock, Intrinsics, RgbdFrame
+from services.capture.base import AudioBlock, CameraCalibration, RgbdFrame
 
 FORMAT, VERSION = "rgs-recording", 1
 
 
-def intrinsics_to_json(k: Intrinsics) -> dict:
+def intrinsics_to_json(k: CameraCalibration) -> dict:
     return {
         "width": k.width,
         "height": k.height,
@@ -44,9 +44,9 @@ def intrinsics_to_json(k: Intrinsics) -> dict:
     }
 
 
-def intrinsics_from_json(d: dict) -> Intrinsics:
+def intrinsics_from_json(d: dict) -> CameraCalibration:
     T = d.get("T_base_cam")
-    return Intrinsics(
+    return CameraCalibration(
         int(d["width"]),
         int(d["height"]),
         float(d["fx"]),
@@ -64,7 +64,7 @@ def intrinsics_from_json(d: dict) -> Intrinsics:
 class RecordingWriter:
     """Writes frames and audio into a recording folder; ``close`` writes the audio file."""
 
-    def __init__(self, folder: str | Path, intrinsics: Intrinsics, fps: float = 15.0, color_ext: str = "png"):
+    def __init__(self, folder: str | Path, intrinsics: CameraCalibration, fps: float = 15.0, color_ext: str = "png"):
         self.folder = Path(folder)
         (self.folder / "color").mkdir(parents=True, exist_ok=True)
         (self.folder / "depth").mkdir(exist_ok=True)

@@ -21,7 +21,7 @@ import numpy as np
 from common.audio import BUS_RATE, load_bus_audio, resample
 from common.errors import ConfigError, DeviceError, DeviceTimeout
 from common.optional import require
-from services.capture.base import AudioBlock, AudioSource, FrameSource, Intrinsics, RgbdFrame
+from services.capture.base import AudioBlock, AudioSource, CameraCalibration, FrameSource, RgbdFrame
 
 log = logging.getLogger(__name__)
 
@@ -148,10 +148,10 @@ class ScenarioSource:
         self._i = 0
         self.finished = False
 
-    def open(self) -> Intrinsics:
+    def open(self) -> CameraCalibration:
         cam = self.renderer.camera
         self._i, self.finished = 0, False
-        return Intrinsics(
+        return CameraCalibration(
             cam.width,
             cam.height,
             cam.fx,
@@ -196,7 +196,7 @@ class ReplaySource:
         self._i = 0
         self.finished = False
 
-    def open(self) -> Intrinsics:
+    def open(self) -> CameraCalibration:
         self._i, self.finished = 0, False
         return self.recording.intrinsics
 
@@ -228,10 +228,10 @@ def _camera_spec(robot: str) -> Any:
     return load_robot(robot).camera
 
 
-def spec_intrinsics(spec: Any, width: int, height: int, has_depth: bool, source: str) -> Intrinsics:
-    """Intrinsics of the robot model's camera, scaled to the actual frame size."""
+def spec_intrinsics(spec: Any, width: int, height: int, has_depth: bool, source: str) -> CameraCalibration:
+    """CameraCalibration of the robot model's camera, scaled to the actual frame size."""
     sx, sy = width / spec.width, height / spec.height
-    return Intrinsics(
+    return CameraCalibration(
         width,
         height,
         spec.fx * sx,
@@ -249,7 +249,7 @@ def spec_intrinsics(spec: Any, width: int, height: int, has_depth: bool, source:
 class OpenCVSource:
     """Any OpenCV capture (camera index, video file, URL): colour only, no depth.
 
-    Intrinsics come from the robot model's camera spec, scaled to the frame size. Files and
+    CameraCalibration come from the robot model's camera spec, scaled to the frame size. Files and
     streams that end make ``read`` return None and set ``finished``.
     """
 
@@ -265,7 +265,7 @@ class OpenCVSource:
         self._t0 = 0.0
         self.finished = False
 
-    def open(self) -> Intrinsics:
+    def open(self) -> CameraCalibration:
         import cv2
 
         self._cap = cv2.VideoCapture(self.device)
@@ -321,7 +321,7 @@ class RealSenseSource:
         self._t0: float | None = None
         self.finished = False
 
-    def open(self) -> Intrinsics:
+    def open(self) -> CameraCalibration:
         rs = self.rs
         cfg = rs.config()
         if self.bag:
@@ -340,7 +340,7 @@ class RealSenseSource:
         self._align = rs.align(rs.stream.color)
         scale = profile.get_device().first_depth_sensor().get_depth_scale()
         intr = profile.get_stream(rs.stream.color).as_video_stream_profile().get_intrinsics()
-        return Intrinsics(
+        return CameraCalibration(
             intr.width,
             intr.height,
             intr.fx,
@@ -397,7 +397,7 @@ class OrbbecSource:
         self._i = 0
         self._t0: float | None = None
 
-    def open(self) -> Intrinsics:
+    def open(self) -> CameraCalibration:
         ob = self.ob
         self._pipe = ob.Pipeline()
         cfg = ob.Config()
@@ -411,7 +411,7 @@ class OrbbecSource:
             raise DeviceError(f"Orbbec: cannot start ({exc})") from None
         self._align = ob.AlignFilter(align_to_stream=ob.OBStreamType.COLOR_STREAM)
         k = self._pipe.get_camera_param().rgb_intrinsic
-        return Intrinsics(
+        return CameraCalibration(
             int(k.width),
             int(k.height),
             float(k.fx),
@@ -437,7 +437,7 @@ class OrbbecSource:
         h, w = color.get_height(), color.get_width()
         rgb = np.frombuffer(color.get_data(), np.uint8).reshape(h, w, 3).copy()
         raw = np.frombuffer(depth.get_data(), np.uint16).reshape(depth.get_height(), depth.get_width())
-        # report depth in millimetres whatever the SDK's scale (Intrinsics.depth_scale is 0.001)
+        # report depth in millimetres whatever the SDK's scale (CameraCalibration.depth_scale is 0.001)
         depth_mm = np.clip(np.round(raw.astype(np.float32) * depth.get_depth_scale()), 0, 65535).astype(np.uint16)
         stamp = color.get_timestamp()
         self._t0 = stamp if self._t0 is None else self._t0

@@ -11,8 +11,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from common.geometry import backproject, transform_points
-from services.perception.models.base import Box, Intrinsics
+from common.geometry import PinholeCamera, backproject, transform_points
+from services.perception.models.base import Box
 
 
 @dataclass
@@ -27,13 +27,6 @@ class Anchor:
     @property
     def valid(self) -> bool:
         return self.point_base is not None
-
-
-def depth_to_metres(raw: np.ndarray, depth_scale: float) -> np.ndarray:
-    """uint16 depth (0 = invalid) → float32 metres with NaN where invalid."""
-    metres = raw.astype(np.float32) * np.float32(depth_scale)
-    metres[raw == 0] = np.nan
-    return metres
 
 
 def robust_depth(
@@ -61,7 +54,7 @@ def box_region(shape: tuple[int, int], box: Box, shrink: float = 0.0) -> np.ndar
 
 
 def anchor(
-    depth_m: np.ndarray | None, region: np.ndarray, point_2d: tuple[float, float], camera: Intrinsics, **kw: float
+    depth_m: np.ndarray | None, region: np.ndarray, point_2d: tuple[float, float], camera: PinholeCamera, **kw: float
 ) -> Anchor:
     """Back-project ``point_2d`` at the region's median valid depth, then T_base_cam to the base frame."""
     if depth_m is None:

@@ -49,7 +49,7 @@ def _baselines(jpeg: bytes, rgb: np.ndarray, frames: int) -> dict[str, dict[str,
 
 def _models(sample, frames: int) -> tuple[dict[str, dict[str, float]], dict[str, float]]:
     """Per-model times from the pipeline's own timings, and the per-frame totals."""
-    from services.perception.anchors import depth_to_metres
+    from common.frames import depth_to_metres
     from services.perception.models.pipeline import FramePipeline
 
     pipeline = FramePipeline()
@@ -109,7 +109,8 @@ def _cycle_close(sample, cycles: int) -> dict[str, float]:
 
 def anchor_error(n_trials: int = 20, seed: int = 0) -> dict[str, float]:
     """3-D anchor error (m) of a 12×12 cm patch at 1 m, 10% invalid depth, 4 mm noise, edge outliers."""
-    from services.perception.anchors import anchor, depth_to_metres
+    from common.frames import depth_to_metres
+    from services.perception.anchors import anchor
     from services.perception.samples import default_camera
 
     rng = np.random.default_rng(seed)

@@ -26,12 +26,14 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
 from common.errors import RejectedInput
+from common.frames import decode_color, decode_depth, depth_to_metres
+from common.geometry import PinholeCamera
 from common.messages import AudioChunk, CameraInfo, Candidate, ColorFrame, DepthFrame, SceneEvent, SceneObservation
 from common.scene import describe
-from services.perception.anchors import Anchor, anchor, depth_to_metres, face_region
+from services.perception.anchors import Anchor, anchor, face_region
 from services.perception.events import EventSettings, Target, find_events
 from services.perception.marks import MarkInstance, draw_marks
-from services.perception.models.base import Intrinsics, Timings
+from services.perception.models.base import Timings
 from services.perception.models.objects import colour_name
 from services.perception.models.pipeline import FrameAnalysis, FramePipeline, ModelSettings, PersonObs
 from services.perception.speech import SpeechSettings, SpeechTracker
@@ -63,48 +65,17 @@ class PerceptionSettings(BaseModel):
 # --------------------------------------------------------------------------- decoding
 
 
-def decode_color(frame: ColorFrame) -> np.ndarray:
-    """RGB uint8 (H, W, 3) of a colour frame; RejectedInput when it is corrupt or mis-sized."""
-    import cv2
-
-    if not frame.data:
-        raise RejectedInput(f"colour frame {frame.index} is empty")
-    if frame.encoding in ("jpeg", "png"):
-        bgr = cv2.imdecode(np.frombuffer(frame.data, np.uint8), cv2.IMREAD_COLOR)
-        if bgr is None:
-            raise RejectedInput(f"colour frame {frame.index}: {frame.encoding} data does not decode")
-        rgb = cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
-    else:
-        expected = frame.width * frame.height * 3
-        if len(frame.data) != expected:
-            raise RejectedInput(
-                f"colour frame {frame.index}: {len(frame.data)} bytes, {frame.width}x{frame.height} {frame.encoding} needs {expected}"
-            )
-        raw = np.frombuffer(frame.data, np.uint8).reshape(frame.height, frame.width, 3)
-        rgb = raw[..., ::-1].copy() if frame.encoding == "bgr8" else raw.copy()
-    if rgb.shape[:2] != (frame.height, frame.width):
-        raise RejectedInput(
-            f"colour frame {frame.index}: decodes to {rgb.shape[1]}x{rgb.shape[0]}, header says {frame.width}x{frame.height}"
-        )
-    return rgb
-
-
-def decode_depth(frame: DepthFrame, width: int, height: int) -> np.ndarray:
+def depth_for_color(frame: DepthFrame, width: int, height: int) -> np.ndarray:
     """Depth in metres (NaN invalid) for a colour frame of ``width``×``height``; RejectedInput if it does not fit."""
     if not frame.aligned_to_color:
         raise RejectedInput(f"depth frame {frame.index} is not aligned to colour")
     if (frame.width, frame.height) != (width, height):
         raise RejectedInput(f"depth frame {frame.index} is {frame.width}x{frame.height}, colour is {width}x{height}")
-    if len(frame.data) != width * height * 2:
-        raise RejectedInput(
-            f"depth frame {frame.index}: {len(frame.data)} bytes, {width}x{height} uint16 needs {width * height * 2}"
-        )
-    raw = np.frombuffer(frame.data, dtype="<u2").reshape(height, width)
-    return depth_to_metres(raw, frame.depth_scale)
+    return depth_to_metres(decode_depth(frame), frame.depth_scale)
 
 
-def intrinsics_from_info(info: CameraInfo) -> Intrinsics:
-    return Intrinsics(
+def intrinsics_from_info(info: CameraInfo) -> PinholeCamera:
+    return PinholeCamera(
         info.width,
         info.height,
         info.fx,
@@ -116,7 +87,7 @@ def intrinsics_from_info(info: CameraInfo) -> Intrinsics:
     )
 
 
-def robot_camera() -> Intrinsics:
+def robot_camera() -> PinholeCamera:
     """The robot model's camera, used until sensor/info answers."""
     from common.robot import load_robot
 
@@ -179,7 +150,7 @@ class CycleBuilder:
     def __init__(
         self,
         settings: PerceptionSettings | None = None,
-        camera: Intrinsics | None = None,
+        camera: PinholeCamera | None = None,
         pipeline: FramePipeline | None = None,
         speech: SpeechTracker | None = None,
     ):
@@ -342,7 +313,7 @@ class CycleBuilder:
             return w.samples[-1] if w.samples else self._last_good
         return sampled
 
-    def _camera_for(self, width: int, height: int) -> Intrinsics:
+    def _camera_for(self, width: int, height: int) -> PinholeCamera:
         if self.camera is None:
             log.warning("no CameraInfo yet: using the robot model's camera for 3-D anchors")
             self.camera = robot_camera()
@@ -369,7 +340,7 @@ class CycleBuilder:
             )
             return None
         try:
-            return decode_depth(best, width, height)
+            return depth_for_color(best, width, height)
         except RejectedInput as exc:
             log.warning("depth ignored: %s", exc)
             return None
@@ -486,7 +457,7 @@ class CycleBuilder:
         return out, anchors
 
     def _events(
-        self, w: Window, analysis, candidates: list[Candidate], anchors, camera: Intrinsics
+        self, w: Window, analysis, candidates: list[Candidate], anchors, camera: PinholeCamera
     ) -> list[SceneEvent]:
         targets = [Target(c.mark, c.track_id, c.point_2d, anchors[c.mark][0].point_cam) for c in candidates]
         robot = Target(

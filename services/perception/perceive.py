@@ -10,8 +10,8 @@ from typing import Any
 import numpy as np
 
 from common.errors import ConfigError
+from common.geometry import PinholeCamera
 from common.messages import ColorFrame, DepthFrame, SceneObservation, to_plain
-from services.perception.models.base import Intrinsics
 
 RAW_ENCODINGS = {".jpg": "jpeg", ".jpeg": "jpeg", ".png": "png"}
 
@@ -49,7 +49,9 @@ def read_depth(path: str, depth_scale: float) -> tuple[np.ndarray, float]:
     return raw.astype(np.uint16), depth_scale
 
 
-def camera_for(args: argparse.Namespace, width: int, height: int, default: Intrinsics | None = None) -> Intrinsics:
+def camera_for(
+    args: argparse.Namespace, width: int, height: int, default: PinholeCamera | None = None
+) -> PinholeCamera:
     from services.perception.cycle import robot_camera
 
     cam = default or robot_camera()

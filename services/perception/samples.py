@@ -13,8 +13,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from common.geometry import transform_points
-from services.perception.models.base import Intrinsics
+from common.geometry import PinholeCamera, transform_points
 
 
 @dataclass
@@ -30,7 +29,7 @@ class SampleScene:
     rgb: np.ndarray  # (H, W, 3) uint8
     depth_raw: np.ndarray  # (H, W) uint16, metres = raw·depth_scale, 0 invalid
     depth_scale: float
-    camera: Intrinsics
+    camera: PinholeCamera
     person_box_px: tuple[int, int, int, int]  # where the photo was pasted
     person_depth_m: float
     boxes: list[SampleBox] = field(default_factory=list)
@@ -40,7 +39,7 @@ TABLE_Z = -0.30  # table top height in the base frame (m)
 WALL_X = 2.6
 
 
-def default_camera(width: int = 640, height: int = 480) -> Intrinsics:
+def default_camera(width: int = 640, height: int = 480) -> PinholeCamera:
     """The robot model's camera (deploy/robots/head.yaml), scaled to ``width``×``height``."""
     from common.robot import load_robot
 
@@ -55,7 +54,7 @@ def default_boxes() -> list[SampleBox]:
     ]
 
 
-def _rays(camera: Intrinsics) -> tuple[np.ndarray, np.ndarray]:
+def _rays(camera: PinholeCamera) -> tuple[np.ndarray, np.ndarray]:
     """Ray origin (3,) and unit directions (H, W, 3) of every pixel, base frame."""
     u = np.arange(camera.width, dtype=np.float64)[None, :]
     v = np.arange(camera.height, dtype=np.float64)[:, None]

@@ -10,10 +10,11 @@ import yaml
 
 from common.bus import wait_for_service
 from common.config import BusConfig
+from common.frames import decode_color, decode_depth
 from common.keys import Keys
 from common.messages import AudioChunk, CameraInfo, ColorFrame, DepthFrame
 from common.robot import load_robot
-from services.capture import CaptureSettings, decode_color, decode_depth, run_capture
+from services.capture import CaptureSettings, run_capture
 from tests.capture.conftest import SCENE
 
 

@@ -5,7 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from services.perception.anchors import anchor, box_region, depth_to_metres, robust_depth
+from common.frames import depth_to_metres
+from services.perception.anchors import anchor, box_region, robust_depth
 from services.perception.bench import synthetic_patch
 from services.perception.samples import default_camera
 

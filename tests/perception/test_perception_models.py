@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from common.facemesh import FRONTAL_PITCH_DEG, facing_direction, head_angles
-from services.perception.anchors import depth_to_metres
+from common.frames import depth_to_metres
 from services.perception.models.base import box_iou
 from services.perception.models.faces import FACE_DETECTORS
 from services.perception.models.landmarks import MediapipeFaceMesh
@@ -157,11 +157,11 @@ def test_person_mask_keeps_the_piece_under_the_face_without_specks():
 
 def test_table_pixels_leave_a_person_mask():
     """Mask pixels on (or below) the support plane are table, not person."""
-    from services.perception.models.base import Intrinsics
+    from common.geometry import PinholeCamera
     from services.perception.models.objects import Plane
     from services.perception.models.pipeline import trim_by_plane
 
-    cam = Intrinsics(64, 48, 50.0, 50.0, 32.0, 24.0)  # optical frame = base frame here: z forward
+    cam = PinholeCamera(64, 48, 50.0, 50.0, 32.0, 24.0)  # optical frame = base frame here: z forward
     depth = np.full((48, 64), 1.0, np.float32)
     mask = np.ones((48, 64), bool)
     plane = Plane(

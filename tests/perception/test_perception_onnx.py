@@ -173,9 +173,9 @@ def detector(model: str, **kw):
 
 
 def run(det, colour, exclude=None):
-    from services.perception.models.base import Intrinsics
+    from common.geometry import PinholeCamera
 
-    return det.detect(frame(colour), None, Intrinsics(W, H, 500.0, 500.0, W / 2, H / 2), exclude)
+    return det.detect(frame(colour), None, PinholeCamera(W, H, 500.0, 500.0, W / 2, H / 2), exclude)
 
 
 def assert_found(found, expected: list[tuple[str, int]], colour, in_h: int = 320, in_w: int = 320):

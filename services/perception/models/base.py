@@ -16,8 +16,6 @@ from typing import Any
 
 import numpy as np
 
-from common.geometry import PinholeCamera
-
 Box = tuple[float, float, float, float]
 
 
@@ -43,10 +41,6 @@ class ModelPool:
         """Close the instances of keys not in ``keep``."""
         for key in [k for k in self._models if k not in keep]:
             self._models.pop(key).close()
-
-
-# The camera model every perception model takes (intrinsics + T_base_cam).
-Intrinsics = PinholeCamera
 
 
 @dataclass

@@ -20,14 +20,15 @@ from typing import Protocol
 
 import numpy as np
 
-from services.perception.models.base import Intrinsics, ObjectDetection, mask_box
+from common.geometry import PinholeCamera
+from services.perception.models.base import ObjectDetection, mask_box
 
 
 class ObjectDetector(Protocol):
     name: str
 
     def detect(
-        self, rgb: np.ndarray, depth_m: np.ndarray | None, camera: Intrinsics, exclude: np.ndarray | None
+        self, rgb: np.ndarray, depth_m: np.ndarray | None, camera: PinholeCamera, exclude: np.ndarray | None
     ) -> list[ObjectDetection]:
         """Objects in the frame; ``depth_m`` is metres with NaN where invalid (None: no depth)."""
         ...
@@ -159,7 +160,7 @@ def _refine(points: np.ndarray, n: np.ndarray, d: float, tolerance_m: float) -> 
 # --------------------------------------------------------------------------- detector
 
 
-def base_points(depth_m: np.ndarray, camera: Intrinsics, step: int = 1) -> np.ndarray:
+def base_points(depth_m: np.ndarray, camera: PinholeCamera, step: int = 1) -> np.ndarray:
     """Base-frame points (H/step, W/step, 3) of every ``step``-th pixel (NaN where depth is invalid)."""
     h, w = depth_m.shape
     u = np.arange(0, w, step, dtype=np.float32)[None, :]
@@ -219,7 +220,7 @@ class DepthObjectDetector:
         self.last_plane: Plane | None = None
 
     def detect(
-        self, rgb: np.ndarray, depth_m: np.ndarray | None, camera: Intrinsics, exclude: np.ndarray | None
+        self, rgb: np.ndarray, depth_m: np.ndarray | None, camera: PinholeCamera, exclude: np.ndarray | None
     ) -> list[ObjectDetection]:
         if depth_m is None:
             return []

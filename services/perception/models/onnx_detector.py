@@ -30,8 +30,9 @@ from typing import Any
 import numpy as np
 
 from common.errors import ModelError
+from common.geometry import PinholeCamera
 from common.optional import require
-from services.perception.models.base import Box, Intrinsics, ObjectDetection, clip_box
+from services.perception.models.base import Box, ObjectDetection, clip_box
 
 log = logging.getLogger(__name__)
 
@@ -227,7 +228,7 @@ class OnnxDetector:
 
     # ------------------------------------------------------------------ detection
     def detect(
-        self, rgb: np.ndarray, depth_m: np.ndarray | None, camera: Intrinsics, exclude: np.ndarray | None
+        self, rgb: np.ndarray, depth_m: np.ndarray | None, camera: PinholeCamera, exclude: np.ndarray | None
     ) -> list[ObjectDetection]:
         session = self._load()
         inp = session.get_inputs()[0]

@@ -11,12 +11,12 @@ from dataclasses import dataclass, field
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
+from common.geometry import PinholeCamera
 from services.perception.models.base import (
     BodyPose,
     Box,
     FaceDetection,
     FaceLandmarks,
-    Intrinsics,
     ObjectDetection,
     Timings,
     box_iou,
@@ -195,7 +195,7 @@ class FramePipeline:
 
     # ------------------------------------------------------------------ the final frame of a cycle
     def finish(
-        self, result: FrameAnalysis, rgb: np.ndarray, depth_m: np.ndarray | None, camera: Intrinsics
+        self, result: FrameAnalysis, rgb: np.ndarray, depth_m: np.ndarray | None, camera: PinholeCamera
     ) -> FrameAnalysis:
         """Add person masks and objects to a frame already analysed by ``people``."""
         h, w = rgb.shape[:2]
@@ -222,7 +222,7 @@ class FramePipeline:
 
     def warm_up(self, width: int = 640, height: int = 480) -> None:
         """Load every model now (the first call of a mediapipe graph is slow), leaving no state."""
-        from services.perception.models.base import Intrinsics
+        from common.geometry import PinholeCamera
 
         grey = np.full((height, width, 3), 127, dtype=np.uint8)
         self.faces.detect(grey)
@@ -237,7 +237,7 @@ class FramePipeline:
             self.masks.mask(grey)
         if self.objects is not None:
             depth = np.full((height, width), np.nan, dtype=np.float32)
-            self.objects.detect(grey, depth, Intrinsics(width, height, 500.0, 500.0, width / 2, height / 2), None)
+            self.objects.detect(grey, depth, PinholeCamera(width, height, 500.0, 500.0, width / 2, height / 2), None)
 
     def close(self) -> None:
         for model in (self.faces, self.landmarks, self.pose, self.masks, self.objects):
@@ -259,7 +259,7 @@ def trim_by_depth(mask: np.ndarray, depth_m: np.ndarray | None, person: PersonOb
         return mask & ~(depth_m < z - PERSON_DEPTH_BAND_M)
 
 
-def trim_by_plane(mask: np.ndarray, depth_m: np.ndarray | None, camera: Intrinsics, plane) -> np.ndarray:  # noqa: ANN001
+def trim_by_plane(mask: np.ndarray, depth_m: np.ndarray | None, camera: PinholeCamera, plane) -> np.ndarray:  # noqa: ANN001
     """A person's mask without the pixels on or below the support plane (the table top and
     the table's front: the segmenter often takes a table in front of a person for their body)."""
     if depth_m is None or plane is None or not mask.any():
