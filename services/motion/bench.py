@@ -15,10 +15,10 @@ import torch
 
 from common.messages import EyePose, GazeShift, HeadPose
 from common.robot import RobotModel
-from services.motion.data import generate
 from services.motion.model import Checkpoint, RegressionBaseline, RobotInfo
 from services.motion.pose import limits_tensor
 from services.motion.shift import MotionGenerator, NumpyMLP, ShiftSettings, final_pose_np, numpy_features
+from services.motion.synthetic import generate
 from services.motion.train import TrainConfig, train_all
 
 

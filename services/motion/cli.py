@@ -34,7 +34,9 @@ def _json(data: Any) -> str:
 
 
 def cmd_dataset(args: argparse.Namespace) -> int:
-    from services.motion.data import ImportConfig, generate, import_recording, write_csv
+    from services.motion.data import write_csv
+    from services.motion.importer import ImportConfig, import_recording
+    from services.motion.synthetic import generate
 
     robot = _robot(args)
     if args.import_file:
@@ -70,10 +72,11 @@ def reproduce_command(args: argparse.Namespace) -> str:
 
 
 def cmd_train(args: argparse.Namespace) -> int:
-    from services.motion.data import generate, read_csv
+    from services.motion.data import read_csv
     from services.motion.model import RobotInfo, save_checkpoint
     from services.motion.plots import plot_curves
     from services.motion.pose import limits_tensor
+    from services.motion.synthetic import generate
     from services.motion.train import TrainConfig, train_all
 
     robot = _robot(args)
@@ -222,7 +225,7 @@ def _common(p: argparse.ArgumentParser) -> None:
 
 
 def register(cli: Any) -> None:
-    from services.motion.data import DEFAULT_SAMPLES
+    from services.motion.synthetic import DEFAULT_SAMPLES
 
     p = cli.add("motion", "generate synthetic gaze shifts or import a recording (CSV)", cmd_dataset, group="dataset")
     _common(p)

@@ -7,10 +7,11 @@ import json
 import pytest
 
 from common.robot import load_robot
-from services.motion.data import generate, split_indices
+from services.motion.data import split_indices
 from services.motion.evaluate import evaluate
 from services.motion.model import DEFAULT_DIR, load_default
 from services.motion.pose import limits_tensor
+from services.motion.synthetic import generate
 
 
 @pytest.fixture(scope="module")

@@ -10,15 +10,9 @@ import pytest
 from common.errors import ConfigError
 from common.geometry import aim_eyes, gaze_error, gaze_ray
 from common.robot import JOINTS, load_robot
-from services.motion.data import (
-    COLUMNS,
-    ImportConfig,
-    generate,
-    import_recording,
-    read_csv,
-    split_indices,
-    write_csv,
-)
+from services.motion.data import COLUMNS, read_csv, split_indices, write_csv
+from services.motion.importer import ImportConfig, import_recording
+from services.motion.synthetic import generate
 
 
 @pytest.fixture(scope="module")

@@ -8,7 +8,6 @@ import torch
 
 from common.errors import ModelError
 from common.robot import load_robot
-from services.motion.data import generate
 from services.motion.evaluate import tensors
 from services.motion.model import (
     CHECKPOINT_FILE,
@@ -23,6 +22,7 @@ from services.motion.model import (
 )
 from services.motion.pose import final_pose, limits_tensor
 from services.motion.shift import NumpyMotion, final_pose_np
+from services.motion.synthetic import generate
 from services.motion.train import (
     TrainConfig,
     argmax_straight_through,

@@ -10,9 +10,9 @@ import pytest
 from common.errors import RejectedInput
 from common.geometry import gaze_error
 from common.robot import JOINTS, load_robot
-from services.motion.data import generate
 from services.motion.model import load_default
 from services.motion.shift import MotionGenerator, ShiftSettings
+from services.motion.synthetic import generate
 
 
 @pytest.fixture(scope="module")
