@@ -9,15 +9,18 @@ from __future__ import annotations
 import math
 import wave
 from pathlib import Path
+from typing import Any, cast
 
 import numpy as np
+from numpy.typing import NDArray
 
 from common.errors import ConfigError
 
 BUS_RATE = 16000
+Pcm = NDArray[np.int16]  # mono samples at their rate
 
 
-def _pcm_to_float(raw: bytes, width: int) -> np.ndarray:
+def _pcm_to_float(raw: bytes, width: int) -> NDArray[np.float64]:
     """Little-endian PCM samples of ``width`` bytes → float64 in [-1, 1)."""
     if width == 1:  # 8-bit WAV is unsigned
         return (np.frombuffer(raw, np.uint8).astype(np.float64) - 128.0) / 128.0
@@ -33,7 +36,7 @@ def _pcm_to_float(raw: bytes, width: int) -> np.ndarray:
     raise ConfigError(f"unsupported WAV sample width {width} bytes")
 
 
-def read_wav(path: str | Path) -> tuple[np.ndarray, int]:
+def read_wav(path: str | Path) -> tuple[Pcm, int]:
     """Read a PCM WAV file as (mono int16 samples, sample rate).
 
     Raises ConfigError naming the file when it is missing, empty, not a WAV or truncated.
@@ -58,7 +61,7 @@ def read_wav(path: str | Path) -> tuple[np.ndarray, int]:
     return float_to_int16(mono), rate
 
 
-def write_wav(path: str | Path, pcm: np.ndarray, sample_rate: int = BUS_RATE) -> None:
+def write_wav(path: str | Path, pcm: NDArray[Any], sample_rate: int = BUS_RATE) -> None:
     """Write mono int16 samples as a 16-bit PCM WAV file."""
     pcm = np.asarray(pcm, dtype=np.int16)
     with wave.open(str(path), "wb") as w:
@@ -68,12 +71,12 @@ def write_wav(path: str | Path, pcm: np.ndarray, sample_rate: int = BUS_RATE) ->
         w.writeframes(pcm.astype("<i2").tobytes())
 
 
-def float_to_int16(x: np.ndarray) -> np.ndarray:
+def float_to_int16(x: NDArray[np.floating[Any]]) -> Pcm:
     """Float samples in [-1, 1] → int16 (clipped)."""
-    return np.clip(np.round(np.asarray(x, dtype=np.float64) * 32768.0), -32768, 32767).astype(np.int16)
+    return cast(Pcm, np.clip(np.round(np.asarray(x, dtype=np.float64) * 32768.0), -32768, 32767).astype(np.int16))
 
 
-def resample(pcm: np.ndarray, rate_in: int, rate_out: int = BUS_RATE) -> np.ndarray:
+def resample(pcm: NDArray[Any], rate_in: int, rate_out: int = BUS_RATE) -> Pcm:
     """Polyphase resampling of int16 samples (exact rational ratio, e.g. 22050 → 16000)."""
     if rate_in == rate_out:
         return np.asarray(pcm, dtype=np.int16)
@@ -81,10 +84,10 @@ def resample(pcm: np.ndarray, rate_in: int, rate_out: int = BUS_RATE) -> np.ndar
 
     g = math.gcd(int(rate_in), int(rate_out))
     y = resample_poly(np.asarray(pcm, dtype=np.float64), rate_out // g, rate_in // g)
-    return np.clip(np.round(y), -32768, 32767).astype(np.int16)
+    return cast(Pcm, np.clip(np.round(y), -32768, 32767).astype(np.int16))
 
 
-def load_bus_audio(path: str | Path) -> np.ndarray:
+def load_bus_audio(path: str | Path) -> Pcm:
     """A WAV file as 16 kHz mono int16 (resampled when needed)."""
     pcm, rate = read_wav(path)
     return resample(pcm, rate, BUS_RATE)

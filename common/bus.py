@@ -108,6 +108,21 @@ def _qos(topic: str) -> dict[str, Any]:
     return {"congestion_control": zenoh.CongestionControl.DROP, "priority": zenoh.Priority.DATA}
 
 
+def _matching(status: object) -> bool:
+    """Whether a matching status says "matched" (zenoh's stubs call it a bool; it is a MatchingStatus)."""
+    return bool(getattr(status, "matching", status))
+
+
+def _set_when_matching(event: threading.Event) -> Callable[[object], None]:
+    """A matching-listener callback that sets ``event`` once something matches."""
+
+    def on_status(status: object) -> None:
+        if _matching(status):
+            event.set()
+
+    return on_status
+
+
 class Publisher(Generic[M]):
     """A typed publisher: ``put`` takes a message of its type and encodes it."""
 
@@ -122,14 +137,14 @@ class Publisher(Generic[M]):
         self._pub.put(encode(message))
 
     def has_subscribers(self) -> bool:
-        return bool(self._pub.matching_status.matching)
+        return _matching(self._pub.matching_status)
 
     def wait_for_subscribers(self, timeout_s: float = 5.0) -> bool:
         """Block until at least one subscriber matches (event-driven), or the timeout."""
         matched = threading.Event()
-        listener = self._pub.declare_matching_listener(lambda status: status.matching and matched.set())
+        listener = self._pub.declare_matching_listener(_set_when_matching(matched))
         try:
-            if self._pub.matching_status.matching:
+            if _matching(self._pub.matching_status):
                 return True
             return matched.wait(timeout_s)
         finally:
@@ -183,12 +198,12 @@ class Node:
 
     def subscribe(
         self, topic: str, message_type: type[M] | None, handler: Callable[[M, str], None]
-    ) -> zenoh.Subscriber:
+    ) -> zenoh.Subscriber[None]:
         sub = self.session.declare_subscriber(self.key(topic), safe_callback(topic, message_type, handler))
         self._entities.append(sub)
         return sub
 
-    def queryable(self, topic: str, answer: Callable[[zenoh.Query], Message | None]) -> zenoh.Queryable:
+    def queryable(self, topic: str, answer: Callable[[zenoh.Query], Message | None]) -> zenoh.Queryable[None]:
         """Serve GETs on a topic; ``answer`` returns the reply message (None: no reply)."""
         key = self.key(topic)
 
@@ -223,9 +238,9 @@ class Node:
         """Block until a queryable for ``topic`` is reachable (event-driven), or the timeout."""
         querier = self.session.declare_querier(self.key(topic))
         matched = threading.Event()
-        listener = querier.declare_matching_listener(lambda status: status.matching and matched.set())
+        listener = querier.declare_matching_listener(_set_when_matching(matched))
         try:
-            return bool(querier.matching_status.matching) or matched.wait(timeout_s)
+            return _matching(querier.matching_status) or matched.wait(timeout_s)
         finally:
             listener.undeclare()
             querier.undeclare()
@@ -278,7 +293,7 @@ def open_node(bus: BusConfig, service: str, session: zenoh.Session | None = None
     Pass ``session`` to share one already open (tests, in-process demos); it is left open.
     """
     own = session is None
-    zsession = open_session(bus) if own else session
+    zsession = open_session(bus) if session is None else session
     node = Node(zsession, Keys(bus.robot), service)
     log.info("%s joined robot %r as %s (connect=%s)", service, bus.robot, bus.mode, bus.connect)
     try:
@@ -315,7 +330,12 @@ def wait_for_service(
     done = threading.Event()
     key = keys.health(service)
     wanted = zenoh.SampleKind.PUT if alive else zenoh.SampleKind.DELETE
-    sub = session.liveliness().declare_subscriber(key, lambda s: s.kind == wanted and done.set(), history=alive)
+
+    def on_change(sample: zenoh.Sample) -> None:
+        if sample.kind == wanted:
+            done.set()
+
+    sub = session.liveliness().declare_subscriber(key, on_change, history=alive)
     try:
         if not alive and service not in alive_services(session, keys, min(timeout_s, 0.5)):
             return True

@@ -21,7 +21,8 @@ MIME = "application/msgpack"
 
 def encode(message: Message) -> bytes:
     """Serialise a message to its wire bytes."""
-    return msgpack.packb(to_plain(message), use_bin_type=True)
+    data: bytes = msgpack.packb(to_plain(message), use_bin_type=True)
+    return data
 
 
 def encoding_of(message: Message | type[Message]) -> str:

@@ -58,7 +58,7 @@ class BusConfig(BaseModel):
     retry_ms: tuple[int, int] = (100, 1000)  # reconnect period: initial, max
 
 
-def read_config_file(path: str | os.PathLike | None) -> dict[str, Any]:
+def read_config_file(path: str | os.PathLike[str] | None) -> dict[str, Any]:
     """The YAML config file as a dict ({} when no file is given)."""
     path = path or os.environ.get("RGS_CONFIG")
     if not path:

@@ -9,8 +9,10 @@ face); under weak perspective this is the head's facing direction in the camera 
 from __future__ import annotations
 
 import math
+from typing import cast
 
 import numpy as np
+from numpy.typing import NDArray
 
 # mediapipe Face Mesh indices
 UPPER_LIP, LOWER_LIP, MOUTH_LEFT, MOUTH_RIGHT = 13, 14, 308, 78
@@ -22,14 +24,14 @@ FOREHEAD, CHIN = 10, 152
 FRONTAL_PITCH_DEG = 8.3
 
 
-def mouth_openness(points: np.ndarray) -> float:
+def mouth_openness(points: NDArray[np.float64]) -> float:
     """Inner-lip gap divided by mouth width (scale-free)."""
     gap = float(np.linalg.norm(points[UPPER_LIP, :2] - points[LOWER_LIP, :2]))
     width = float(np.linalg.norm(points[MOUTH_LEFT, :2] - points[MOUTH_RIGHT, :2]))
     return gap / width if width > 1e-6 else 0.0
 
 
-def facing_direction(points: np.ndarray, pitch_offset_deg: float = FRONTAL_PITCH_DEG) -> np.ndarray:
+def facing_direction(points: NDArray[np.float64], pitch_offset_deg: float = FRONTAL_PITCH_DEG) -> NDArray[np.float64]:
     """Unit vector out of the face in the crop's frame ((0, 0, -1) faces the camera).
 
     The forehead→chin axis leans forward at the chin, so the raw normal of a face looking
@@ -46,10 +48,10 @@ def facing_direction(points: np.ndarray, pitch_offset_deg: float = FRONTAL_PITCH
     k = right / max(float(np.linalg.norm(right)), 1e-9)
     a = -math.radians(pitch_offset_deg)
     out = out * math.cos(a) + np.cross(k, out) * math.sin(a) + k * float(k @ out) * (1.0 - math.cos(a))
-    return out / max(float(np.linalg.norm(out)), 1e-9)
+    return cast(NDArray[np.float64], out / max(float(np.linalg.norm(out)), 1e-9))
 
 
-def head_angles(facing_cam: np.ndarray) -> tuple[float, float]:
+def head_angles(facing_cam: NDArray[np.float64]) -> tuple[float, float]:
     """(yaw, pitch) of the facing direction relative to 'facing the camera', radians.
 
     Yaw is positive when the face turns towards image left (the person's right); pitch is

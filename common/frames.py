@@ -8,12 +8,13 @@ little-endian uint16 (0 = invalid) with ``depth_scale`` metres per unit.
 from __future__ import annotations
 
 import numpy as np
+from numpy.typing import NDArray
 
 from common.errors import RejectedInput
 from common.messages import ColorFrame, DepthFrame
 
 
-def decode_color(frame: ColorFrame) -> np.ndarray:
+def decode_color(frame: ColorFrame) -> NDArray[np.uint8]:
     """RGB uint8 (H, W, 3) of a colour frame (jpeg, png, rgb8 or bgr8)."""
     import cv2
 
@@ -23,7 +24,7 @@ def decode_color(frame: ColorFrame) -> np.ndarray:
         bgr = cv2.imdecode(np.frombuffer(frame.data, np.uint8), cv2.IMREAD_COLOR)
         if bgr is None:
             raise RejectedInput(f"colour frame {frame.index}: {frame.encoding} data does not decode")
-        rgb = np.asarray(cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB))
+        rgb = np.asarray(cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB), dtype=np.uint8)
     else:
         expected = frame.width * frame.height * 3
         if len(frame.data) != expected:
@@ -41,7 +42,7 @@ def decode_color(frame: ColorFrame) -> np.ndarray:
     return rgb
 
 
-def decode_depth(frame: DepthFrame) -> np.ndarray:
+def decode_depth(frame: DepthFrame) -> NDArray[np.uint16]:
     """uint16 depth (H, W) of a depth frame, 0 = invalid; metres = value · ``frame.depth_scale``."""
     expected = frame.width * frame.height * 2
     if len(frame.data) != expected:
@@ -51,7 +52,7 @@ def decode_depth(frame: DepthFrame) -> np.ndarray:
     return np.frombuffer(frame.data, dtype="<u2").reshape(frame.height, frame.width)
 
 
-def depth_to_metres(raw: np.ndarray, depth_scale: float) -> np.ndarray:
+def depth_to_metres(raw: NDArray[np.uint16], depth_scale: float) -> NDArray[np.float32]:
     """uint16 depth (0 = invalid) → float32 metres with NaN where invalid."""
     metres = raw.astype(np.float32) * np.float32(depth_scale)
     metres[raw == 0] = np.nan

@@ -20,42 +20,45 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
+from typing import Any, cast
 
 import numpy as np
+from numpy.typing import NDArray
 
-ArrayLike = Sequence[float] | np.ndarray
+Floats = NDArray[np.float64]
+ArrayLike = Sequence[float] | NDArray[np.floating[Any]]
 
 # Rotation taking optical-frame vectors (x right, y down, z forward) to body axes
 # (x forward, y left, z up): rows [0 0 1; -1 0 0; 0 -1 0].
 R_BODY_OPTICAL = np.array([[0.0, 0.0, 1.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0]])
 
 
-def rot_x(a: float) -> np.ndarray:
+def rot_x(a: float) -> Floats:
     c, s = math.cos(a), math.sin(a)
     return np.array([[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]])
 
 
-def rot_y(a: float) -> np.ndarray:
+def rot_y(a: float) -> Floats:
     c, s = math.cos(a), math.sin(a)
     return np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
 
 
-def rot_z(a: float) -> np.ndarray:
+def rot_z(a: float) -> Floats:
     c, s = math.cos(a), math.sin(a)
     return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
 
 
-def head_rotation(yaw: float, pitch: float, roll: float) -> np.ndarray:
+def head_rotation(yaw: float, pitch: float, roll: float) -> Floats:
     """R_head = Rz(yaw)·Ry(pitch)·Rx(roll)."""
     return rot_z(yaw) @ rot_y(pitch) @ rot_x(roll)
 
 
-def eye_rotation(yaw: float, pitch: float) -> np.ndarray:
+def eye_rotation(yaw: float, pitch: float) -> Floats:
     """R_eye (relative to the head) = Rz(yaw)·Ry(pitch)."""
     return rot_z(yaw) @ rot_y(pitch)
 
 
-def euler_zyx(R: np.ndarray) -> tuple[float, float, float]:
+def euler_zyx(R: Floats) -> tuple[float, float, float]:
     """(yaw, pitch, roll) with R = Rz(yaw)·Ry(pitch)·Rx(roll); pitch in [-π/2, π/2]."""
     pitch = math.atan2(-R[2, 0], math.hypot(R[0, 0], R[1, 0]))
     yaw = math.atan2(R[1, 0], R[0, 0])
@@ -63,7 +66,7 @@ def euler_zyx(R: np.ndarray) -> tuple[float, float, float]:
     return yaw, pitch, roll
 
 
-def geodesic_distance(R1: np.ndarray, R2: np.ndarray) -> np.ndarray:
+def geodesic_distance(R1: Floats, R2: Floats) -> Floats:
     """Angle (rad) of R1·R2ᵀ, batched over leading axes, in a stable atan2 form.
 
     Equal to arccos((tr(R1R2ᵀ) − 1)/2) (paper Eq. 5) but exact near identity and π.
@@ -74,7 +77,7 @@ def geodesic_distance(R1: np.ndarray, R2: np.ndarray) -> np.ndarray:
     trace = M[..., 0, 0] + M[..., 1, 1] + M[..., 2, 2]
     axial = np.stack([M[..., 2, 1] - M[..., 1, 2], M[..., 0, 2] - M[..., 2, 0], M[..., 1, 0] - M[..., 0, 1]], axis=-1)
     sin_term = 0.5 * np.linalg.norm(axial, axis=-1)
-    return np.arctan2(sin_term, 0.5 * (trace - 1.0))
+    return cast(Floats, np.arctan2(sin_term, 0.5 * (trace - 1.0)))
 
 
 def direction_angles(d: ArrayLike) -> tuple[float, float]:
@@ -83,17 +86,17 @@ def direction_angles(d: ArrayLike) -> tuple[float, float]:
     return math.atan2(y, x), math.atan2(-z, math.hypot(x, y))
 
 
-def direction_from_angles(yaw: float, pitch: float) -> np.ndarray:
+def direction_from_angles(yaw: float, pitch: float) -> Floats:
     """Unit vector of (yaw, pitch): the x axis of Rz(yaw)·Ry(pitch)."""
     return eye_rotation(yaw, pitch)[:, 0]
 
 
-def eye_centre(head: ArrayLike, eye_offset: ArrayLike) -> np.ndarray:
+def eye_centre(head: ArrayLike, eye_offset: ArrayLike) -> Floats:
     """Position of the eyes' centre in the base frame for head pose (yaw, pitch, roll)."""
     return head_rotation(*head) @ np.asarray(eye_offset, dtype=np.float64)
 
 
-def gaze_ray(eye: ArrayLike, head: ArrayLike, eye_offset: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
+def gaze_ray(eye: ArrayLike, head: ArrayLike, eye_offset: ArrayLike) -> tuple[Floats, Floats]:
     """(origin, unit direction) of the gaze in the base frame."""
     R = head_rotation(*head) @ eye_rotation(*eye)
     return eye_centre(head, eye_offset), R[:, 0]
@@ -126,7 +129,7 @@ def angle_between(a: ArrayLike, b: ArrayLike) -> float:
 # --------------------------------------------------------------------------- rigid transforms
 
 
-def make_transform(R: np.ndarray, t: ArrayLike) -> np.ndarray:
+def make_transform(R: Floats, t: ArrayLike) -> Floats:
     """4×4 homogeneous transform from a rotation and a translation."""
     T = np.eye(4)
     T[:3, :3] = R
@@ -134,19 +137,19 @@ def make_transform(R: np.ndarray, t: ArrayLike) -> np.ndarray:
     return T
 
 
-def invert_transform(T: np.ndarray) -> np.ndarray:
+def invert_transform(T: Floats) -> Floats:
     """Inverse of a rigid 4×4 transform."""
     R = T[:3, :3]
     return make_transform(R.T, -R.T @ T[:3, 3])
 
 
-def transform_points(T: np.ndarray, points: np.ndarray) -> np.ndarray:
+def transform_points(T: Floats, points: Floats) -> Floats:
     """Apply a 4×4 transform to points of shape (..., 3)."""
     points = np.asarray(points, dtype=np.float64)
-    return points @ T[:3, :3].T + T[:3, 3]
+    return cast(Floats, points @ T[:3, :3].T + T[:3, 3])
 
 
-def camera_pose(xyz: ArrayLike, yaw: float = 0.0, pitch: float = 0.0, roll: float = 0.0) -> np.ndarray:
+def camera_pose(xyz: ArrayLike, yaw: float = 0.0, pitch: float = 0.0, roll: float = 0.0) -> Floats:
     """T_base_cam of a camera at ``xyz`` whose viewing axis has body angles (yaw, pitch, roll).
 
     With all angles 0 the optical axis (z) points along base +x, image right along −y.
@@ -157,13 +160,13 @@ def camera_pose(xyz: ArrayLike, yaw: float = 0.0, pitch: float = 0.0, roll: floa
 # --------------------------------------------------------------------------- pinhole
 
 
-def backproject(u: ArrayLike, v: ArrayLike, z: ArrayLike, fx: float, fy: float, cx: float, cy: float) -> np.ndarray:
+def backproject(u: ArrayLike, v: ArrayLike, z: ArrayLike, fx: float, fy: float, cx: float, cy: float) -> Floats:
     """Pixels with depth Z (m) → points (..., 3) in the camera optical frame."""
     u, v, z = (np.asarray(a, dtype=np.float64) for a in (u, v, z))
     return np.stack([(u - cx) * z / fx, (v - cy) * z / fy, z], axis=-1)
 
 
-def project(points: np.ndarray, fx: float, fy: float, cx: float, cy: float) -> np.ndarray:
+def project(points: Floats, fx: float, fy: float, cx: float, cy: float) -> Floats:
     """Optical-frame points (..., 3) with z > 0 → pixels (..., 2)."""
     p = np.asarray(points, dtype=np.float64)
     return np.stack([fx * p[..., 0] / p[..., 2] + cx, fy * p[..., 1] / p[..., 2] + cy], axis=-1)
@@ -179,27 +182,27 @@ class PinholeCamera:
     fy: float
     cx: float
     cy: float
-    T_base_cam: np.ndarray = field(default_factory=lambda: np.eye(4))
+    T_base_cam: Floats = field(default_factory=lambda: np.eye(4))
     depth_scale: float = 0.001  # metres per depth unit
 
-    def scaled(self, width: int, height: int) -> "PinholeCamera":
+    def scaled(self, width: int, height: int) -> PinholeCamera:
         """The same camera for an image resized to ``width`` × ``height``."""
         sx, sy = width / self.width, height / self.height
         return replace(
             self, width=width, height=height, fx=self.fx * sx, fy=self.fy * sy, cx=self.cx * sx, cy=self.cy * sy
         )
 
-    def to_optical(self, p_base: np.ndarray) -> np.ndarray:
+    def to_optical(self, p_base: Floats) -> Floats:
         """Base-frame points (..., 3) → optical-frame points."""
         return transform_points(invert_transform(self.T_base_cam), np.asarray(p_base, dtype=np.float64))
 
-    def project(self, p_base: np.ndarray) -> np.ndarray:
+    def project(self, p_base: Floats) -> Floats:
         """Base-frame points (..., 3) → (u, v, Z) (..., 3), Z the optical depth in metres."""
         p = self.to_optical(p_base)
         uv = project(p, self.fx, self.fy, self.cx, self.cy)
         return np.concatenate([uv, p[..., 2:3]], axis=-1)
 
-    def backproject(self, u: ArrayLike, v: ArrayLike, z: ArrayLike) -> np.ndarray:
+    def backproject(self, u: ArrayLike, v: ArrayLike, z: ArrayLike) -> Floats:
         """Pixels with optical depth Z (m) → base-frame points (..., 3)."""
         return transform_points(self.T_base_cam, backproject(u, v, z, self.fx, self.fy, self.cx, self.cy))
 

@@ -12,7 +12,7 @@ from common.errors import RgsError
 def start_child(cmd: list[str], wait_for: str | None) -> subprocess.Popen[str]:
     """Start a child; with ``wait_for``, block until its first stdout line has that text."""
     if wait_for is None:
-        return subprocess.Popen(cmd)
+        return subprocess.Popen(cmd, text=True)  # inherits stdout; text only types it
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, text=True)
     stdout = proc.stdout
     if stdout is None:  # never with stdout=PIPE; narrows the type

@@ -8,11 +8,13 @@ from __future__ import annotations
 
 import math
 import os
+from importlib import resources
 from pathlib import Path
 from typing import Literal
 
 import numpy as np
 import yaml
+from numpy.typing import NDArray
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
 from common.errors import RobotModelError, describe_validation
@@ -22,7 +24,7 @@ from common.keys import check_name
 JOINTS: tuple[str, ...] = ("eye_yaw", "eye_pitch", "head_yaw", "head_pitch", "head_roll")
 EYE_JOINTS = JOINTS[:2]
 HEAD_JOINTS = JOINTS[2:]
-ROBOTS_DIR = Path(__file__).resolve().parent.parent / "deploy" / "robots"
+ROBOTS_DIR = Path(str(resources.files("deploy") / "robots"))  # package data: works from a wheel too
 
 
 class _Strict(BaseModel):
@@ -59,7 +61,7 @@ class JointSpec(_Strict):
     servo: ServoSpec
 
     @model_validator(mode="after")
-    def _ordered(self) -> "JointSpec":
+    def _ordered(self) -> JointSpec:
         if not self.min_deg < self.max_deg:
             raise ValueError(f"min_deg ({self.min_deg}) must be below max_deg ({self.max_deg})")
         if not self.min_deg <= self.rest_deg <= self.max_deg:
@@ -94,7 +96,7 @@ class CameraSpec(_Strict):
     cy: float = 240.0
     depth_scale: float = Field(0.001, gt=0)
 
-    def T_base_cam(self) -> np.ndarray:
+    def T_base_cam(self) -> NDArray[np.float64]:
         return camera_pose(
             self.position_m, math.radians(self.yaw_deg), math.radians(self.pitch_deg), math.radians(self.roll_deg)
         )
@@ -125,7 +127,7 @@ class RobotModel(_Strict):
     bus: BusSpec = BusSpec()
 
     @model_validator(mode="after")
-    def _complete(self) -> "RobotModel":
+    def _complete(self) -> RobotModel:
         check_name(self.name)
         missing = [j for j in JOINTS if j not in self.joints]
         extra = [j for j in self.joints if j not in JOINTS]

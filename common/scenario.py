@@ -84,7 +84,7 @@ class Scenario(_Strict):
     expect: Expectation | None = None
 
     @model_validator(mode="after")
-    def _consistent(self) -> "Scenario":
+    def _consistent(self) -> Scenario:
         ids = [p.id for p in self.people] + [o.id for o in self.objects]
         dupes = sorted({i for i in ids if ids.count(i) > 1})
         if dupes:

@@ -8,10 +8,11 @@ from __future__ import annotations
 
 import math
 from collections import defaultdict
+from collections.abc import Callable
 
 from common.messages import Candidate, SceneEvent, SceneObservation
 
-_PHRASES = {
+_PHRASES: dict[str, Callable[[SceneEvent], str]] = {
     "entered": lambda e: "entered the scene",
     "left": lambda e: "left the scene",
     "waving": lambda e: "is waving",
