@@ -2,6 +2,7 @@
 # RGS quick start: sets up .venv when needed (idempotent), then runs the demo or the tests.
 #   bash deploy/quickstart.sh demo   # end-to-end demo on a simulated head; prints where output went
 #   bash deploy/quickstart.sh test   # the whole test suite
+#   bash deploy/quickstart.sh lint   # ruff (lint + format check) and mypy (strict on common/)
 #   bash deploy/quickstart.sh setup  # only the set-up
 # Needs Python >= 3.11 with pip and venv. Downloads no model at run time: every model used ships
 # inside a package or is trained by the project and committed.
@@ -26,7 +27,7 @@ setup() {
   "$VENV/bin/python" -m pip install -q --upgrade pip
   # torch first, pinned: a bare or open-ended torch requirement can pull a multi-GB CUDA build
   "$VENV/bin/python" -m pip install -q "torch==2.13.0"
-  "$VENV/bin/python" -m pip install -q -e ".[test]"
+  "$VENV/bin/python" -m pip install -q -e ".[test,lint]"
   # mediapipe 0.10.21 is the last release whose wheel bundles its models; its declared
   # dependencies pull jax and the GUI OpenCV build, so it goes in without them (its runtime
   # needs are in pyproject.toml)
@@ -53,6 +54,12 @@ case "${1:-}" in
     shift
     "$VENV/bin/rgs" demo "$@"
     ;;
+  lint)
+    setup
+    "$VENV/bin/ruff" check .
+    "$VENV/bin/ruff" format --check .
+    "$VENV/bin/mypy"
+    ;;
   test)
     system_tools
     setup
@@ -62,7 +69,7 @@ case "${1:-}" in
     echo "[rgs] test report written to $ROOT/out/test-report.xml"
     ;;
   *)
-    echo "usage: bash deploy/quickstart.sh demo|test|setup" >&2
+    echo "usage: bash deploy/quickstart.sh demo|test|lint|setup" >&2
     exit 2
     ;;
 esac
