@@ -9,39 +9,26 @@ from __future__ import annotations
 import argparse
 import logging
 
+from services.memory.settings import Settings
+
 log = logging.getLogger(__name__)
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--k", type=int, help="cycles of history (default 10)")
-    parser.add_argument("--log-path", help="append-only log file (default out/memory/history.log)")
+    from common.cli import add_settings_arguments
+
+    add_settings_arguments(parser, Settings, title="memory")
     parser.add_argument("--no-log", dest="log_path", action="store_const", const="", help="keep no log on disk")
 
 
-def main(args: argparse.Namespace) -> int:
-    from common.bus import open_node
-    from common.cli import bus_config, file_config
-    from common.config import load_settings
-    from services.memory.store import MemorySettings, MemoryStore
-
-    settings = load_settings(MemorySettings, "memory", file_config(args), vars(args))
-    if settings.log_path == "":
-        settings = settings.model_copy(update={"log_path": None})
-    store = MemoryStore(settings)
-    try:
-        with open_node(bus_config(args), "memory") as node:
-            serve(node, store)
-            log.info("memory up: k=%d, log=%s, resumed %d records", settings.k, settings.log_path, store.resumed)
-            node.wait_until_stopped()
-    finally:
-        store.close()
-    return 0
-
-
-def serve(node, store) -> None:
-    """Wire a MemoryStore to a Node: two subscriptions and the history queryable."""
+def serve(node, settings: Settings, *, store=None):
+    """Wire a MemoryStore (``store``, or one made from ``settings``) to a Node: two subscriptions
+    and the history queryable; returns the store (close it when done)."""
     from common.messages import GazeTarget, SceneObservation
-    from services.memory.store import parse_query
+    from services.memory.store import MemoryStore, parse_query
+
+    if store is None:
+        store = MemoryStore(settings)
 
     def on_message(message, key: str) -> None:
         if store.add(message):
@@ -54,3 +41,23 @@ def serve(node, store) -> None:
     node.subscribe("scene", SceneObservation, on_message)
     node.subscribe("target", GazeTarget, on_message)
     node.queryable("history", answer)
+    return store
+
+
+def main(args: argparse.Namespace) -> int:
+    from common.bus import open_node
+    from common.cli import bus_config, settings_from_args
+    from services.memory.store import MemoryStore
+
+    settings = settings_from_args(Settings, "memory", args)
+    if settings.log_path == "":
+        settings = settings.model_copy(update={"log_path": None})
+    store = MemoryStore(settings)  # reads the log back before the service joins the bus
+    try:
+        with open_node(bus_config(args), "memory") as node:
+            serve(node, settings, store=store)
+            log.info("memory up: k=%d, log=%s, resumed %d records", settings.k, settings.log_path, store.resumed)
+            node.wait_until_stopped()
+    finally:
+        store.close()
+    return 0

@@ -6,23 +6,12 @@ import logging
 import threading
 from pathlib import Path
 
-from pydantic import BaseModel, ConfigDict, Field
-
 from common.history import MemoryBuffer
 from common.messages import GazeTarget, InteractionHistory, Message, SceneObservation
 from services.memory.journal import Journal
+from services.memory.settings import Settings as MemorySettings
 
 log = logging.getLogger(__name__)
-
-
-class MemorySettings(BaseModel):
-    """Config section ``memory`` (env ``RGS_MEMORY_<FIELD>``)."""
-
-    model_config = ConfigDict(extra="forbid")
-    k: int = Field(10, ge=0, description="cycles of history (the paper: k = 10, 15 s)")
-    log_path: str | None = Field("out/memory/history.log", description="append-only log; empty or null: no log")
-    log_images: bool = Field(True, description="keep the marked images in the log")
-    compact_every: int = Field(200, ge=1, description="rewrite the log after this many appends")
 
 
 class MemoryStore:

@@ -58,13 +58,15 @@ def register(cli) -> None:
 
 
 def _vlm_flags(p: argparse.ArgumentParser) -> None:
-    g = p.add_argument_group("VLM (for --reasoner vlm; also config section 'reasoner' and RGS_REASONER_*)")
-    g.add_argument("--preset", help="doubao, openai, qwen, vllm, ollama, llamacpp")
-    g.add_argument("--base-url")
-    g.add_argument("--model")
-    g.add_argument("--api-key-env", help="environment variable holding the API key")
-    g.add_argument("--budget-s", type=float)
-    g.add_argument("--template")
+    from common.cli import add_settings_arguments
+    from services.reasoner.settings import Settings
+
+    add_settings_arguments(
+        p,
+        Settings,
+        title="VLM (for --reasoner vlm; also config section 'reasoner' and RGS_REASONER_*)",
+        include=("preset", "base_url", "model", "api_key_env", "budget_s", "template"),
+    )
 
 
 def cmd_eval(args: argparse.Namespace) -> int:

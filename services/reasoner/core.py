@@ -13,68 +13,19 @@ published as ``hold`` without a 3-D point, so motion keeps the current gaze.
 from __future__ import annotations
 
 import logging
-import os
 import time
 from collections import Counter
 from concurrent.futures import Future, ThreadPoolExecutor
 from concurrent.futures import TimeoutError as FutureTimeout
-from typing import Literal
-
-from pydantic import BaseModel, ConfigDict, Field, SecretStr
 
 from common.errors import ConfigError
 from common.messages import Candidate, GazeTarget, InteractionHistory, SceneObservation
-from services.reasoner.presets import PRESETS
 from services.reasoner.prompt import build_prompt
-from services.reasoner.rules import Decision, RuleReasoner, RuleSettings
+from services.reasoner.rules import Decision, RuleReasoner
+from services.reasoner.settings import Settings as ReasonerSettings
 from services.reasoner.vlm import VlmAnswer, VlmClient, VlmFault
 
 log = logging.getLogger(__name__)
-
-
-class ReasonerSettings(BaseModel):
-    """Config section ``reasoner`` (env ``RGS_REASONER_<FIELD>``, flags override)."""
-
-    model_config = ConfigDict(extra="forbid")
-    backend: Literal["auto", "rules", "vlm"] = Field("auto", description="auto: the VLM when an endpoint is set")
-    preset: str | None = Field(None, description=f"endpoint preset: {', '.join(PRESETS)}")
-    base_url: str | None = None
-    model: str | None = None
-    api_key: SecretStr | None = None
-    api_key_env: str | None = Field(None, description="environment variable holding the key (preset default)")
-    response_format: Literal["auto", "json_schema", "json_object", "none"] | None = None
-    budget_s: float = Field(1.0, gt=0, description="time for the VLM inside the 1.5 s cycle, from the cycle start")
-    temperature: float = Field(0.0, ge=0)
-    max_tokens: int = Field(200, gt=0)
-    image_detail: Literal["low", "high", "auto"] = "low"
-    previous_image: bool = Field(False, description="send the previous marked image as well")
-    template: str = "gaze-v1"
-    cycle_s: float = Field(1.5, gt=0)
-    history_timeout_s: float = Field(0.15, gt=0, description="GET memory/history timeout")
-    max_depth_age: int = Field(3, ge=0, description="cycles a track's last 3-D point may stand in for missing depth")
-    workers: int = Field(2, ge=1, description="concurrent VLM requests (a late one finishes in the background)")
-    rules: RuleSettings = Field(default_factory=RuleSettings)
-
-    def resolved(self) -> "ReasonerSettings":
-        """Settings with the preset's defaults filled in and the key read from its variable."""
-        values = self.model_dump()
-        values["api_key"] = self.api_key
-        if self.preset:
-            if self.preset not in PRESETS:
-                raise ConfigError(f"reasoner.preset: unknown preset {self.preset!r}; known: {sorted(PRESETS)}")
-            p = PRESETS[self.preset]
-            values["base_url"] = self.base_url or p.base_url
-            values["model"] = self.model or p.model
-            values["api_key_env"] = self.api_key_env or p.api_key_env
-            values["response_format"] = self.response_format or p.response_format
-        if values["api_key"] is None and values["api_key_env"] and os.environ.get(values["api_key_env"]):
-            values["api_key"] = SecretStr(os.environ[values["api_key_env"]])
-        values["response_format"] = values["response_format"] or "auto"
-        return ReasonerSettings.model_validate(values)
-
-    @property
-    def uses_vlm(self) -> bool:
-        return self.backend == "vlm" or (self.backend == "auto" and bool(self.base_url))
 
 
 def target_point(c: Candidate) -> tuple[float, float]:

@@ -13,19 +13,15 @@ import threading
 import time
 from collections.abc import Callable
 
+from services.reasoner.settings import Settings
+
 log = logging.getLogger(__name__)
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument(
-        "--backend", choices=["auto", "rules", "vlm"], help="default auto: the VLM when an endpoint is set"
-    )
-    parser.add_argument("--preset", help="VLM endpoint preset (doubao, openai, qwen, vllm, ollama, llamacpp)")
-    parser.add_argument("--base-url", help="OpenAI-compatible base URL, e.g. http://127.0.0.1:8000/v1")
-    parser.add_argument("--model", help="model name")
-    parser.add_argument("--api-key-env", help="environment variable holding the API key")
-    parser.add_argument("--budget-s", type=float, help="VLM time budget per cycle (default 1.0)")
-    parser.add_argument("--template", help="prompt template version (default gaze-v1)")
+    from common.cli import add_settings_arguments
+
+    add_settings_arguments(parser, Settings, title="reasoner")
 
 
 class Mailbox:
@@ -51,10 +47,16 @@ class Mailbox:
             return item
 
 
-def serve(node, reasoner, history_timeout_s: float = 0.15) -> threading.Thread:
-    """Wire a Reasoner to a Node; returns the worker thread (it ends when the node stops)."""
+def serve(node, settings: Settings, *, reasoner=None) -> threading.Thread:
+    """Wire a Reasoner (``reasoner``, or one made from ``settings`` and closed when the node stops)
+    to a Node; returns the worker thread (it ends when the node stops)."""
     from common.messages import GazeTarget, InteractionHistory, SceneObservation
+    from services.reasoner.core import Reasoner
 
+    own = reasoner is None
+    if reasoner is None:
+        reasoner = Reasoner(settings)
+    history_timeout_s = settings.history_timeout_s
     box = Mailbox()
     pub = node.publisher("target", GazeTarget)
     node.subscribe("scene", SceneObservation, lambda scene, key: box.put((scene, time.monotonic())))
@@ -86,6 +88,8 @@ def serve(node, reasoner, history_timeout_s: float = 0.15) -> threading.Thread:
                 cycle(*item)
             except Exception:  # the service goes on with the next scene
                 log.exception("reasoning failed for cycle %d", item[0].cycle)
+        if own:
+            reasoner.close()
 
     thread = threading.Thread(target=work, name="reasoner", daemon=True)
     thread.start()
@@ -94,15 +98,14 @@ def serve(node, reasoner, history_timeout_s: float = 0.15) -> threading.Thread:
 
 def main(args: argparse.Namespace) -> int:
     from common.bus import open_node
-    from common.cli import bus_config, file_config
-    from common.config import load_settings
-    from services.reasoner.core import Reasoner, ReasonerSettings
+    from common.cli import bus_config, settings_from_args
+    from services.reasoner.core import Reasoner
 
-    settings = load_settings(ReasonerSettings, "reasoner", file_config(args), vars(args))
-    reasoner = Reasoner(settings)
+    settings = settings_from_args(Settings, "reasoner", args)
+    reasoner = Reasoner(settings)  # a bad VLM configuration fails before the service joins the bus
     try:
         with open_node(bus_config(args), "reasoner") as node:
-            thread = serve(node, reasoner, reasoner.settings.history_timeout_s)
+            thread = serve(node, reasoner.settings, reasoner=reasoner)
             log.info("reasoner up (%s)", "VLM " + str(reasoner.settings.model) if reasoner.client else "rules")
             node.wait_until_stopped()
             thread.join(timeout=2.0)

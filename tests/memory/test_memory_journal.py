@@ -4,7 +4,8 @@ import importlib.util
 import pathlib
 
 from services.memory.journal import read_frames
-from services.memory.store import MemorySettings, MemoryStore
+from services.memory.settings import Settings
+from services.memory.store import MemoryStore
 
 _spec = importlib.util.spec_from_file_location("memory_helpers", pathlib.Path(__file__).with_name("helpers.py"))
 H = importlib.util.module_from_spec(_spec)
@@ -12,7 +13,7 @@ _spec.loader.exec_module(H)
 
 
 def store(path, **kw) -> MemoryStore:
-    return MemoryStore(MemorySettings(log_path=str(path), **kw))
+    return MemoryStore(Settings(log_path=str(path), **kw))
 
 
 def test_restart_resumes_the_history(tmp_path):
@@ -83,6 +84,6 @@ def test_images_can_be_left_out_of_the_log(tmp_path):
 
 
 def test_no_log_path_keeps_nothing_on_disk(tmp_path):
-    s = MemoryStore(MemorySettings(log_path=None))
+    s = MemoryStore(Settings(log_path=None))
     s.add(H.scene(0))
     assert s.journal is None and s.history().last_cycle == 0

@@ -8,7 +8,8 @@ import threading
 
 from common.messages import GazeTarget, InteractionHistory, SceneObservation
 from services.memory.node import serve
-from services.memory.store import MemorySettings, MemoryStore, parse_query
+from services.memory.settings import Settings
+from services.memory.store import MemoryStore, parse_query
 
 _spec = importlib.util.spec_from_file_location("memory_helpers", pathlib.Path(__file__).with_name("helpers.py"))
 H = importlib.util.module_from_spec(_spec)
@@ -40,9 +41,9 @@ def test_parse_query():
 
 
 def test_memory_service_over_zenoh(make_node, tmp_path):
-    store = Counting(MemorySettings(k=3, log_path=str(tmp_path / "h.log")), n=10)
+    store = Counting(Settings(k=3, log_path=str(tmp_path / "h.log")), n=10)
     memory = make_node("memory")
-    serve(memory, store)
+    serve(memory, store.settings, store=store)
     client = make_node("tester")
     scenes = client.publisher("scene", SceneObservation)
     targets = client.publisher("target", GazeTarget)

@@ -35,7 +35,8 @@ def test_dataset_simulate_prints_json_lines(capsys):
 
 def test_memory_dump(tmp_path, capsys):
     from common.messages import SceneObservation
-    from services.memory.store import MemorySettings, MemoryStore
+    from services.memory.settings import Settings as MemorySettings
+    from services.memory.store import MemoryStore
 
     log = tmp_path / "h.log"
     store = MemoryStore(MemorySettings(log_path=str(log)))

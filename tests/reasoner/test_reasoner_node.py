@@ -7,11 +7,13 @@ import queue
 from common.messages import GazeTarget, InteractionHistory, SceneObservation
 from common.scenario import load_suite
 from services.memory.node import serve as serve_memory
-from services.memory.store import MemorySettings, MemoryStore
-from services.reasoner.core import Reasoner, ReasonerSettings
+from services.memory.settings import Settings as MemorySettings
+from services.memory.store import MemoryStore
+from services.reasoner.core import Reasoner
 from services.reasoner.evaluate import SUITE
 from services.reasoner.node import Mailbox
 from services.reasoner.node import serve as serve_reasoner
+from services.reasoner.settings import Settings as ReasonerSettings
 from simulation.observations import NoiseConfig, simulate
 
 
@@ -20,9 +22,9 @@ def run_loop(make_node, with_memory: bool):
     cycles = simulate(scenario, NoiseConfig.preset("none"), seed=0)
     store = MemoryStore(MemorySettings(k=10, log_path=None))
     if with_memory:
-        serve_memory(make_node("memory"), store)
-    reasoner = Reasoner(ReasonerSettings(backend="rules"))
-    serve_reasoner(make_node("reasoner"), reasoner, history_timeout_s=0.5 if with_memory else 0.05)
+        serve_memory(make_node("memory"), store.settings, store=store)
+    reasoner = Reasoner(ReasonerSettings(backend="rules", history_timeout_s=0.5 if with_memory else 0.05))
+    serve_reasoner(make_node("reasoner"), reasoner.settings, reasoner=reasoner)
     tester = make_node("tester")
     got: queue.Queue[GazeTarget] = queue.Queue()
     tester.subscribe("target", GazeTarget, lambda msg, key: got.put(msg))
