@@ -145,6 +145,19 @@ def _scalar_type(annotation: Any) -> Callable[[str], Any] | None:
     return None
 
 
+_UNITS = ("s", "ms", "hz", "m", "mb", "db", "deg", "px")
+
+
+def _metavar(name: str, kind: Any) -> str:
+    """What the help calls a flag's value: N for counts, the unit for quantities, else the name."""
+    if kind is int:
+        return "N"
+    if kind is float:
+        unit = name.rpartition("_")[2]
+        return unit.upper() if "_" in name and unit in _UNITS else "X"
+    return name.upper()
+
+
 def _flag_kwargs(owner: str, name: str, annotation: Any) -> dict[str, Any]:
     """argparse keyword arguments for a field of type ``annotation`` (TypeError if it has no flag form)."""
     inner = _without_none(annotation)
@@ -211,7 +224,7 @@ def add_settings_arguments(
         elif "choices" in extra:
             kwargs["choices"] = list(extra["choices"])
         if "choices" not in kwargs and kwargs.get("action") is not argparse.BooleanOptionalAction:
-            kwargs["metavar"] = extra.get("metavar", name.upper())
+            kwargs["metavar"] = extra.get("metavar") or _metavar(name, kwargs.get("item_type", kwargs.get("type")))
         flag = extra.get("flag") or f"--{_flag_prefix}{name.replace('_', '-')}"
         names = [flag, *extra.get("aliases", [])]
         where.add_argument(*names, dest=dest, default=None, help=_help(field), **kwargs)
