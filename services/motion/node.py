@@ -13,28 +13,12 @@ import argparse
 import logging
 import threading
 from pathlib import Path
-from typing import Literal
-
-from pydantic import BaseModel, ConfigDict, Field
 
 from common.errors import RejectedInput
 from common.messages import GazeShift, GazeTarget, JointState
+from services.motion.settings import Settings
 
 log = logging.getLogger(__name__)
-
-
-class MotionSettings(BaseModel):
-    """Section ``motion`` of the config file; env RGS_MOTION_<FIELD>; flags."""
-
-    model_config = ConfigDict(extra="forbid")
-    robot_model: str | None = None  # robot file name or path (default: the bus robot's name)
-    checkpoint: str | None = None  # checkpoint directory (default: the shipped one)
-    code_mode: Literal["sample", "argmax"] = "sample"  # draw codes from the prior, or the arg-max (deterministic)
-    temperature: float = Field(1.0, gt=0.0)
-    refine_eyes: bool = True
-    seed: int | None = None
-    min_distance_m: float = Field(0.15, gt=0.0)
-    threads: int = Field(1, ge=1)
 
 
 class MotionService:
@@ -86,7 +70,7 @@ def _deg(values: tuple[float, ...]) -> list[float]:
     return [v * 57.29577951308232 for v in values]
 
 
-def build_service(settings: MotionSettings, robot_name: str = "head") -> MotionService:
+def build_service(settings: Settings, robot_name: str = "head") -> MotionService:
     """Load the robot and the checkpoint; RobotModelError / ModelError name what is wrong."""
     import torch
 
@@ -107,8 +91,11 @@ def build_service(settings: MotionSettings, robot_name: str = "head") -> MotionS
     return MotionService(MotionGenerator.from_checkpoint(checkpoint, robot, shift_settings), robot.rest_pose())
 
 
-def serve(node, service: MotionService):
-    """Wire the service to a Node: subscribe target and joint state; returns the shift publisher."""
+def serve(node, settings: Settings, *, service: MotionService | None = None):
+    """Wire the service (``service``, or one built from ``settings`` for the node's robot) to a
+    Node: subscribe target and joint state; returns the shift publisher."""
+    if service is None:
+        service = build_service(settings, node.keys.robot)
     publisher = node.publisher("shift", GazeShift)
 
     def on_target(msg: GazeTarget, key: str) -> None:
@@ -122,36 +109,20 @@ def serve(node, service: MotionService):
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    g = parser.add_argument_group("motion")
-    g.add_argument("--robot-model", dest="robot_model", help="robot model file name or path (default: --robot)")
-    g.add_argument("--checkpoint", help="checkpoint directory (default: the shipped model)")
-    g.add_argument(
-        "--code-mode",
-        dest="code_mode",
-        choices=["sample", "argmax"],
-        help="sample codes from the prior, or take the arg-max (deterministic)",
-    )
-    g.add_argument("--temperature", type=float, help="sampling temperature on top of the calibrated prior (default 1)")
-    g.add_argument(
-        "--refine-eyes",
-        dest="refine_eyes",
-        action=argparse.BooleanOptionalAction,
-        default=None,
-        help="re-aim the eyes so the gaze lands exactly on the target (default on)",
-    )
-    g.add_argument("--seed", type=int, help="seed of the code sampler")
+    from common.cli import add_settings_arguments
+
+    add_settings_arguments(parser, Settings, title="motion")
 
 
 def main(args: argparse.Namespace) -> int:
     from common.bus import open_node
-    from common.cli import bus_config, file_config
-    from common.config import load_settings
+    from common.cli import bus_config, settings_from_args
 
-    settings = load_settings(MotionSettings, "motion", file_config(args), vars(args))
+    settings = settings_from_args(Settings, "motion", args)
     bus = bus_config(args)
-    service = build_service(settings, bus.robot)
+    service = build_service(settings, bus.robot)  # the model loads before the service joins the bus
     with open_node(bus, "motion") as node:
-        serve(node, service)
+        serve(node, settings, service=service)
         log.info(
             "motion ready (mode %s, temperature %.2f, refine_eyes %s)",
             settings.code_mode,

@@ -13,8 +13,9 @@ import pytest
 
 from common.config import load_settings
 from common.messages import EmergencyStop, GazeShift, JointState
-from services.actuator.node import ActuatorSettings, serve
+from services.actuator.node import serve
 from services.actuator.servo_sim import ServoSimulator
+from services.actuator.settings import Settings as ActuatorSettings
 
 
 def wait_for(states: queue.Queue, predicate, timeout_s: float = 5.0) -> JointState:
@@ -34,13 +35,22 @@ def wait_for(states: queue.Queue, predicate, timeout_s: float = 5.0) -> JointSta
             return state
 
 
+def serve_until_stopped(node, settings: ActuatorSettings) -> None:
+    """What ``rgs run actuator`` does on its node: serve, wait for the stop, rest and release."""
+    controller = serve(node, settings)
+    try:
+        node.wait_until_stopped()
+    finally:
+        controller.stop(rest=True)
+
+
 def start_service(make_node, settings: ActuatorSettings):
     """The actuator service on its own node in a thread, and a client node collecting its states."""
     actuator = make_node("actuator")
     client = make_node("motion")
     states: queue.Queue = queue.Queue()
     client.subscribe("joint_state", JointState, lambda msg, key: states.put(msg))
-    service = threading.Thread(target=serve, args=(settings, actuator), daemon=True)
+    service = threading.Thread(target=serve_until_stopped, args=(actuator, settings), daemon=True)
     service.start()
     return actuator, client, states, service
 

@@ -13,17 +13,19 @@ from common.errors import RobotModelError
 from common.geometry import gaze_error
 from common.messages import EyePose, GazeShift, GazeTarget, HeadPose, JointState, to_plain
 from common.robot import load_robot
-from services.motion.node import MotionSettings, build_service, serve
+from services.motion.node import build_service, serve
+from services.motion.settings import Settings
 
 
 @pytest.fixture
 def running(make_node):
     """(service, target publisher, joint publisher, queue of received shifts, joint-state event)."""
-    service = build_service(MotionSettings(code_mode="argmax"))
+    settings = Settings(code_mode="argmax")
+    service = build_service(settings)
     joint_seen = threading.Event()
     on_joint = service.on_joint_state
     service.on_joint_state = lambda msg, key="": (on_joint(msg, key), joint_seen.set())  # type: ignore[method-assign]
-    shift_pub = serve(make_node("motion"), service)
+    shift_pub = serve(make_node("motion"), settings, service=service)
     client = make_node("tester")
     shifts: queue.Queue[GazeShift] = queue.Queue()
     client.subscribe("shift", GazeShift, lambda msg, key: shifts.put(msg))
@@ -81,4 +83,4 @@ def test_hold_and_bad_targets_produce_no_shift_and_the_service_keeps_running(run
 
 def test_unknown_robot_fails_clearly():
     with pytest.raises(RobotModelError, match="unknown robot 'nosuchrobot'"):
-        build_service(MotionSettings(robot_model="nosuchrobot"))
+        build_service(Settings(robot_model="nosuchrobot"))

@@ -1,0 +1,27 @@
+"""Settings of the motion service: config section ``motion``, env ``RGS_MOTION_<FIELD>``, flags."""
+
+from __future__ import annotations
+
+from typing import Literal
+
+from pydantic import BaseModel, ConfigDict, Field
+
+
+class Settings(BaseModel):
+    """Section ``motion`` of the config file; env RGS_MOTION_<FIELD>; flags."""
+
+    model_config = ConfigDict(extra="forbid")
+    robot_model: str | None = Field(
+        None, description="robot model file name or path (unset: the bus robot's name, --robot)"
+    )
+    checkpoint: str | None = Field(
+        None, description="checkpoint directory (unset: the shipped model)", json_schema_extra={"metavar": "DIR"}
+    )
+    code_mode: Literal["sample", "argmax"] = Field(
+        "sample", description="draw codes from the prior, or take the arg-max (deterministic)"
+    )
+    temperature: float = Field(1.0, gt=0.0, description="sampling temperature on top of the calibrated prior (p^(1/T))")
+    refine_eyes: bool = Field(True, description="re-aim the eyes so the gaze lands exactly on the target")
+    seed: int | None = Field(None, description="seed of the code sampler (unset: a fresh one)")
+    min_distance_m: float = Field(0.15, gt=0.0, description="targets closer than this are inside the head, in m")
+    threads: int = Field(1, ge=1, description="torch threads")
