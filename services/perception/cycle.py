@@ -23,7 +23,6 @@ from collections import deque
 from dataclasses import dataclass, field
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field
 
 from common.errors import RejectedInput
 from common.frames import decode_color, decode_depth, depth_to_metres
@@ -35,31 +34,11 @@ from services.perception.events import EventSettings, Target, find_events
 from services.perception.marks import MarkInstance, draw_marks
 from services.perception.models.base import Timings
 from services.perception.models.objects import colour_name
-from services.perception.models.pipeline import FrameAnalysis, FramePipeline, ModelSettings, PersonObs
-from services.perception.speech import SpeechSettings, SpeechTracker
+from services.perception.models.pipeline import FrameAnalysis, FramePipeline, PersonObs
+from services.perception.settings import Settings as PerceptionSettings
+from services.perception.speech import SpeechTracker
 
 log = logging.getLogger(__name__)
-
-
-class PerceptionSettings(BaseModel):
-    """Settings of the perception service (config section ``perception``)."""
-
-    model_config = ConfigDict(extra="forbid")
-    cycle_s: float = Field(1.5, gt=0)
-    sample_hz: float = Field(10.0, gt=0)  # frames per second the people models run on
-    grace_s: float = Field(0.05, ge=0)  # wait this long past a window's end for late frames
-    depth_match_s: float = Field(0.1, ge=0)  # max stamp difference of the final colour and depth frames
-    jpeg_quality: int = Field(80, ge=10, le=100)
-    announce_initial: bool = False  # 'entered' events for people already there in the first cycle
-    look_max_deg: float = Field(20.0, gt=0)
-    point_max_deg: float = Field(15.0, gt=0)
-    min_event_fraction: float = Field(0.4, gt=0, le=1)
-    wave_min_amplitude: float = Field(0.25, gt=0)
-    info_timeout_s: float = Field(0.5, gt=0)  # node: one GET of sensor/info
-    info_retry_s: float = Field(1.0, gt=0)  # node: pause between GETs until it answers
-    source: str = "perception"
-    models: ModelSettings = Field(default_factory=ModelSettings)
-    speech: SpeechSettings = Field(default_factory=SpeechSettings)
 
 
 # --------------------------------------------------------------------------- decoding

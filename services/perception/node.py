@@ -17,12 +17,11 @@ import time
 from typing import Any
 
 from common.bus import Node, open_node
-from common.config import load_settings
 from common.messages import AudioChunk, CameraInfo, ColorFrame, DepthFrame, SceneObservation
+from services.perception.settings import Settings
 
 log = logging.getLogger(__name__)
 SERVICE = "perception"
-MODEL_FLAGS = ("faces", "pose", "masks", "objects", "object_model")
 
 
 class PerceptionService:
@@ -130,46 +129,45 @@ class PerceptionService:
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    g = parser.add_argument_group("perception")
-    g.add_argument("--cycle-s", type=float, dest="cycle_s", help="cycle length in seconds (default 1.5)")
-    g.add_argument(
-        "--sample-hz", type=float, dest="sample_hz", help="frames per second the people models run on (default 10)"
-    )
-    g.add_argument("--jpeg-quality", type=int, dest="jpeg_quality", help="quality of the marked image (default 80)")
-    g.add_argument("--faces", choices=["mediapipe", "haar"], help="face detector (default mediapipe)")
-    g.add_argument("--pose", choices=["mediapipe", "none"], help="body pose model (default mediapipe)")
-    g.add_argument("--masks", choices=["mediapipe", "none"], help="person masks (default mediapipe)")
-    g.add_argument("--objects", choices=["depth", "onnx", "none"], help="object detector (default depth)")
-    g.add_argument("--object-model", dest="object_model", help="ONNX detector file (with --objects onnx)")
-    g.add_argument("--no-speech", action="store_true", help="no voice activity or speech recognition")
+    from common.cli import add_settings_arguments
+    from services.perception.models import pipeline
+
+    def role(registry: dict) -> list[str]:
+        return sorted(set(registry) | {"none"})
+
+    choices = {
+        "models.faces": sorted(pipeline.FACE_DETECTORS),
+        "models.landmarks": role(pipeline.LANDMARK_MODELS),
+        "models.pose": role(pipeline.POSE_MODELS),
+        "models.masks": role(pipeline.SEGMENTERS),
+        "models.objects": role(pipeline.OBJECT_DETECTORS),
+    }
+    add_settings_arguments(parser, Settings, title="perception", choices=choices)
 
 
-def settings_from_args(args: argparse.Namespace) -> Any:
-    """PerceptionSettings layered file → environment → flags."""
-    from common.cli import file_config
-    from services.perception.cycle import PerceptionSettings
+def serve(node: Node, settings: Settings, *, builder: Any = None) -> PerceptionService:
+    """Wire a CycleBuilder (``builder``, or one made from ``settings``) to an open Node and start
+    the worker; returns the PerceptionService (``join`` it, then close the builder, once the node stops)."""
+    if builder is None:
+        from services.perception.cycle import CycleBuilder
 
-    settings = load_settings(PerceptionSettings, "perception", file_config(args), vars(args))
-    models = {k: getattr(args, k) for k in MODEL_FLAGS if getattr(args, k, None) is not None}
-    if models:
-        settings.models = settings.models.model_copy(update=models)
-    if getattr(args, "no_speech", False):
-        settings.speech = settings.speech.model_copy(update={"enabled": False})
-    return settings
+        builder = CycleBuilder(settings)
+    service = PerceptionService(node, builder, settings)
+    service.start()
+    return service
 
 
 def main(args: argparse.Namespace) -> int:
-    from common.cli import bus_config
+    from common.cli import bus_config, settings_from_args
     from services.perception.cycle import CycleBuilder
 
-    settings = settings_from_args(args)
+    settings = settings_from_args(Settings, SERVICE, args)
     builder = CycleBuilder(settings)
     log.info("loading perception models")
     builder.pipeline.warm_up()
     builder.speech.warm_up()
     with open_node(bus_config(args), SERVICE) as node:
-        service = PerceptionService(node, builder, settings)
-        service.start()
+        service = serve(node, settings, builder=builder)
         log.info("perception running: cycle %.2f s, people models at %.1f Hz", settings.cycle_s, settings.sample_hz)
         node.wait_until_stopped()
         service.join()

@@ -46,19 +46,39 @@ S = 1_000_000_000
 
 class SpeechSettings(BaseModel):
     model_config = ConfigDict(extra="forbid")
-    enabled: bool = True
-    vad: str = "webrtc"  # voice activity backend of services.perception.audio
-    asr: str = "pocketsphinx"  # speech recogniser backend; "none" = voice activity only
-    asr_model: str | None = None  # model directory of a better recogniser, if it needs one
-    vocabulary: list[str] = Field(default_factory=list)  # words to favour (object labels are added)
-    language_model: str = "both"  # both | scene | general (see services.perception.audio.asr.open_stream)
-    asr_wait_s: float = Field(0.08, ge=0)  # longest wait at a window close for the recogniser to catch up
-    word_guard_s: float = Field(0.05, ge=0)  # a word must end this long before the window's end to count in it
-    gate_db: float = Field(6.0, ge=0)  # a stream opens when a chunk is this far above the noise floor
-    hangover_s: float = Field(0.3, ge=0)  # silence after which an utterance has ended
-    max_utterance_s: float = Field(8.0, gt=0)
-    pre_roll_s: float = Field(0.15, ge=0)
-    buffer_s: float = Field(20.0, gt=0)
+    enabled: bool = Field(
+        True, description="voice activity and speech recognition at all", json_schema_extra={"flag": "--speech"}
+    )
+    vad: str = Field("webrtc", description="voice activity backend of services.perception.audio: webrtc | silero")
+    asr: str = Field(
+        "pocketsphinx", description="speech recogniser: pocketsphinx | whisper | none (voice activity only)"
+    )
+    asr_model: str | None = Field(
+        None,
+        description="model folder of a recogniser that needs one (whisper: a CTranslate2 model)",
+        json_schema_extra={"metavar": "DIR"},
+    )
+    vocabulary: list[str] = Field(
+        default_factory=list, description="phrases to favour, comma-separated (object labels are added)"
+    )
+    language_model: str = Field(
+        "both", description="both | scene | general (see services.perception.audio.asr.open_stream)"
+    )
+    asr_wait_s: float = Field(
+        0.08, ge=0, description="longest wait at a window close for the recogniser to catch up, in s"
+    )
+    word_guard_s: float = Field(
+        0.05, ge=0, description="a word must end this long before the window's end to count in it, in s"
+    )
+    gate_db: float = Field(
+        6.0, ge=0, description="a recognition stream opens when a chunk is this far above the noise floor, in dB"
+    )
+    hangover_s: float = Field(0.3, ge=0, description="silence after which an utterance has ended, in s")
+    max_utterance_s: float = Field(8.0, gt=0, description="longest utterance kept open across windows, in s")
+    pre_roll_s: float = Field(
+        0.15, ge=0, description="audio from before its opening fed to a new recognition stream, in s (0.3 at least)"
+    )
+    buffer_s: float = Field(20.0, gt=0, description="audio kept for voice activity, in s")
 
 
 class AudioBuffer:

@@ -11,8 +11,9 @@ import zenoh
 
 from common.codec import encode, encoding_of
 from common.messages import CameraInfo, ColorFrame, DepthFrame, SceneObservation
-from services.perception.cycle import CycleBuilder, PerceptionSettings
+from services.perception.cycle import CycleBuilder
 from services.perception.node import PerceptionService
+from services.perception.settings import Settings
 
 from .frames import color_frame, depth_frame
 
@@ -52,7 +53,7 @@ def _camera_info(sample) -> CameraInfo:
 
 @pytest.fixture
 def service(make_node):
-    settings = PerceptionSettings(sample_hz=10)  # every frame of the 10 fps stream is decoded
+    settings = Settings(sample_hz=10)  # every frame of the 10 fps stream is decoded
     settings.speech.enabled = False
     builder = CycleBuilder(settings)
     node = make_node("perception")

@@ -42,18 +42,44 @@ class ModelSettings(BaseModel):
     """Which model plays each role ('none' switches a role off) and their thresholds."""
 
     model_config = ConfigDict(extra="forbid")
-    faces: str = "mediapipe"  # mediapipe | haar
-    face_range: int = Field(1, ge=0, le=1)  # mediapipe: 0 short range (<2 m), 1 full range (<5 m)
-    face_min_score: float = Field(0.5, ge=0, le=1)
-    landmarks: str = "mediapipe"  # mediapipe | none
-    pose: str = "mediapipe"  # mediapipe | none
-    masks: str = "mediapipe"  # mediapipe | none
-    objects: str = "depth"  # depth | onnx | none
-    object_model: str | None = None  # ONNX file for objects=onnx
-    object_labels: str | None = None  # class names, one per line
-    max_people: int = Field(4, ge=1)
-    person_max_age_s: float = Field(1.0, gt=0)  # occlusion a person track survives
-    object_max_age_s: float = Field(3.5, gt=0)  # objects are seen once per cycle
+    faces: str = Field(
+        "mediapipe", description="face detector: mediapipe | haar", json_schema_extra={"flag": "--faces"}
+    )
+    face_range: int = Field(
+        1,
+        ge=0,
+        le=1,
+        description="mediapipe face range: 0 short (< 2 m), 1 full (< 5 m)",
+        json_schema_extra={"choices": [0, 1]},
+    )
+    face_min_score: float = Field(0.5, ge=0, le=1, description="lowest face detection score, 0-1")
+    landmarks: str = Field("mediapipe", description="face landmark model: mediapipe | none")
+    pose: str = Field(
+        "mediapipe", description="body pose model: mediapipe | none", json_schema_extra={"flag": "--pose"}
+    )
+    masks: str = Field(
+        "mediapipe",
+        description="person masks: mediapipe | none (people are then their boxes)",
+        json_schema_extra={"flag": "--masks"},
+    )
+    objects: str = Field(
+        "depth", description="object detector: depth | onnx | none", json_schema_extra={"flag": "--objects"}
+    )
+    object_model: str | None = Field(
+        None,
+        description="ONNX detector file for objects: onnx",
+        json_schema_extra={"flag": "--object-model", "metavar": "FILE"},
+    )
+    object_labels: str | None = Field(
+        None,
+        description="file of class names, one per line (unset: the model's metadata)",
+        json_schema_extra={"metavar": "FILE"},
+    )
+    max_people: int = Field(4, ge=1, description="most people tracked at once")
+    person_max_age_s: float = Field(1.0, gt=0, description="occlusion a person track survives, in s")
+    object_max_age_s: float = Field(
+        3.5, gt=0, description="time an unseen object track survives (objects are seen once per cycle), in s"
+    )
 
 
 @dataclass
