@@ -46,7 +46,7 @@ class SimulatorProcess:
             raise RuntimeError("servo simulator process did not start")
         self.path: str = parent.recv()
 
-    def __enter__(self) -> "SimulatorProcess":
+    def __enter__(self) -> SimulatorProcess:
         return self
 
     def __exit__(self, *exc: object) -> None:
@@ -175,7 +175,7 @@ def run_variant(priority: int, seconds: float, n_round_trips: int) -> dict:
     out: dict = {"bare_loop_jitter": stats_ms(in_thread(lambda: bare_loop_jitter(100.0, seconds), priority))}
     for protocol in ("feetech", "dynamixel"):
         with SimulatorProcess(protocol, priority) as sim:
-            rt = in_thread(lambda: round_trips(protocol, sim.path, n_round_trips), priority)
+            rt = in_thread(lambda p=protocol, path=sim.path: round_trips(p, path, n_round_trips), priority)
             late, info = controller_jitter(protocol, sim.path, seconds, priority)
         entry = {"round_trip": rt, "controller_jitter": stats_ms(late), **info}
         entry["ratio_sync_to_read_1_p50"] = rt["sync_write_read_5"]["p50_ms"] / rt["read_1"]["p50_ms"]

@@ -65,6 +65,17 @@ def _free_port() -> int:
         return s.getsockname()[1]
 
 
+def _counter(got: list[int], done: threading.Event, n: int) -> Callable[[Any, str], None]:
+    """A subscriber callback that counts into ``got[0]`` and sets ``done`` at ``n``."""
+
+    def on(message: Any, key: str) -> None:
+        got[0] += 1
+        if got[0] >= n:
+            done.set()
+
+    return on
+
+
 def bench_transport(n: int) -> dict[str, Any]:
     from common.bus import open_node, open_session
     from common.config import BusConfig
@@ -80,13 +91,7 @@ def bench_transport(n: int) -> dict[str, Any]:
             bus = BusConfig(mode="peer", connect=[endpoint], shared_memory=shm)
             with open_node(bus, "bench-pub") as pub_node, open_node(bus, "bench-sub") as sub_node:
                 got, done = [0], threading.Event()
-
-                def on(m: ColorFrame, k: str) -> None:
-                    got[0] += 1
-                    if got[0] >= n:
-                        done.set()
-
-                sub_node.subscribe("color", ColorFrame, on)
+                sub_node.subscribe("color", ColorFrame, _counter(got, done, n))
                 pub = (
                     ShmPublisher(pub_node.session, pub_node.key("color"), ColorFrame, 64 << 20)
                     if shm

@@ -53,6 +53,10 @@ class RegressionShift:
         )
 
 
+def _p50_p99(row: dict) -> str:
+    return f"{row['p50_ms']:.3f} / {row['p99_ms']:.3f}"
+
+
 def time_calls(fn: Callable[[int], Any], n: int, warmup: int = 200) -> dict[str, float]:
     """p50 / p99 / mean (ms) of ``fn(i)`` over ``n`` calls after ``warmup``."""
     for i in range(warmup):
@@ -130,24 +134,17 @@ def run_bench(
     tr = training(robot, epochs, prior_epochs, samples, seed)
     summary = [
         "per-shift latency at batch 1 (ms, p50 / p99):",
-        "  motion (sample, refined) %.3f / %.3f"
-        % (lat["motion_sample_refined"]["p50_ms"], lat["motion_sample_refined"]["p99_ms"]),
-        "  motion (arg-max, raw)    %.3f / %.3f"
-        % (lat["motion_argmax_raw"]["p50_ms"], lat["motion_argmax_raw"]["p99_ms"]),
+        f"  motion (sample, refined) {_p50_p99(lat['motion_sample_refined'])}",
+        f"  motion (arg-max, raw)    {_p50_p99(lat['motion_argmax_raw'])}",
     ]
     if "regression_refined" in lat:
         summary.append(
-            "  regression (refined)     %.3f / %.3f   ratio motion/regression p50 %.2f, p99 %.2f"
-            % (
-                lat["regression_refined"]["p50_ms"],
-                lat["regression_refined"]["p99_ms"],
-                lat["ratio_p50_motion_vs_regression"],
-                lat["ratio_p99_motion_vs_regression"],
-            )
+            f"  regression (refined)     {_p50_p99(lat['regression_refined'])}   ratio motion/regression "
+            f"p50 {lat['ratio_p50_motion_vs_regression']:.2f}, p99 {lat['ratio_p99_motion_vs_regression']:.2f}"
         )
     summary.append(
-        "training wall time: both stages %.1f s (stage 1 %.1f, stage 2 %.1f), regression %.1f s, ratio %.2f"
-        % (tr["both_stages_s"], tr["stage1_s"], tr["stage2_s"], tr["regression_s"], tr["ratio_vs_regression"])
+        f"training wall time: both stages {tr['both_stages_s']:.1f} s (stage 1 {tr['stage1_s']:.1f}, "
+        f"stage 2 {tr['stage2_s']:.1f}), regression {tr['regression_s']:.1f} s, ratio {tr['ratio_vs_regression']:.2f}"
     )
     return {
         "latency": lat,

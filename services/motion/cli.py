@@ -179,7 +179,7 @@ def cmd_sample(args: argparse.Namespace) -> int:
     if args.json:
         print(_json(report))
     else:
-        print("code  p      d_eye (yaw, pitch)   d_head (yaw, pitch, roll)   [%s, decoder output]" % report["unit"])
+        print(f"code  p      d_eye (yaw, pitch)   d_head (yaw, pitch, roll)   [{report['unit']}, decoder output]")
         for k, c in report["codes"].items():
             print(
                 f"{k:>4}  {c['p']:.3f}  {c['d_eye'][0]:7.3f} {c['d_eye'][1]:7.3f}   "

@@ -102,7 +102,8 @@ def plot_diversity(generator, out: str | Path, min_prob: float = 0.05, scenes: S
             ax.invert_xaxis()  # y (left) points left on the page
             ax.set_aspect("equal")
             ax.text(0.02, 0.98, f"code {k}\nP={probs[k]:.2f}", transform=ax.transAxes, va="top", fontsize=7, color="C3")
-            ax.set_xlabel("Δeye %.0f/%.0f  Δhead %.0f/%.0f°" % tuple(np.degrees(ys[k, [0, 1, 2, 3]])), fontsize=6)
+            e_yaw, e_pitch, h_yaw, h_pitch = np.degrees(ys[k, [0, 1, 2, 3]])
+            ax.set_xlabel(f"Δeye {e_yaw:.0f}/{e_pitch:.0f}  Δhead {h_yaw:.0f}/{h_pitch:.0f}°", fontsize=6)
             if j == 0:
                 ax.set_ylabel(name, fontsize=7)
     fig.suptitle(f"codes with prior probability > {min_prob:.0%} (top view; grey: start, red: decoded)", fontsize=8)

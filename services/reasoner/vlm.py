@@ -149,7 +149,7 @@ class VlmClient:
                 break
             except VlmFault as fault:
                 if not (self.auto and fault.kind == "http_format" and self.mode != "none"):
-                    raise VlmFault("http", str(fault)) if fault.kind == "http_format" else fault
+                    raise (VlmFault("http", str(fault)) if fault.kind == "http_format" else fault) from None
                 self.mode = FORMATS[FORMATS.index(self.mode) + 1]
                 log.warning("server rejected the response format; stepping down to %s", self.mode)
         mark, category, reason = parse_answer(content, candidates)

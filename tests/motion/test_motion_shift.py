@@ -49,9 +49,12 @@ def test_increments_compose_to_final_poses_inside_the_limits(checkpoint, robot, 
 def test_refinement_puts_the_gaze_on_the_target(checkpoint, robot, conditions):
     raw = MotionGenerator.from_checkpoint(checkpoint, robot, ShiftSettings(mode="argmax", refine_eyes=False))
     refined = MotionGenerator.from_checkpoint(checkpoint, robot, ShiftSettings(mode="argmax", refine_eyes=True))
-    err = lambda s: math.degrees(
-        gaze_error(s.eye_final.as_tuple(), s.head_final.as_tuple(), s.target_point, robot.eye_offset_m)
-    )  # noqa: E731
+
+    def err(s):
+        return math.degrees(
+            gaze_error(s.eye_final.as_tuple(), s.head_final.as_tuple(), s.target_point, robot.eye_offset_m)
+        )
+
     raw_err = [err(raw.shift(*c)) for c in conditions]
     fine = [refined.shift(*c) for c in conditions]
     assert max(err(s) for s in fine) < 0.01  # deg; exact (< 1e-6) unless a joint ends at its limit

@@ -304,7 +304,7 @@ def test_end_to_end_layout(models):
     found = run(detector(models["e2e"]), RED)
     # rows 0 and 1 overlap but are both kept: an end-to-end model has suppressed already
     assert sorted(d.label for d in found) == ["bottle", "cup"]
-    for (box, weights, cls), d in zip(E2E_ROWS[:2], sorted(found, key=lambda d: d.label != "cup")):
+    for (box, weights, _cls), d in zip(E2E_ROWS[:2], sorted(found, key=lambda d: d.label != "cup")):
         moved = np.add(box, np.multiply(E2E_SHIFT, means.mean()))
         expected = ((moved[0] - px) / scale, (moved[1] - py) / scale, (moved[2] - px) / scale, (moved[3] - py) / scale)
         assert d.box == pytest.approx(expected, abs=0.05)
