@@ -23,8 +23,8 @@ if TYPE_CHECKING:
 
 
 def sim_controller(
-    robot: "RobotModel | None" = None, settings: "ControlSettings | None" = None, **kwargs: Any
-) -> "Controller":
+    robot: RobotModel | None = None, settings: ControlSettings | None = None, **kwargs: Any
+) -> Controller:
     """A Controller on the in-process kinematic backend (``kwargs`` go to Controller)."""
     from common.robot import load_robot
     from services.actuator.controller import Controller
@@ -37,12 +37,12 @@ def sim_controller(
 def servo_controller(
     protocol: str,
     port: str,
-    robot: "RobotModel | None" = None,
-    settings: "ControlSettings | None" = None,
+    robot: RobotModel | None = None,
+    settings: ControlSettings | None = None,
     timeout_s: float = 0.01,
     retries: int = 1,
     **kwargs: Any,
-) -> "Controller":
+) -> Controller:
     """A Controller on a servo bus (``protocol`` feetech or dynamixel, ``port`` a device or pty)."""
     from common.robot import load_robot
     from services.actuator.controller import Controller

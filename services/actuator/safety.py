@@ -31,7 +31,7 @@ class Limiter:
     acceleration: np.ndarray = field(default_factory=lambda: np.zeros(len(JOINTS)))
 
     @classmethod
-    def for_robot(cls, robot: RobotModel) -> "Limiter":
+    def for_robot(cls, robot: RobotModel) -> Limiter:
         lo, hi, vmax, amax = joint_limits(robot)
         rest_eye, rest_head = robot.rest_pose()
         return cls(lo, hi, vmax, amax, position=np.array([*rest_eye, *rest_head], float))

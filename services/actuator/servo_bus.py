@@ -102,7 +102,7 @@ class ServoBus(ABC):
         """Model number and firmware from a ping reply (may read registers)."""
 
     # ----------------------------------------------------------------- port
-    def open(self) -> "ServoBus":
+    def open(self) -> ServoBus:
         try:
             self._serial = serial.serial_for_url(
                 self.port, baudrate=self.baudrate, timeout=self.timeout_s, write_timeout=max(0.1, self.timeout_s)
@@ -128,7 +128,7 @@ class ServoBus(ABC):
     def is_open(self) -> bool:
         return self._serial is not None and self._serial.is_open
 
-    def __enter__(self) -> "ServoBus":
+    def __enter__(self) -> ServoBus:
         return self if self.is_open else self.open()
 
     def __exit__(self, *exc: object) -> None:

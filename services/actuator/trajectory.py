@@ -81,7 +81,7 @@ class Quintic:
     @classmethod
     def fit(
         cls, p0: np.ndarray, p1: np.ndarray, T: float, v0: np.ndarray | None = None, a0: np.ndarray | None = None
-    ) -> "Quintic":
+    ) -> Quintic:
         p0, p1 = np.asarray(p0, float), np.asarray(p1, float)
         v0 = np.zeros_like(p0) if v0 is None else np.asarray(v0, float)
         a0 = np.zeros_like(p0) if a0 is None else np.asarray(a0, float)

@@ -60,7 +60,7 @@ class FrameSource(Protocol):
 
     def close(self) -> None: ...
 
-    def audio(self) -> "AudioSource | None":
+    def audio(self) -> AudioSource | None:
         """The audio that belongs to this source (a recording's or a scenario's), if any."""
 
 

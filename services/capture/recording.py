@@ -101,7 +101,7 @@ class RecordingWriter:
         if self._audio:
             write_wav(self.folder / "audio.wav", np.concatenate(self._audio), BUS_RATE)
 
-    def __enter__(self) -> "RecordingWriter":
+    def __enter__(self) -> RecordingWriter:
         return self
 
     def __exit__(self, *exc: object) -> None:

@@ -175,7 +175,7 @@ class MotionGenerator:
     @classmethod
     def from_checkpoint(
         cls, checkpoint: Checkpoint, robot: RobotModel, settings: ShiftSettings | None = None
-    ) -> "MotionGenerator":
+    ) -> MotionGenerator:
         return cls(checkpoint.model, robot, settings)
 
     # ----------------------------------------------------------------- validation

@@ -24,7 +24,7 @@ class RenderCamera(PinholeCamera):
     _rays: np.ndarray | None = field(default=None, init=False, repr=False)
 
     @classmethod
-    def from_robot(cls, robot: object, width: int | None = None, height: int | None = None) -> "RenderCamera":
+    def from_robot(cls, robot: object, width: int | None = None, height: int | None = None) -> RenderCamera:
         """The robot model's camera, intrinsics scaled to ``width`` × ``height`` when given."""
         cam = robot.camera.pinhole(width, height)  # type: ignore[attr-defined]
         return cls(cam.width, cam.height, cam.fx, cam.fy, cam.cx, cam.cy, cam.T_base_cam, cam.depth_scale)
@@ -68,7 +68,7 @@ class Canvas:
     labels: np.ndarray
 
     @classmethod
-    def copy_of(cls, other: "Canvas") -> "Canvas":
+    def copy_of(cls, other: Canvas) -> Canvas:
         return cls(other.color.copy(), other.depth.copy(), other.labels.copy())
 
     def put(self, region: tuple[slice, slice], rgb: np.ndarray, alpha: np.ndarray, z: np.ndarray, label: int) -> None:
