@@ -191,7 +191,7 @@ def add_settings_arguments(
     include: Collection[str] | None = None,
     _flag_prefix: str = "",
     _dest_prefix: str = "",
-) -> None:
+) -> Parser:
     """One flag per field of ``model`` (in the argument group ``title``; nested models in their own).
 
     The flag is ``--<field-name>`` (``--<parent>-<field-name>`` inside a nested model) unless
@@ -199,7 +199,7 @@ def add_settings_arguments(
     dotted field path (``speech.vad``), its default None. ``choices`` restricts fields (by
     dotted path) to values known only at run time; ``include`` limits the flags to those
     top-level fields. bool fields get ``--x/--no-x``, Literal fields their values as choices,
-    list fields a repeatable, comma-separated flag.
+    list fields a repeatable, comma-separated flag. Returns the group of the top-level flags.
     """
     where: Parser = parser.add_argument_group(title) if title else parser
     for name, field in model.model_fields.items():
@@ -228,6 +228,7 @@ def add_settings_arguments(
         flag = extra.get("flag") or f"--{_flag_prefix}{name.replace('_', '-')}"
         names = [flag, *extra.get("aliases", [])]
         where.add_argument(*names, dest=dest, default=None, help=_help(field), **kwargs)
+    return where
 
 
 def settings_flags(args: argparse.Namespace, model: type[BaseModel], _dest_prefix: str = "") -> dict[str, Any]:

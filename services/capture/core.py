@@ -12,44 +12,17 @@ from __future__ import annotations
 import logging
 import threading
 import time
-from typing import Any, Literal, Protocol
+from typing import Any, Protocol
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field
 
 from common.codec import encode, encoding_of
 from common.errors import RgsError
 from common.messages import AudioChunk, CameraInfo, ColorFrame, DepthFrame, Message, now_ns
 from services.capture.base import AudioBlock, AudioSource, CameraCalibration, FrameSource, RgbdFrame, ended
+from services.capture.settings import Settings as CaptureSettings
 
 log = logging.getLogger(__name__)
-
-
-class CaptureSettings(BaseModel):
-    """Settings of the capture service (section ``capture`` of the config file)."""
-
-    model_config = ConfigDict(extra="forbid")
-    source: str = "scenario"  # realsense | orbbec | opencv | replay | scenario
-    scenario: str | None = None  # scenario file (default: the bundled demo scene)
-    recording: str | None = None  # recording folder for ``replay``
-    bag: str | None = None  # RealSense .bag file instead of a device
-    device: str | None = None  # OpenCV index/file/URL, or RealSense serial
-    width: int = Field(640, gt=0)
-    height: int = Field(480, gt=0)
-    fps: float = Field(15.0, gt=0)
-    audio: str = "auto"  # auto | source | microphone | wav | none
-    wav: str | None = None
-    audio_device: str | None = None
-    chunk_ms: int = Field(40, ge=20, le=100)
-    color_encoding: Literal["jpeg", "png", "rgb8"] = "jpeg"
-    jpeg_quality: int = Field(90, ge=1, le=100)
-    realtime: bool = True
-    loop: bool = False
-    seed: int = 0
-    robot_model: str = "head"
-    max_frames: int = Field(0, ge=0)  # stop after this many frames (0: until the source ends)
-    wait_subscribers_s: float = Field(0.0, ge=0)  # wait for subscribers before the first put
-    shm_pool_mb: int = Field(64, gt=0)
 
 
 # --------------------------------------------------------------------------- messages

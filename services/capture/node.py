@@ -1,61 +1,115 @@
-"""``rgs run capture``: the capture node (camera + microphone, a recording, or a scenario)."""
+"""``rgs run capture``: the capture node (camera + microphone, a recording, or a scenario).
+
+``serve`` opens the sources, answers sensor/info and runs the capture on its own thread,
+which stops the node when the source ends; ``main`` waits for that (or a signal).
+"""
 
 from __future__ import annotations
 
 import argparse
+import logging
+import threading
+from typing import Any
+
+from services.capture.settings import Settings
+
+log = logging.getLogger(__name__)
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
+    from common.cli import add_settings_arguments
     from services.capture.sources import AUDIO_SOURCES, SOURCES
 
-    g = parser.add_argument_group("capture")
-    g.add_argument("--source", choices=sorted(SOURCES), help="frame source (default scenario: the bundled demo scene)")
-    g.add_argument("--scenario", metavar="FILE", help="scenario YAML for --source scenario")
-    g.add_argument("--recording", metavar="DIR", help="recording folder for --source replay")
-    g.add_argument("--bag", metavar="FILE", help="RealSense .bag file to play instead of a device")
-    g.add_argument("--device", help="OpenCV camera index / video file / URL, or RealSense serial")
-    g.add_argument("--width", type=int)
-    g.add_argument("--height", type=int)
-    g.add_argument("--fps", type=float)
-    g.add_argument("--audio", choices=sorted(AUDIO_SOURCES), help="audio source (default auto)")
-    g.add_argument("--wav", metavar="FILE", help="WAV file for --audio wav")
-    g.add_argument("--audio-device", dest="audio_device", help="sounddevice input device")
-    g.add_argument("--chunk-ms", dest="chunk_ms", type=int, help="audio chunk length, 20-100 ms (default 40)")
-    g.add_argument("--color-encoding", dest="color_encoding", choices=["jpeg", "png", "rgb8"])
-    g.add_argument("--jpeg-quality", dest="jpeg_quality", type=int)
-    g.add_argument(
-        "--realtime",
-        action=argparse.BooleanOptionalAction,
-        default=None,
-        help="pace offline sources in real time (--no-realtime: as fast as possible)",
-    )
-    g.add_argument("--loop", action=argparse.BooleanOptionalAction, default=None, help="loop offline sources")
-    g.add_argument("--seed", type=int, help="scenario renderer seed")
-    g.add_argument("--robot-model", dest="robot_model", help="robot model for the camera extrinsics (default head)")
-    g.add_argument("--max-frames", dest="max_frames", type=int, help="stop after N frames")
-    g.add_argument(
-        "--wait-subscribers",
-        dest="wait_subscribers_s",
-        type=float,
-        metavar="S",
-        help="wait up to S seconds for subscribers before the first frame",
+    g = add_settings_arguments(
+        parser, Settings, title="capture", choices={"source": sorted(SOURCES), "audio": sorted(AUDIO_SOURCES)}
     )
     g.add_argument(
         "--shared-memory",
         dest="shared_memory",
         action="store_true",
         default=None,
-        help="send frames from Zenoh shared memory (peers on this host)",
+        help="send frames from Zenoh shared memory (peers on this host; sets bus.shared_memory)",
     )
 
 
+def make_sources(settings: Settings) -> tuple[Any, Any]:
+    """(frame source, audio source or None) named by the settings; ConfigError for unknown names."""
+    from services.capture.sources import make_audio, make_source
+
+    frames = make_source(settings)
+    return frames, make_audio(settings, frames)
+
+
+class Running:
+    """The capture loop on its thread; ``result()`` waits for it and re-raises what ended it."""
+
+    def __init__(self, capture: Any, run: Any):
+        self.capture = capture
+        self.error: BaseException | None = None
+        self.thread = threading.Thread(target=self._run, args=(run,), name="capture", daemon=True)
+        self.thread.start()
+
+    def _run(self, run: Any) -> None:
+        try:
+            run()
+        except BaseException as exc:  # handed to result()
+            self.error = exc
+
+    def result(self) -> dict[str, int]:
+        self.thread.join()
+        if self.error is not None:
+            raise self.error
+        return self.capture.counts
+
+
+def serve(node, settings: Settings, *, sources: tuple[Any, Any] | None = None, shared_memory: bool = False) -> Running:
+    """Open the sources (``sources``, or those the settings name) on an open Node, answer
+    sensor/info and publish on a thread until the source ends (then the node stops) or the
+    node is stopped; returns the Running capture."""
+    from common.messages import now_ns
+    from services.capture.core import BusSink, Capture
+
+    frames, audio = sources if sources is not None else make_sources(settings)
+    stop = threading.Event()
+    threading.Thread(target=lambda: (node.wait_until_stopped(), stop.set()), daemon=True).start()
+    capture = Capture(settings, frames, audio, None)
+    info = capture.open()
+    node.queryable("info", lambda query: info.model_copy(update={"stamp_ns": now_ns()}))
+    topics = ("color",) + (("depth",) if info.has_depth else ()) + (("audio",) if audio is not None else ())
+    sink = BusSink(node, shared_memory, settings.shm_pool_mb, topics)
+    capture.sink = sink
+    log.info(
+        "capture: %s %dx%d (depth %s), audio %s, %s",
+        info.source,
+        info.width,
+        info.height,
+        "yes" if info.has_depth else "missing",
+        audio.name if audio else "none",
+        "real time" if settings.realtime else "as fast as possible",
+    )
+
+    def run() -> None:
+        try:
+            sink.wait_for_subscribers(settings.wait_subscribers_s)
+            capture.run(stop)
+        finally:
+            capture.close()
+            sink.close()
+            node.stop()
+
+    return Running(capture, run)
+
+
 def main(args: argparse.Namespace) -> int:
-    from common.cli import bus_config, file_config
-    from common.config import load_settings
-    from services.capture.core import CaptureSettings, run_capture
+    from common.bus import open_node
+    from common.cli import bus_config, settings_from_args
 
     overrides = {"shared_memory": True} if getattr(args, "shared_memory", None) else {}
     bus = bus_config(args, **overrides)
-    settings = load_settings(CaptureSettings, "capture", file_config(args), vars(args))
-    run_capture(bus, settings)
+    settings = settings_from_args(Settings, "capture", args)
+    sources = make_sources(settings)  # unknown source names fail before the node joins the bus
+    with open_node(bus, "capture") as node:
+        running = serve(node, settings, sources=sources, shared_memory=bus.shared_memory)
+        node.wait_until_stopped()
+        running.result()
     return 0

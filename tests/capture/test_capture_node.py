@@ -14,7 +14,8 @@ from common.frames import decode_color, decode_depth
 from common.keys import Keys
 from common.messages import AudioChunk, CameraInfo, ColorFrame, DepthFrame
 from common.robot import load_robot
-from services.capture import CaptureSettings, run_capture
+from services.capture import run_capture
+from services.capture.settings import Settings as CaptureSettings
 from tests.capture.conftest import SCENE
 
 

@@ -4,12 +4,25 @@ prefixes, layering over the config file, help text, and every service's ``rgs ru
 from __future__ import annotations
 
 import argparse
+import importlib
+import inspect
+import subprocess
+import sys
 from typing import Literal
 
 import pytest
 from pydantic import BaseModel, ConfigDict, Field
 
-from common.cli import add_settings_arguments, bus_flags, settings_flags, settings_from_args
+from common.cli import (
+    _extra,
+    _nested_model,
+    _on_cli,
+    add_settings_arguments,
+    bus_flags,
+    settings_flags,
+    settings_from_args,
+)
+from services.cli import SERVICES
 
 
 class Inner(BaseModel):
@@ -123,3 +136,58 @@ def test_a_field_without_a_flag_form_is_a_clear_error():
 
     with pytest.raises(TypeError, match="Odd.table"):
         add_settings_arguments(argparse.ArgumentParser(), Odd)
+
+
+def _flags_of(model: type[BaseModel], prefix: str = "") -> list[tuple[str, str]]:
+    """(field path, expected flag) of every field on the command line."""
+    out = []
+    for name, field in model.model_fields.items():
+        if not _on_cli(field):
+            continue
+        nested = _nested_model(field.annotation)
+        if nested is not None:
+            out += _flags_of(nested, f"{prefix}{name}-")
+        else:
+            out.append((f"{prefix}{name}", _extra(field).get("flag") or f"--{prefix}{name}".replace("_", "-")))
+    return out
+
+
+def _fields_of(model: type[BaseModel], prefix: str = ""):
+    """(path, field) of every field, nested ones included unless the nest is off the command line."""
+    for name, field in model.model_fields.items():
+        yield f"{prefix}{name}", field
+        nested = _nested_model(field.annotation)
+        if nested is not None and _on_cli(field):
+            yield from _fields_of(nested, f"{prefix}{name}.")
+
+
+@pytest.mark.parametrize("service", sorted(SERVICES))
+def test_every_settings_field_is_described(service):
+    settings = importlib.import_module(f"services.{service}.settings").Settings
+    missing = [path for path, field in _fields_of(settings) if not field.description]
+    assert not missing, f"{service}: fields without a description: {missing}"
+
+
+@pytest.mark.parametrize("service", sorted(SERVICES))
+def test_rgs_run_help_lists_a_flag_per_settings_field(service):
+    result = subprocess.run(
+        [sys.executable, "-m", "services", "run", service, "--help"], capture_output=True, text=True, timeout=120
+    )
+    assert result.returncode == 0, result.stderr
+    settings = importlib.import_module(f"services.{service}.settings").Settings
+    words = set(result.stdout.replace(",", " ").split())
+    missing = [(path, flag) for path, flag in _flags_of(settings) if flag not in words]
+    assert not missing, f"rgs run {service} --help lacks {missing}"
+    assert "(default: (default" not in result.stdout
+
+
+@pytest.mark.parametrize("service", sorted(SERVICES))
+def test_service_module_shape(service):
+    module = importlib.import_module(SERVICES[service])
+    assert callable(module.add_arguments) and callable(module.serve) and callable(module.main)
+    assert list(inspect.signature(module.serve).parameters)[:2] == ["node", "settings"]
+    p = argparse.ArgumentParser(parents=[bus_flags()])
+    module.add_arguments(p)
+    args = p.parse_args([])
+    settings = importlib.import_module(f"services.{service}.settings").Settings
+    assert settings_flags(args, settings) == {}
