@@ -21,7 +21,8 @@ half = st.floats(-1.5, 1.5, allow_nan=False)
 def test_head_rotation_is_intrinsic_zyx(yaw, pitch, roll):
     ref = Rotation.from_euler("ZYX", [yaw, pitch, roll]).as_matrix()
     np.testing.assert_allclose(g.head_rotation(yaw, pitch, roll), ref, atol=1e-12)
-    np.testing.assert_allclose(g.euler_zyx(ref), [yaw, pitch, roll], atol=1e-9)
+    wrapped = np.angle(np.exp(1j * (np.subtract(g.euler_zyx(ref), [yaw, pitch, roll]))))  # -π and π are one angle
+    np.testing.assert_allclose(wrapped, 0.0, atol=1e-9)
 
 
 @settings(max_examples=200, deadline=None)
