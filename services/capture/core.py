@@ -1,7 +1,7 @@
 """The capture node: one source → sensor/color, sensor/depth, sensor/audio; queryable sensor/info.
 
 The logic (``Capture``) turns source frames and audio into wire messages and hands them to a
-sink; the Zenoh wiring (``BusSink``, ``run_capture``) is thin. Offline sources (scenario,
+sink; the Zenoh wiring (``BusSink`` here, ``serve`` in node.py) is thin. Offline sources (scenario,
 replay, WAV) are interleaved in media-time order and paced in real time or, with
 ``realtime: false``, as fast as the consumer side allows. Live sources run one thread each.
 Stamps: ``stamp_ns`` = the wall clock at start + the media time of the frame or first sample.
@@ -337,41 +337,3 @@ class BusSink:
     def close(self) -> None:
         for pub in self._own:
             pub.undeclare()
-
-
-def run_capture(
-    bus: Any, settings: CaptureSettings, stop: threading.Event | None = None, session: Any = None
-) -> dict[str, int]:
-    """Run the capture service until the source ends, ``stop`` is set or a signal arrives."""
-    from common.bus import open_node
-    from services.capture.sources import make_audio, make_source
-
-    frames = make_source(settings)
-    audio = make_audio(settings, frames)
-    with open_node(bus, "capture", session=session) as node:
-        stop = stop or threading.Event()
-        watcher = threading.Thread(target=lambda: (node.wait_until_stopped(), stop.set()), daemon=True)
-        watcher.start()
-        capture = Capture(settings, frames, audio, None)  # type: ignore[arg-type]
-        info = capture.open()
-        node.queryable("info", lambda query: info.model_copy(update={"stamp_ns": now_ns()}))
-        topics = ("color",) + (("depth",) if info.has_depth else ()) + (("audio",) if audio is not None else ())
-        sink = BusSink(node, bus.shared_memory, settings.shm_pool_mb, topics)
-        capture.sink = sink
-        log.info(
-            "capture: %s %dx%d (depth %s), audio %s, %s",
-            info.source,
-            info.width,
-            info.height,
-            "yes" if info.has_depth else "missing",
-            audio.name if audio else "none",
-            "real time" if settings.realtime else "as fast as possible",
-        )
-        try:
-            sink.wait_for_subscribers(settings.wait_subscribers_s)
-            capture.run(stop)
-        finally:
-            capture.close()
-            sink.close()
-            node.stop()
-    return capture.counts

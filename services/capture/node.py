@@ -100,6 +100,20 @@ def serve(node, settings: Settings, *, sources: tuple[Any, Any] | None = None, s
     return Running(capture, run)
 
 
+def run_capture(
+    bus: Any, settings: Settings, stop: threading.Event | None = None, session: Any = None
+) -> dict[str, int]:
+    """Run the capture service until the source ends, ``stop`` is set or a signal arrives; its counts."""
+    from common.bus import open_node
+
+    with open_node(bus, "capture", session=session) as node:
+        running = serve(node, settings, shared_memory=bus.shared_memory)
+        if stop is not None:
+            threading.Thread(target=lambda: (stop.wait(), node.stop()), daemon=True).start()
+        node.wait_until_stopped()
+        return running.result()
+
+
 def main(args: argparse.Namespace) -> int:
     from common.bus import open_node
     from common.cli import bus_config, settings_from_args

@@ -9,7 +9,8 @@ import pytest
 from common.audio import write_wav
 from common.errors import ConfigError
 from common.frames import decode_color, decode_depth
-from services.capture import CaptureSettings, make_audio, make_source
+from services.capture import Settings as CaptureSettings
+from services.capture import make_audio, make_source
 from services.capture.base import RgbdFrame
 from services.capture.core import Capture
 from services.capture.recording import RecordingWriter
