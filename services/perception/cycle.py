@@ -30,7 +30,7 @@ from common.geometry import PinholeCamera
 from common.messages import AudioChunk, CameraInfo, Candidate, ColorFrame, DepthFrame, SceneEvent, SceneObservation
 from common.scene import describe
 from services.perception.anchors import Anchor, anchor, face_region
-from services.perception.events import EventSettings, Target, find_events
+from services.perception.events import EventSettings, Target, find_events, lift_arms
 from services.perception.marks import MarkInstance, draw_marks
 from services.perception.models.base import Timings
 from services.perception.models.objects import colour_name
@@ -81,6 +81,7 @@ class Sampled:
     frame: ColorFrame
     rgb: np.ndarray
     analysis: FrameAnalysis
+    lifted: bool = False  # arms that may be pointing have had their depth looked up (or have none)
 
 
 @dataclass
@@ -145,9 +146,17 @@ class CycleBuilder:
         self.depth: deque[DepthFrame] = deque(maxlen=8)
         self.mouths: dict[str, deque[tuple[int, float]]] = {}
         self.marks = MarkBook()
-        self.events = EventSettings(s.look_max_deg, s.point_max_deg, s.min_event_fraction, s.wave_min_amplitude)
+        self.events = EventSettings(
+            s.look_max_deg,
+            s.point_max_deg,
+            s.min_event_fraction,
+            s.wave_min_amplitude,
+            point_min_samples=s.point_min_samples,
+            point_min_hold_s=s.point_min_hold_s,
+        )
         self._last_sample_ns: int | None = None
         self._last_good: Sampled | None = None
+        self._unlifted: deque[Sampled] = deque(maxlen=16)  # samples whose depth frame has not come yet
 
     # ------------------------------------------------------------------ inputs
     def set_camera(self, info: CameraInfo) -> None:
@@ -180,6 +189,8 @@ class CycleBuilder:
     def add_depth(self, frame: DepthFrame) -> list[SceneObservation]:
         """A depth frame; it may complete a window that waits for its final frame's depth."""
         self.depth.append(frame)
+        for sampled in list(self._unlifted):
+            self._lift(sampled)
         return self._try_finish()
 
     def add_audio(self, chunk: AudioChunk) -> None:
@@ -211,6 +222,7 @@ class CycleBuilder:
         analysis = self.pipeline.people(rgb, frame.stamp_ns, frame.index)
         sampled = Sampled(frame, rgb, analysis)
         window.samples.append(sampled)
+        self._lift(sampled)
         self._last_sample_ns = frame.stamp_ns
         self._last_good = sampled
         for person in analysis.people:
@@ -218,6 +230,39 @@ class CycleBuilder:
                 series = self.mouths.setdefault(person.track_id, deque(maxlen=400))
                 series.append((frame.stamp_ns, person.landmarks.mouth_openness))
         return sampled
+
+    def _lift(self, sampled: Sampled, final: bool = False) -> None:
+        """3-D shoulder and hand of the arms that may be pointing in a sample, from its own depth
+        frame (same index, else within ``depth_match_s``); a sample whose depth has not come yet
+        waits for it (``final``: the window is closing, the nearest depth frame in time is taken)."""
+        if sampled.lifted:
+            return
+        people = sampled.analysis.people
+        if not any(a.candidate for p in people if p.pose is not None for a in p.pose.arms):
+            sampled.lifted = True
+            return
+        f = sampled.frame
+        near = [
+            d
+            for d in self.depth
+            if d.index == f.index or abs(d.stamp_ns - f.stamp_ns) <= self.settings.depth_match_s * 1e9
+        ]
+        same = [d for d in near if d.index == f.index]
+        if not same and not final and not any(d.stamp_ns >= f.stamp_ns for d in near):
+            if not any(x is sampled for x in self._unlifted):
+                self._unlifted.append(sampled)  # its depth frame may still come
+            return
+        sampled.lifted = True
+        self._unlifted = deque((x for x in self._unlifted if x is not sampled), maxlen=self._unlifted.maxlen)
+        if not near:
+            return
+        best = (same or sorted(near, key=lambda d: abs(d.stamp_ns - f.stamp_ns)))[0]
+        h, w = sampled.rgb.shape[:2]
+        try:
+            depth_m = depth_for_color(best, w, h)
+        except RejectedInput:
+            return  # logged when the scene is built
+        lift_arms(sampled.analysis, depth_m, self._camera_for(w, h))
 
     def _advance(self, stamp_ns: int) -> list[SceneObservation]:
         scenes = []
@@ -443,6 +488,8 @@ class CycleBuilder:
             0, "robot", (camera.cx, camera.cy), tuple(float(v) for v in np.linalg.inv(camera.T_base_cam)[:3, 3])
         )
         face_depths = {c.track_id: anchors[c.mark][0].depth_m for c in candidates if c.category == "person"}
+        for sampled in w.samples:
+            self._lift(sampled, final=True)
         samples = [s.analysis for s in w.samples]
         if analysis not in samples:
             samples.append(analysis)

@@ -5,9 +5,20 @@ Pure functions over the sampled frames of one window and the final frame's candi
 * looking: the head's facing direction (face landmarks) from the face's 3-D position, against
   the direction to every other candidate's 3-D anchor; the nearest within ``look_max_deg`` in
   at least ``min_fraction`` of the person's samples is the one looked at.
-* pointing: a straight arm away from the body (body pose); the image-plane ray from the
-  shoulder through the wrist, against the direction to every other candidate's 2-D point
-  beyond the wrist; the nearest within ``point_max_deg`` is the one pointed at.
+* pointing: an arm raised away from the body towards something, held for a moment. Per
+  sample, an arm points when it is not low (wrist at or below the hip), its hand is not open
+  (hand model, where it read the hand) and its posture says so: in 3-D when the frame's depth
+  at the hand is valid (shoulder and hand back-projected, judged in the base frame: a
+  shoulder→hand reach of at least ``POINT_MIN_REACH_M``, at least ``POINT_MIN_FROM_DOWN_DEG``
+  from straight down and ``POINT_MIN_FROM_UP_DEG`` from straight up, the hand at most
+  ``POINT_MAX_DROP_M`` below the shoulder), else in the image (``Arm.extended``). Two arms out
+  in opposite directions are balancing or stretching, not pointing, unless a hand has the
+  pointing shape. The ray runs from the shoulder through the hand (the index fingertip where
+  the hand model read a pointing hand): in 3-D it is matched against the direction to every
+  other candidate's 3-D anchor beyond the hand, in the image (no depth at the hand) against
+  their 2-D points; the nearest within ``point_max_deg`` is the one pointed at. An event
+  needs ``point_min_samples`` pointing samples spanning ``point_min_hold_s`` without a gap
+  over ``point_max_gap_s``; its target is the one most of those samples name (at least half).
 * waving: a hand raised above elbow and shoulder in several samples, moving from side to
   side (at least one reversal, amplitude ``wave_min_amplitude`` shoulder widths).
 """
@@ -20,9 +31,21 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from services.perception.models.base import Arm
 from services.perception.models.pipeline import FrameAnalysis, PersonObs
 
 FACE_WIDTH_M = 0.15  # a face box's width, to estimate distance when depth is missing
+POINT_MIN_REACH_M = 0.40  # shoulder→hand in 3-D: an adult arm is ~0.55 m straight, ~0.38 m bent at a right angle
+POINT_HAND_REACH_M = 0.30  # the same when the hand model sees a pointing hand (a bent arm pointing near)
+POINT_MIN_FROM_DOWN_DEG = 45.0  # a hand resting on a knee is ~35° from straight down, a point at a table ~55°
+POINT_MIN_FROM_UP_DEG = 20.0  # an arm straight up is a raised hand (asking to speak), not pointing
+POINT_MAX_DROP_M = 0.35  # the hand no lower below the shoulder than this (the hip is ~0.5 m below it)
+POINT_MAX_REACH_M = 1.0  # a longer shoulder→hand is a depth error (background or foreground at the hand)
+OPPOSITE_DEG = 120.0  # two arms out this far apart in direction: balancing or stretching
+SHOULDER_PATCH_SW = 0.2  # depth patch radii around the shoulder and the hand, in shoulder widths
+HAND_PATCH_SW = 0.25
+HAND_PERCENTILE = 20.0  # the hand is the nearest surface around the wrist: a low percentile of the patch
+BODY_BAND_M = (-0.15, 0.4)  # shoulder depth relative to the face's: nearer is an arm in front, farther background
 
 
 @dataclass
@@ -94,26 +117,171 @@ def looked_at(person: PersonObs, origin: np.ndarray, targets: list[Target], max_
     return best
 
 
-def pointed_at(person: PersonObs, targets: list[Target], max_deg: float) -> tuple[bool, Target | None]:
-    """(is an arm pointing, the target it points at or None)."""
-    if person.pose is None:
-        return False, None
-    arms = [a for a in person.pose.arms if a.extended]
-    if not arms:
-        return False, None
+def _depth_patch(depth_m: np.ndarray, point: np.ndarray, radius: float) -> np.ndarray:
+    """Valid depth values (m) of the square patch of ``radius`` pixels around ``point``."""
+    h, w = depth_m.shape
+    r = max(2, int(round(radius)))
+    u, v = int(round(float(point[0]))), int(round(float(point[1])))
+    patch = depth_m[max(0, v - r) : max(0, min(h, v + r + 1)), max(0, u - r) : max(0, min(w, u + r + 1))]
+    return patch[np.isfinite(patch) & (patch > 0)]
+
+
+def lift_arm(arm: Arm, depth_m: np.ndarray, camera, face_z: float | None) -> None:  # noqa: ANN001 - PinholeCamera
+    """Set ``arm.shoulder_cam``, ``arm.hand_cam`` and ``arm.posture_3d`` from a depth frame (m).
+
+    The shoulder's depth is the median of its patch within ``BODY_BAND_M`` of the face's
+    depth (an arm held out in front of the shoulder, or background beside it, is left out),
+    else the face's depth. The hand's is a low percentile of the patch around the index
+    fingertip (where the hand model read a pointing hand) or the wrist: the hand is the
+    nearest surface there. Too few valid pixels at the hand, or a reach no arm has, leave
+    the arm without 3-D (the image-plane reading is used then).
+    """
+    sw = max(arm.shoulder_width_px, 8.0)
+    shoulder = _depth_patch(depth_m, arm.shoulder, SHOULDER_PATCH_SW * sw)
+    if face_z is not None:
+        shoulder = shoulder[(shoulder >= face_z + BODY_BAND_M[0]) & (shoulder <= face_z + BODY_BAND_M[1])]
+    z_s = float(np.median(shoulder)) if shoulder.size >= 5 else face_z
+    tip = arm.tip
+    hand = _depth_patch(depth_m, tip, HAND_PATCH_SW * sw)
+    radius = max(2, int(round(HAND_PATCH_SW * sw)))
+    if z_s is None or hand.size < max(6, 0.15 * (2 * radius + 1) ** 2):
+        return
+    z_h = float(np.percentile(hand, HAND_PERCENTILE))
+    fx, fy, cx, cy = camera.fx, camera.fy, camera.cx, camera.cy
+    s = np.array([(arm.shoulder[0] - cx) * z_s / fx, (arm.shoulder[1] - cy) * z_s / fy, z_s])
+    p = np.array([(tip[0] - cx) * z_h / fx, (tip[1] - cy) * z_h / fy, z_h])
+    reach = float(np.linalg.norm(p - s))
+    if not 0.05 <= reach <= POINT_MAX_REACH_M:
+        return
+    arm.shoulder_cam, arm.hand_cam = s, p
+    d = np.asarray(camera.T_base_cam, dtype=np.float64)[:3, :3] @ (p - s)  # base frame: z up
+    up = np.array([0.0, 0.0, 1.0])
+    min_reach = POINT_HAND_REACH_M if arm.hand is not None and arm.hand.pointing else POINT_MIN_REACH_M
+    arm.posture_3d = bool(
+        reach >= min_reach
+        and _angle(d, -up) >= POINT_MIN_FROM_DOWN_DEG
+        and _angle(d, up) >= POINT_MIN_FROM_UP_DEG
+        and -d[2] <= POINT_MAX_DROP_M
+    )
+
+
+def _head_box(person: PersonObs):  # noqa: ANN202
+    box = getattr(person, "head_box", None)
+    return box if box is not None else person.face.box
+
+
+def lift_arms(analysis: FrameAnalysis, depth_m: np.ndarray, camera) -> int:  # noqa: ANN001 - PinholeCamera
+    """3-D shoulder and hand of every arm that may be pointing in a sampled frame; how many were lifted."""
+    from services.perception.anchors import face_region, robust_depth
+
+    lifted = 0
+    for person in analysis.people:
+        arms = [a for a in (person.pose.arms if person.pose is not None else []) if a.candidate]
+        if not arms:
+            continue
+        face_z, _ = robust_depth(depth_m, face_region(depth_m.shape, _head_box(person), None))
+        for arm in arms:
+            lift_arm(arm, depth_m, camera, face_z)
+            lifted += arm.hand_cam is not None
+    return lifted
+
+
+def arm_points(arm: Arm) -> bool:
+    """Whether one arm in one sample is pointing (posture and hand; see the module notes)."""
+    if arm.low or (arm.hand is not None and arm.hand.open):
+        return False
+    if arm.posture_3d is not None:
+        return arm.posture_3d
+    return arm.extended
+
+
+@dataclass
+class PointReading:
+    """One sample's pointing of one person: the arm, the target (or None) and its angle."""
+
+    arm: Arm
+    target: Target | None
+    angle_deg: float
+    in_3d: bool
+
+    @property
+    def hand_cue(self) -> bool:
+        return self.arm.hand is not None and self.arm.hand.pointing
+
+
+def _opposite(a: Arm, b: Arm) -> bool:
+    ra, rb = a.ray_cam, b.ray_cam
+    if ra is not None and rb is not None:
+        return _angle(ra, rb) > OPPOSITE_DEG
+    return _angle(np.r_[a.direction, 0.0], np.r_[b.direction, 0.0]) > OPPOSITE_DEG
+
+
+def _aim(arm: Arm, person: PersonObs, targets: list[Target], max_deg: float) -> tuple[Target | None, float, bool]:
+    """The target nearest the arm's ray beyond the hand: in 3-D if the arm has depth, else in the image."""
     best, best_angle = None, max_deg
-    for arm in arms:
-        reach = float(np.linalg.norm(arm.wrist - arm.shoulder))
+    ray = arm.ray_cam
+    if ray is not None:
+        reach = float(np.linalg.norm(arm.hand_cam - arm.shoulder_cam))
         for target in targets:
-            if target.track_id == person.track_id:
+            if target.track_id == person.track_id or target.point_cam is None:
                 continue
-            to_target = np.asarray(target.point_2d) - arm.shoulder
-            if float(np.dot(to_target, arm.direction)) < 0.8 * reach:
+            to_target = np.asarray(target.point_cam, dtype=np.float64) - arm.shoulder_cam
+            if float(np.dot(to_target, ray)) < 0.8 * reach:
                 continue  # behind or at the hand: not what the arm points at
-            angle = _angle(arm.direction, to_target)
+            angle = _angle(ray, to_target)
             if angle < best_angle:
                 best, best_angle = target, angle
-    return True, best
+        return best, best_angle, True
+    d = arm.tip - arm.shoulder
+    reach = float(np.linalg.norm(d))
+    if reach <= 0:
+        return None, max_deg, False
+    direction = d / reach
+    for target in targets:
+        if target.track_id == person.track_id:
+            continue
+        to_target = np.asarray(target.point_2d) - arm.shoulder
+        if float(np.dot(to_target, direction)) < 0.8 * reach:
+            continue
+        angle = _angle(direction, to_target)
+        if angle < best_angle:
+            best, best_angle = target, angle
+    return best, best_angle, False
+
+
+def point_reading(person: PersonObs, targets: list[Target], max_deg: float) -> PointReading | None:
+    """How the person points in one sample (None: not pointing)."""
+    if person.pose is None:
+        return None
+    arms = [a for a in person.pose.arms if arm_points(a)]
+    if len(arms) == 2 and _opposite(*arms) and not any(a.hand is not None and a.hand.pointing for a in arms):
+        return None  # both arms out to the sides: balancing or stretching
+    if len(arms) == 2 and any(a.hand is not None and a.hand.pointing for a in arms):
+        arms = [a for a in arms if a.hand is not None and a.hand.pointing]
+    best: PointReading | None = None
+    for arm in arms:
+        target, angle, in_3d = _aim(arm, person, targets, max_deg)
+        reading = PointReading(arm, target, angle if target is not None else 180.0, in_3d)
+        if best is None or reading.angle_deg < best.angle_deg:
+            best = reading
+    return best
+
+
+def pointed_at(person: PersonObs, targets: list[Target], max_deg: float) -> tuple[bool, Target | None]:
+    """(is an arm pointing, the target it points at or None) in one sample."""
+    reading = point_reading(person, targets, max_deg)
+    return (False, None) if reading is None else (True, reading.target)
+
+
+def held_runs(times: list[float], max_gap_s: float) -> list[list[int]]:
+    """Indices of ``times`` (ascending) split where consecutive ones are more than ``max_gap_s`` apart."""
+    runs: list[list[int]] = []
+    for i, t in enumerate(times):
+        if runs and t - times[runs[-1][-1]] <= max_gap_s:
+            runs[-1].append(i)
+        else:
+            runs.append([i])
+    return runs
 
 
 def is_waving(series: list[PersonObs], min_samples: int = 3, min_amplitude: float = 0.25) -> bool:
@@ -140,6 +308,9 @@ class EventSettings:
     point_max_deg: float = 15.0
     min_fraction: float = 0.4
     wave_min_amplitude: float = 0.25
+    point_min_samples: int = 3  # a point is held for this many samples at least ...
+    point_min_hold_s: float = 0.2  # ... spanning this long (3 samples at 10 Hz: 0.3 s of video) ...
+    point_max_gap_s: float = 0.35  # ... with no gap longer than this between pointing samples
 
 
 def person_series(samples: list[FrameAnalysis]) -> dict[str, list[tuple[FrameAnalysis, PersonObs]]]:
@@ -165,9 +336,9 @@ def find_events(
     for track_id, series in person_series(samples).items():
         onset = lambda frame: max(0.0, (frame.stamp_ns - window_start_ns) / 1e9)  # noqa: E731
         looks: Counter[int] = Counter()
-        points: Counter[int] = Counter()
+        pointing: list[tuple[float, PointReading]] = []
         first: dict[tuple[str, int], float] = {}
-        with_face = with_pose = pointing_any = 0
+        with_face = 0
         for frame, person in series:
             if person.landmarks is not None:
                 with_face += 1
@@ -177,25 +348,55 @@ def find_events(
                     looks[target.mark] += 1
                     first.setdefault(("looking", target.mark), onset(frame))
             if person.pose is not None:
-                with_pose += 1
-                pointing, target = pointed_at(person, targets, settings.point_max_deg)
-                if pointing:
-                    pointing_any += 1
-                    first.setdefault(("pointing", -1), onset(frame))
-                if target is not None:
-                    points[target.mark] += 1
-                    first.setdefault(("pointing", target.mark), onset(frame))
+                reading = point_reading(person, targets, settings.point_max_deg)
+                if reading is not None:
+                    pointing.append((onset(frame), reading))
         by_mark = {t.mark: t for t in targets}
         findings += _majority("looking", track_id, looks, with_face, by_mark, first, settings.min_fraction)
-        pointed = _majority("pointing", track_id, points, with_pose, by_mark, first, settings.min_fraction)
-        if not pointed and with_pose and pointing_any / with_pose >= settings.min_fraction:
-            pointed = [Finding("pointing", track_id, None, first[("pointing", -1)], pointing_any / with_pose)]
-        findings += pointed
+        held = held_pointing(track_id, pointing, settings)
+        if held is not None:
+            findings.append(held)
         people = [p for _, p in series]
         if is_waving(people, min_amplitude=settings.wave_min_amplitude):
             wave_onset = next((onset(f) for f, p in series if p.pose and any(a.raised for a in p.pose.arms)), 0.0)
             findings.append(Finding("waving", track_id, None, wave_onset, 1.0))
     return findings
+
+
+def held_pointing(track_id: str, readings: list[tuple[float, PointReading]], settings: EventSettings) -> Finding | None:
+    """A 'pointing' finding from one person's pointing samples (onset s, reading), if held.
+
+    The samples are split where two are more than ``point_max_gap_s`` apart; the longest run
+    counts if it has ``point_min_samples`` samples spanning ``point_min_hold_s``. Its target is
+    the one named by most of its samples if at least half of them name it, else none.
+    Confidence: the share of the run naming the target (the run's share of ``min_samples``
+    up to 1 without a target), raised by a quarter where the hand showed the pointing shape.
+    """
+    if not readings:
+        return None
+    times = [t for t, _ in readings]
+    run = max(held_runs(times, settings.point_max_gap_s), key=len)
+    if len(run) < settings.point_min_samples or times[run[-1]] - times[run[0]] < settings.point_min_hold_s - 1e-9:
+        return None
+    votes: Counter[int] = Counter(readings[i][1].target.mark for i in run if readings[i][1].target is not None)
+    target, onset, confidence = None, times[run[0]], 1.0
+    if votes:
+        mark, n = votes.most_common(1)[0]
+        if n >= 0.5 * len(run):
+            target = next(
+                readings[i][1].target
+                for i in run
+                if readings[i][1].target is not None and readings[i][1].target.mark == mark
+            )
+            onset = next(
+                times[i] for i in run if readings[i][1].target is not None and readings[i][1].target.mark == mark
+            )
+            confidence = n / len(run)
+    if target is None:
+        confidence = min(1.0, len(run) / (2 * settings.point_min_samples))
+    if any(readings[i][1].hand_cue for i in run):
+        confidence = min(1.0, confidence + 0.25)
+    return Finding("pointing", track_id, target, onset, round(confidence, 3))
 
 
 def _majority(kind, track_id, counts: Counter, total: int, by_mark, first, min_fraction) -> list[Finding]:

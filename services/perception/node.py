@@ -139,6 +139,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "models.faces": sorted(pipeline.FACE_DETECTORS),
         "models.landmarks": role(pipeline.LANDMARK_MODELS),
         "models.pose": role(pipeline.POSE_MODELS),
+        "models.hands": role(pipeline.HAND_MODELS),
         "models.masks": role(pipeline.SEGMENTERS),
         "models.objects": role(pipeline.OBJECT_DETECTORS),
     }

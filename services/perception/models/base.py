@@ -71,8 +71,48 @@ class FaceLandmarks:
 
 
 @dataclass
+class HandShape:
+    """What a hand model read from one hand: which fingers are out, and where the index points.
+
+    ``index_tip`` and ``index_base`` are pixels of the full frame; ``pointing``: the index
+    finger extended while at least two of the other three fingers are curled; ``open``: at
+    least three of the four fingers extended (an open palm: reaching, waving, presenting).
+    """
+
+    index_tip: np.ndarray
+    index_base: np.ndarray
+    extended: tuple[bool, bool, bool, bool]  # index, middle, ring, pinky
+    curled: tuple[bool, bool, bool, bool]
+    score: float = 1.0
+
+    @property
+    def pointing(self) -> bool:
+        return self.extended[0] and sum(self.curled[1:]) >= 2
+
+    @property
+    def open(self) -> bool:
+        return sum(self.extended) >= 3
+
+    @property
+    def index_direction(self) -> np.ndarray:
+        d = self.index_tip - self.index_base
+        n = float(np.linalg.norm(d))
+        return d / n if n > 0 else d
+
+
+@dataclass
 class Arm:
-    """One arm from body landmarks (pixels): a ray in the image from the shoulder through the wrist."""
+    """One arm from body landmarks (pixels): a ray in the image from the shoulder through the wrist.
+
+    ``extended``: straight in the image and away from the torso axis (not hanging, not straight
+    up). ``low``: the wrist at or below the hip (hanging, resting on a knee or a table top):
+    never pointing. ``foreshortened``: short in the image with the wrist above the hip and not
+    a raised hand, so it may point towards or away from the camera (decided in 3-D, from
+    depth). ``hand``: the hand model's reading (run only for candidates). ``shoulder_cam`` /
+    ``hand_cam``: the shoulder and the hand (index fingertip where the hand was read, else the
+    wrist) back-projected with the frame's depth, optical frame, metres; ``posture_3d`` what
+    the 3-D posture says (None: no valid depth at the hand).
+    """
 
     side: str  # "left" | "right" (the person's own side)
     shoulder: np.ndarray
@@ -81,12 +121,37 @@ class Arm:
     extended: bool
     raised: bool
     shoulder_width_px: float
+    low: bool = False
+    foreshortened: bool = False
+    hand: HandShape | None = None
+    shoulder_cam: np.ndarray | None = None
+    hand_cam: np.ndarray | None = None
+    posture_3d: bool | None = None
+
+    @property
+    def candidate(self) -> bool:
+        """Whether the arm may be pointing: worth the hand model and the depth lookup."""
+        return not self.low and (self.extended or self.foreshortened)
+
+    @property
+    def tip(self) -> np.ndarray:
+        """Where the pointing ray ends in the image: the index fingertip if read, else the wrist."""
+        return self.hand.index_tip if self.hand is not None and self.hand.pointing else self.wrist
 
     @property
     def direction(self) -> np.ndarray:
         d = self.wrist - self.shoulder
         n = float(np.linalg.norm(d))
         return d / n if n > 0 else d
+
+    @property
+    def ray_cam(self) -> np.ndarray | None:
+        """Unit 3-D direction shoulder → hand (optical frame), None without valid depth."""
+        if self.shoulder_cam is None or self.hand_cam is None:
+            return None
+        d = self.hand_cam - self.shoulder_cam
+        n = float(np.linalg.norm(d))
+        return d / n if n > 0 else None
 
 
 @dataclass
@@ -132,7 +197,7 @@ class Timings:
         finally:
             self.ms[name] += (time.perf_counter() - start) * 1e3
 
-    def merge(self, other: "Timings") -> None:
+    def merge(self, other: Timings) -> None:
         for name, ms in other.ms.items():
             self.ms[name] += ms
 

@@ -24,6 +24,7 @@ from services.perception.models.base import (
     mask_box,
 )
 from services.perception.models.faces import FACE_DETECTORS
+from services.perception.models.hands import HAND_MODELS
 from services.perception.models.landmarks import LANDMARK_MODELS
 from services.perception.models.masks import SEGMENTERS, clean, main_piece, split_person_mask
 from services.perception.models.objects import OBJECT_DETECTORS
@@ -56,6 +57,9 @@ class ModelSettings(BaseModel):
     landmarks: str = Field("mediapipe", description="face landmark model: mediapipe | none")
     pose: str = Field(
         "mediapipe", description="body pose model: mediapipe | none", json_schema_extra={"flag": "--pose"}
+    )
+    hands: str = Field(
+        "mediapipe", description="hand shape model, run only on arms that may be pointing: mediapipe | none"
     )
     masks: str = Field(
         "mediapipe",
@@ -154,6 +158,7 @@ class FramePipeline:
             raise ConfigError("perception.faces: a face detector is required (mediapipe or haar)")
         self.landmarks = _make(LANDMARK_MODELS, "landmarks", s.landmarks, max_faces=s.max_people)
         self.pose = _make(POSE_MODELS, "pose", s.pose, max_people=s.max_people)
+        self.hands = _make(HAND_MODELS, "hands", s.hands) if self.pose is not None else None
         self.masks = _make(SEGMENTERS, "masks", s.masks)
         self.objects = _make(OBJECT_DETECTORS, "objects", s.objects, model_path=s.object_model, labels=s.object_labels)
         self.people_tracker = Tracker("P", max_age_s=s.person_max_age_s, min_hits=2)
@@ -184,12 +189,22 @@ class FramePipeline:
                     others = [p.face.box for p in result.people if p is not person]
                     person.pose = self.pose.estimate(rgb, person.track_id, person.face.box, others)
                 self.pose.forget(set(self.people_tracker.tracks))
+        if self.hands is not None:
+            self._hands(rgb, result)
         for person in result.people:
             pose_box = person.pose.box() if person.pose is not None else None
             person.body_box = (
                 _union(pose_box, person.face.box) if pose_box else body_box_from_face(person.face.box, w, h)
             )
         return result
+
+    def _hands(self, rgb: np.ndarray, result: FrameAnalysis) -> None:
+        """Hand shape of the arms that may be pointing (none while arms hang, rest or wave)."""
+        arms = [(p.pose, arm) for p in result.people if p.pose is not None for arm in p.pose.arms if arm.candidate]
+        if arms:
+            with result.timings.measure("hands"):
+                for pose, arm in arms:
+                    arm.hand = self.hands.read(rgb, arm, pose.points, pose.visibility)
 
     def _bridge(
         self, rgb: np.ndarray, faces: list[FaceDetection], stamp_ns: int, timings: Timings
@@ -259,6 +274,13 @@ class FramePipeline:
         if self.pose is not None:
             self.pose.estimate(grey, "_warm", box)
             self.pose.forget(set())
+        if self.hands is not None:
+            from services.perception.models.base import Arm
+
+            arm = Arm(
+                "left", np.array([300.0, 200.0]), np.array([340.0, 210.0]), np.array([380.0, 220.0]), True, False, 60.0
+            )
+            self.hands.read(grey, arm, np.zeros((33, 2)), np.zeros(33))
         if self.masks is not None:
             self.masks.mask(grey)
         if self.objects is not None:
@@ -266,7 +288,7 @@ class FramePipeline:
             self.objects.detect(grey, depth, PinholeCamera(width, height, 500.0, 500.0, width / 2, height / 2), None)
 
     def close(self) -> None:
-        for model in (self.faces, self.landmarks, self.pose, self.masks, self.objects):
+        for model in (self.faces, self.landmarks, self.pose, self.hands, self.masks, self.objects):
             if model is not None and hasattr(model, "close"):
                 model.close()
 

@@ -24,10 +24,15 @@ from services.perception.models.base import Arm, BodyPose, Box, ModelPool
 
 # mediapipe Pose indices: (shoulder, elbow, wrist) per side of the person
 ARMS = {"left": (11, 13, 15), "right": (12, 14, 16)}
+HIPS = {"left": 23, "right": 24}
 MIN_VISIBILITY = 0.5
 EXTENDED_ELBOW_DEG = 150.0  # elbow angle above which the arm counts as straight
-HANGING_DEG = 35.0  # an arm within this angle of straight down is hanging, not pointing
+HANGING_DEG = 35.0  # an arm within this angle of the torso axis (down) is hanging, not pointing
 RAISED_UP_DEG = 25.0  # an arm within this angle of straight up is a raised hand, not pointing
+LOW_HIP_FRACTION = 0.2  # a wrist this fraction of the torso below the hip is low (resting on a knee, hanging);
+# not at the hip itself: behind a table mediapipe puts the hips where the body is cut, often at the hand's height
+LOW_NO_HIP_SW = 1.6  # without a visible hip: a wrist this many shoulder widths below the shoulder is low
+FORESHORTENED_SW = 1.2  # an arm shorter than this many shoulder widths in the image may point along the view
 
 
 class PoseModel(Protocol):
@@ -73,8 +78,27 @@ def _angle_deg(a: np.ndarray, b: np.ndarray) -> float:
     return math.degrees(math.atan2(abs(float(np.cross(a, b))), float(np.dot(a, b))))
 
 
+def torso_down(points: np.ndarray, visibility: np.ndarray) -> np.ndarray:
+    """Unit image direction from the shoulders' midpoint to the hips' midpoint, when both hips
+    are seen well below the shoulders; else straight down the image."""
+    shoulder_width = float(np.linalg.norm(points[11] - points[12]))
+    if min(visibility[23], visibility[24]) >= MIN_VISIBILITY:
+        axis = (points[23] + points[24]) / 2 - (points[11] + points[12]) / 2
+        if axis[1] > 0.5 * shoulder_width:  # hips below the shoulders: an upright torso
+            return axis / float(np.linalg.norm(axis))
+    return np.array([0.0, 1.0])
+
+
 def read_arm(side: str, points: np.ndarray, visibility: np.ndarray) -> Arm | None:
-    """The arm of ``side`` if shoulder, elbow and wrist are visible; pixels, image y down."""
+    """The arm of ``side`` if shoulder, elbow and wrist are visible; pixels, image y down.
+
+    ``extended``: elbow straighter than ``EXTENDED_ELBOW_DEG``, the shoulder→wrist direction
+    at least ``HANGING_DEG`` from the torso axis and ``RAISED_UP_DEG`` from straight up, and
+    at least 0.6 shoulder widths long. ``low``: the wrist below the hip (with the hip seen;
+    else far below the shoulder). ``foreshortened``: shorter than ``FORESHORTENED_SW``
+    shoulder widths, not low and not a raised hand: in the image such an arm may be
+    pointing at the camera, which only depth can tell.
+    """
     s, e, w = ARMS[side]
     if min(visibility[s], visibility[e], visibility[w]) < MIN_VISIBILITY:
         return None
@@ -82,8 +106,8 @@ def read_arm(side: str, points: np.ndarray, visibility: np.ndarray) -> Arm | Non
     shoulder_width = float(np.linalg.norm(points[11] - points[12]))
     elbow_angle = _angle_deg(shoulder - elbow, wrist - elbow)
     arm_dir = wrist - shoulder
-    from_down = _angle_deg(arm_dir, np.array([0.0, 1.0]))
-    from_up = 180.0 - from_down
+    from_down = _angle_deg(arm_dir, torso_down(points, visibility))
+    from_up = 180.0 - _angle_deg(arm_dir, np.array([0.0, 1.0]))
     reach = float(np.linalg.norm(arm_dir))
     extended = (
         elbow_angle >= EXTENDED_ELBOW_DEG
@@ -92,7 +116,23 @@ def read_arm(side: str, points: np.ndarray, visibility: np.ndarray) -> Arm | Non
         and reach >= 0.6 * shoulder_width
     )
     raised = bool(wrist[1] < elbow[1] and wrist[1] < shoulder[1])
-    return Arm(side, shoulder.copy(), elbow.copy(), wrist.copy(), bool(extended), raised, shoulder_width)
+    hip = points[HIPS[side]]
+    if visibility[HIPS[side]] >= MIN_VISIBILITY and hip[1] > shoulder[1] + 0.5 * shoulder_width:
+        low = wrist[1] >= hip[1] + LOW_HIP_FRACTION * (hip[1] - shoulder[1])
+    else:
+        low = wrist[1] >= shoulder[1] + LOW_NO_HIP_SW * shoulder_width
+    foreshortened = not extended and not low and not raised and reach < FORESHORTENED_SW * shoulder_width
+    return Arm(
+        side,
+        shoulder.copy(),
+        elbow.copy(),
+        wrist.copy(),
+        bool(extended),
+        raised,
+        shoulder_width,
+        low=bool(low),
+        foreshortened=bool(foreshortened),
+    )
 
 
 def read_pose(points: np.ndarray, visibility: np.ndarray) -> BodyPose:
