@@ -1,15 +1,22 @@
 """Speech over cycles: who is speaking in each window and what was said in it, in time.
 
-Recognition streams: audio chunks go to a worker thread that feeds a streaming recogniser
-(pocketsphinx searches as it is fed), opening a stream when the sound rises above the room's
-noise floor (with a short pre-roll) and keeping it open across windows while the voice goes
-on. When a window closes, voice activity is found over it (plus the part of an utterance
-still open from earlier windows); the worker is asked for the words recognised up to the
-window's end, waiting at most ``asr_wait_s`` (the worker is normally only a chunk behind,
-so this costs a few milliseconds); words that ended inside the window and lie in its voiced
-audio are the window's transcript. A sentence spoken across two windows is therefore split
-between their scenes, each part in the scene of the cycle in which it was said. When a window
-ends in silence the stream is finished (final hypothesis) and its last words go to that
+Voice activity streams too (the default Silero backend): each chunk is scored as it comes
+(``VoiceTrack``), so the segments of a window are known when it closes.
+
+Recognition is gated by voice: audio chunks go to a worker thread that feeds a streaming
+recogniser (pocketsphinx searches as it is fed). A stream opens only when the voice activity
+detector finds speech, with ``pre_roll_s`` of audio from before the onset, stays open across
+windows while that voiced segment goes on, and is finished when the segment ends; its words
+are kept until a window takes them. The recogniser thus hears voiced segments only, so
+noise alone never reaches it and yields no words. (With the webrtc backend, which only takes
+whole buffers, a stream opens when the sound rises above the room's noise floor instead and
+runs until a window ends in silence, and voice activity is found over each window's buffer
+plus the part of an utterance still open from earlier windows.) When a window closes, the worker
+is asked for the words recognised up to the window's end, waiting at most ``asr_wait_s``
+(the worker is normally only a chunk behind, so this costs a few milliseconds); words that
+ended inside the window and lie in its voiced audio are the window's transcript. A sentence
+spoken across two windows is therefore split between their scenes, each part in the scene of
+the cycle in which it was said. When a window ends in silence the stream is finished (final hypothesis) and its last words go to that
 window; the next stream starts with the vocabulary of the latest scene.
 
 Vocabulary: by default (``language_model: both``) every stream is decoded twice, with the
@@ -37,6 +44,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
+from common.errors import MissingDependency
 from common.messages import AudioChunk
 
 log = logging.getLogger(__name__)
@@ -49,7 +57,10 @@ class SpeechSettings(BaseModel):
     enabled: bool = Field(
         True, description="voice activity and speech recognition at all", json_schema_extra={"flag": "--speech"}
     )
-    vad: str = Field("webrtc", description="voice activity backend of services.perception.audio: webrtc | silero")
+    vad: str = Field(
+        "silero",
+        description="voice activity backend of services.perception.audio: silero (streams; hears speech in noise) | webrtc",
+    )
     asr: str = Field(
         "pocketsphinx", description="speech recogniser: pocketsphinx | whisper | none (voice activity only)"
     )
@@ -71,7 +82,9 @@ class SpeechSettings(BaseModel):
         0.05, ge=0, description="a word must end this long before the window's end to count in it, in s"
     )
     gate_db: float = Field(
-        6.0, ge=0, description="a recognition stream opens when a chunk is this far above the noise floor, in dB"
+        6.0,
+        ge=0,
+        description="webrtc backend: a recognition stream opens when a chunk is this far above the noise floor, in dB",
     )
     hangover_s: float = Field(0.3, ge=0, description="silence after which an utterance has ended, in s")
     max_utterance_s: float = Field(8.0, gt=0, description="longest utterance kept open across windows, in s")
@@ -153,15 +166,18 @@ def choose_speaker(series: MouthSeries, intervals: list[tuple[int, int]]) -> str
 
 class EnergyGate:
     """Opens on a chunk louder than the running noise floor (10th percentile of the last
-    ``keep`` chunk levels) by ``margin_db``; keeps ``pre_roll`` chunks to feed first."""
+    ``keep`` chunk levels) by ``margin_db``; keeps ``pre_roll`` chunks to feed first. Used
+    with VAD backends that do not stream; an open stream runs until a window finishes it."""
 
     def __init__(self, margin_db: float = 6.0, keep: int = 375, pre_roll: int = 8, min_level_db: float = -65.0):
         self.margin_db, self.min_level_db = margin_db, min_level_db
         self.levels: deque[float] = deque(maxlen=keep)
         self.recent: deque[tuple[int, np.ndarray]] = deque(maxlen=pre_roll)
 
-    def push(self, stamp_ns: int, pcm: np.ndarray) -> list[tuple[int, np.ndarray]] | None:
-        """None while closed; the pre-roll and this chunk when it opens."""
+    def push(
+        self, stamp_ns: int, pcm: np.ndarray, voiced_from: int | None = None
+    ) -> list[tuple[int, np.ndarray]] | None:
+        """None while closed; the pre-roll and this chunk when it opens (``voiced_from`` unused)."""
         x = pcm.astype(np.float64) / 32768.0
         level = 10.0 * np.log10(float(np.mean(x * x)) + 1e-12) if len(x) else -120.0
         floor = float(np.percentile(self.levels, 10)) if len(self.levels) >= 5 else level
@@ -173,28 +189,129 @@ class EnergyGate:
             return out
         return None
 
+    def keeps(self, opened_at: int | None, voiced_from: int | None) -> bool:
+        """Whether an open stream goes on (always: the window close finishes it)."""
+        return True
+
+
+class VoiceGate:
+    """Opens when the voice activity detector finds speech: ``voiced_from`` is the start (ns)
+    of the voiced segment in progress at a chunk (None in silence). The stream then gets the
+    kept chunks from ``pre_roll_s`` before that start, and ends with its segment."""
+
+    def __init__(self, pre_roll_s: float = 0.15, keep: int = 40, rate: int = 16000):
+        self.pre_roll_ns, self.rate = int(pre_roll_s * S), rate
+        self.recent: deque[tuple[int, np.ndarray]] = deque(maxlen=keep)
+
+    def push(
+        self, stamp_ns: int, pcm: np.ndarray, voiced_from: int | None = None
+    ) -> list[tuple[int, np.ndarray]] | None:
+        self.recent.append((stamp_ns, pcm))
+        if voiced_from is None:
+            return None
+        first = voiced_from - self.pre_roll_ns
+        out = [(t, x) for t, x in self.recent if t + len(x) * S // self.rate > first]
+        self.recent.clear()
+        return out
+
+    def keeps(self, opened_at: int | None, voiced_from: int | None) -> bool:
+        """Whether a stream opened at the onset ``opened_at`` goes on: its segment still does."""
+        return voiced_from is not None and voiced_from == opened_at
+
+
+class VoiceTrack:
+    """A streaming voice activity detector over the bus's chunks, its segments in sensor time.
+
+    Chunks are fed in order; a gap up to ``max_gap_s`` is fed as silence, a longer one (or a
+    jump back) starts a new stream; overlaps are cut. ``segments(since_ns)``: finished
+    segments and the one in progress (ns); ``open_start_ns``: start of the segment in
+    progress, however short (None in silence).
+    """
+
+    def __init__(self, make_stream, keep_s: float = 20.0, max_gap_s: float = 0.5, jitter_s: float = 0.002):
+        self.make_stream = make_stream
+        self.keep_ns, self.max_gap_ns, self.jitter_ns = int(keep_s * S), int(max_gap_s * S), int(jitter_s * S)
+        self.stream = None
+        self.origin_ns = 0
+        self.next_ns: int | None = None  # stamp just past the last fed sample
+        self.done: deque[tuple[int, int]] = deque()
+        self._taken = 0  # segments of the current stream already in ``done``
+
+    def _ns(self, seconds: float) -> int:
+        return self.origin_ns + int(round(seconds * S))
+
+    def _collect(self) -> None:
+        found = self.stream.segments  # type: ignore[attr-defined]
+        self.done.extend((self._ns(a), self._ns(b)) for a, b in found[self._taken :])
+        self._taken = len(found)
+
+    def _end_stream(self) -> None:
+        if self.stream is not None:
+            self.stream.close()  # type: ignore[attr-defined]
+            self._collect()
+        self.stream, self.next_ns, self._taken = None, None, 0
+
+    def push(self, stamp_ns: int, pcm: np.ndarray, rate: int) -> None:
+        if self.next_ns is not None:
+            gap = stamp_ns - self.next_ns
+            if gap > self.max_gap_ns or gap < -self.max_gap_ns:
+                self._end_stream()
+            elif gap > self.jitter_ns:
+                self.stream.push(np.zeros(int(gap * rate // S), np.int16), rate)  # type: ignore[attr-defined]
+            elif gap < -self.jitter_ns:
+                pcm = pcm[int(-gap * rate // S) :]  # the part not fed yet
+                stamp_ns = self.next_ns
+        if self.stream is None:
+            self.stream, self.origin_ns = self.make_stream(), stamp_ns
+        if len(pcm):
+            self.stream.push(pcm, rate)  # type: ignore[attr-defined]
+        self.next_ns = max(self.next_ns or 0, stamp_ns + len(pcm) * S // rate)
+        self._collect()
+        while self.done and self.done[0][1] < self.next_ns - self.keep_ns:
+            self.done.popleft()
+
+    @property
+    def open_start_ns(self) -> int | None:
+        start = None if self.stream is None else self.stream.open_start  # type: ignore[attr-defined]
+        return None if start is None else self._ns(start)
+
+    def segments(self, since_ns: int) -> list[tuple[int, int]]:
+        out = [(a, b) for a, b in self.done if b > since_ns]
+        current = None if self.stream is None else self.stream.open_segment  # type: ignore[attr-defined]
+        if current is not None:
+            out.append((self._ns(current[0]), self._ns(current[1])))
+        return out
+
 
 @dataclass
 class _Stream:
     stream: object
     start_ns: int
     fed_ns: int  # stamp just past the last fed sample
+    voiced_from: int | None = None  # onset of the voiced segment it was opened for (VoiceGate)
 
 
 class StreamWorker:
-    """The recogniser's thread: feeds chunks to a stream, answers 'words up to now' requests."""
+    """The recogniser's thread: feeds chunks to a stream, answers 'words up to now' requests.
 
-    def __init__(self, make_stream, gate: EnergyGate, max_gap_s: float = 0.5):
+    A request gets ``(final, partial)``: the words of streams that ended (kept and given
+    again until a finishing request takes them; at most ``keep_s`` old) and those of the
+    open stream so far.
+    """
+
+    def __init__(self, make_stream, gate: EnergyGate | VoiceGate, max_gap_s: float = 0.5, keep_s: float = 30.0):
         self.make_stream, self.gate = make_stream, gate
         self.vocabulary: list[str] = []
-        self.max_gap_ns = int(max_gap_s * S)
+        self.max_gap_ns, self.keep_ns = int(max_gap_s * S), int(keep_s * S)
         self.current: _Stream | None = None
+        self.ended: list[tuple[str, int, int]] = []  # words of ended streams not yet taken
         self.queue: queue.Queue = queue.Queue()
         self.thread = threading.Thread(target=self._run, name="asr", daemon=True)
         self.thread.start()
 
-    def audio(self, stamp_ns: int, pcm: np.ndarray, rate: int) -> None:
-        self.queue.put(("audio", stamp_ns, pcm, rate))
+    def audio(self, stamp_ns: int, pcm: np.ndarray, rate: int, voiced_from: int | None = None) -> None:
+        """A chunk, with the start (ns) of the voiced segment in progress at it (VoiceGate)."""
+        self.queue.put(("audio", stamp_ns, pcm, rate, voiced_from))
 
     def request(self, finish: bool, vocabulary: list[str]) -> Future:
         future: Future = Future()
@@ -211,7 +328,7 @@ class StreamWorker:
                 return
             try:
                 if item[0] == "audio":
-                    self._audio(item[1], item[2], item[3])
+                    self._audio(item[1], item[2], item[3], item[4])
                 else:
                     self._words(item[1], item[2], item[3])
             except Exception as exc:  # a recogniser failure costs words, never the cycle
@@ -220,7 +337,18 @@ class StreamWorker:
                     item[3].set_exception(exc)
                 self.current = None
 
-    def _audio(self, stamp_ns: int, pcm: np.ndarray, rate: int) -> None:
+    @staticmethod
+    def _timed(cur: _Stream, words) -> list[tuple[str, int, int]]:
+        return [(w, cur.start_ns + int(a * S), cur.start_ns + int(b * S)) for w, a, b in words]
+
+    def _end(self) -> None:
+        """Finish the open stream; its words wait for a request."""
+        cur, self.current = self.current, None
+        if cur is not None:
+            self.ended += self._timed(cur, cur.stream.finish())  # type: ignore[attr-defined]
+            self.ended = [w for w in self.ended if w[2] >= cur.fed_ns - self.keep_ns]
+
+    def _audio(self, stamp_ns: int, pcm: np.ndarray, rate: int, voiced_from: int | None = None) -> None:
         from common.audio import BUS_RATE, resample
 
         if rate != BUS_RATE:  # the recognisers decode 16 kHz
@@ -228,15 +356,19 @@ class StreamWorker:
         cur = self.current
         if cur is not None and stamp_ns - cur.fed_ns > self.max_gap_ns:
             log.debug("audio gap of %.2f s: recognition stream restarted", (stamp_ns - cur.fed_ns) / S)
-            cur = self.current = None
+            self._end()
+        elif cur is not None and not self.gate.keeps(cur.voiced_from, voiced_from):
+            self._end()  # its voiced segment ended
+        cur = self.current
         if cur is None:
-            opened = self.gate.push(stamp_ns, pcm)
+            opened = self.gate.push(stamp_ns, pcm, voiced_from)
             if opened is None:
                 return
-            cur = self.current = _Stream(self.make_stream(self.vocabulary), opened[0][0], opened[0][0])
+            cur = _Stream(self.make_stream(self.vocabulary), opened[0][0], opened[0][0], voiced_from)
+            self.current = cur
             chunks = opened
         else:
-            self.gate.push(stamp_ns, pcm)
+            self.gate.push(stamp_ns, pcm, voiced_from)
             chunks = [(stamp_ns, pcm)]
         for stamp, samples in chunks:
             end = stamp + len(samples) * S // rate
@@ -252,14 +384,15 @@ class StreamWorker:
 
     def _words(self, finish: bool, vocabulary: list[str], future: Future) -> None:
         self.vocabulary = vocabulary
-        cur = self.current
-        if cur is None:
-            future.set_result([])
-            return
-        words = cur.stream.finish() if finish else cur.stream.words()  # type: ignore[attr-defined]
+        partial: list[tuple[str, int, int]] = []
         if finish:
-            self.current = None
-        future.set_result([(w, cur.start_ns + int(a * S), cur.start_ns + int(b * S)) for w, a, b in words])
+            self._end()
+        elif self.current is not None:
+            partial = self._timed(self.current, self.current.stream.words())  # type: ignore[attr-defined]
+        final = list(self.ended)
+        if finish:
+            self.ended = []
+        future.set_result((final, partial))
 
 
 class SpeechTracker:
@@ -272,6 +405,8 @@ class SpeechTracker:
         self._asr = None
         self._disabled_reason: str | None = None if self.settings.enabled else "disabled in config"
         self._open_start_ns: int | None = None
+        self._voice: VoiceTrack | None = None  # the streaming VAD (backends that stream)
+        self._vad_s = 0.0  # time spent in the streaming VAD since the last window closed
         self._worker: StreamWorker | None = None
         self._reported_until_ns = 0  # words ending before this were reported
         self._held: list[tuple[str, int, int]] = []  # finished words not yet reported (they end after a window)
@@ -283,15 +418,26 @@ class SpeechTracker:
             return False
         if self._vad is None:
             try:
-                from services.perception.audio import VoiceActivityDetector
-
-                self._vad = VoiceActivityDetector(self.settings.vad)
+                self._vad = self._make_vad()
+                if self._vad.streams:
+                    self._voice = VoiceTrack(self._vad.stream, keep_s=self.settings.buffer_s)
                 self._asr = self._make_recognizer()
             except Exception as exc:  # a missing audio stack disables speech, never the cycle
                 self._disabled_reason = f"{type(exc).__name__}: {exc}"
                 log.warning("speech is off: %s", self._disabled_reason)
                 return False
         return True
+
+    def _make_vad(self):
+        from services.perception.audio import VoiceActivityDetector
+
+        try:
+            return VoiceActivityDetector(self.settings.vad)
+        except MissingDependency as exc:  # the silero model's packages are missing: webrtc still works
+            if self.settings.vad != "silero":
+                raise
+            log.warning("silero voice activity is unavailable (%s); using webrtc", exc)
+            return VoiceActivityDetector("webrtc")
 
     def _make_recognizer(self):
         if self.settings.asr == "none":
@@ -325,31 +471,53 @@ class SpeechTracker:
             stream.finish()
 
     def add(self, chunk: AudioChunk) -> None:
-        if not self.buffer.add(chunk) or not self._load() or self._asr is None:
+        if not self.buffer.add(chunk) or not self._load():
+            return
+        pcm = np.frombuffer(chunk.data, dtype="<i2").astype(np.int16)
+        voiced_from = None
+        if self._voice is not None:
+            t0 = time.perf_counter()
+            self._voice.push(chunk.stamp_ns, pcm, chunk.sample_rate)
+            self._vad_s += time.perf_counter() - t0
+            voiced_from = self._voice.open_start_ns
+        if self._asr is None:
             return
         if self._worker is None:
-            chunk_s = max(len(chunk.data) // 2, 1) / chunk.sample_rate
-            pre = int(np.ceil(max(self.settings.pre_roll_s, 0.3) / chunk_s))
-            self._worker = StreamWorker(
-                self._stream, EnergyGate(self.settings.gate_db, keep=int(15.0 / chunk_s), pre_roll=pre)
-            )
+            chunk_s = max(len(pcm), 1) / chunk.sample_rate
+            if self._voice is not None:
+                gate = VoiceGate(
+                    self.settings.pre_roll_s, keep=int(np.ceil(max(self.settings.pre_roll_s, 1.0) / chunk_s))
+                )
+            else:
+                pre = int(np.ceil(max(self.settings.pre_roll_s, 0.3) / chunk_s))
+                gate = EnergyGate(self.settings.gate_db, keep=int(15.0 / chunk_s), pre_roll=pre)
+            self._worker = StreamWorker(self._stream, gate)
             self._worker.vocabulary = self._vocabulary
-        self._worker.audio(chunk.stamp_ns, np.frombuffer(chunk.data, dtype="<i2").astype(np.int16), chunk.sample_rate)
+        self._worker.audio(chunk.stamp_ns, pcm, chunk.sample_rate, voiced_from)
 
     def close_window(self, start_ns: int, end_ns: int, mouths: MouthSeries, vocabulary: list[str]) -> SpeechResult:
         """Voice activity of [start_ns, end_ns) and the words recognised in it (see module doc)."""
         result = SpeechResult()
         if not self._load() or self.buffer.sample_rate is None:
             return result
-        t0 = time.perf_counter()
-        sr = self.buffer.sample_rate
-        buf_start = min(start_ns, self._open_start_ns) if self._open_start_ns is not None else start_ns
-        pcm = self.buffer.between(buf_start, end_ns)
-        segments = [(buf_start + int(a * 1e9), buf_start + int(b * 1e9)) for a, b in self._vad.segments(pcm, sr)]
-        result.timings_ms["vad"] = (time.perf_counter() - t0) * 1e3
-        hang = int(self.settings.hangover_s * 1e9)
-        ongoing = [a for a, b in segments if b >= end_ns - hang and (end_ns - a) < self.settings.max_utterance_s * 1e9]
-        self._open_start_ns = ongoing[0] if ongoing else None
+        if self._voice is not None:  # scored as the chunks came
+            segments = self._voice.segments(start_ns - int(self.settings.max_utterance_s * S))
+            result.timings_ms["vad"] = self._vad_s * 1e3
+            self._vad_s = 0.0
+            onset = self._voice.open_start_ns
+            ongoing = [onset] if onset is not None and end_ns - onset < self.settings.max_utterance_s * S else []
+        else:
+            t0 = time.perf_counter()
+            sr = self.buffer.sample_rate
+            buf_start = min(start_ns, self._open_start_ns) if self._open_start_ns is not None else start_ns
+            pcm = self.buffer.between(buf_start, end_ns)
+            segments = [(buf_start + int(a * 1e9), buf_start + int(b * 1e9)) for a, b in self._vad.segments(pcm, sr)]
+            result.timings_ms["vad"] = (time.perf_counter() - t0) * 1e3
+            hang = int(self.settings.hangover_s * 1e9)
+            ongoing = [
+                a for a, b in segments if b >= end_ns - hang and (end_ns - a) < self.settings.max_utterance_s * 1e9
+            ]
+            self._open_start_ns = ongoing[0] if ongoing else None
         result.voiced = [(max(a, start_ns), min(b, end_ns)) for a, b in segments if b > start_ns and a < end_ns]
         result.speaker = choose_speaker(mouths, result.voiced) if result.voiced else None
         self._vocabulary = self._words_for(vocabulary)
@@ -359,39 +527,46 @@ class SpeechTracker:
         result.texts = self._attribute(words, late, segments, start_ns, end_ns, mouths, final=not ongoing)
         return result
 
-    def _recognised(self, finish: bool, wait_s: float) -> tuple[list[tuple[str, int, int]], list[tuple[str, int, int]]]:
-        """(words of the open stream (finished when ``finish``), words of finished streams
-        that came too late for an earlier window), waiting at most ``wait_s``."""
+    def _recognised(
+        self, finish: bool, wait_s: float
+    ) -> tuple[list[tuple[str, int, int, str]], list[tuple[str, int, int]]]:
+        """(words as (word, start_ns, end_ns, kind), words of finished streams that came too
+        late for an earlier window), waiting at most ``wait_s``. Kinds: "held" (kept here from
+        an earlier window), "final" (of ended streams; the worker gives them again until a
+        finishing request takes them), "partial" (of the open stream; may still change)."""
         late_words: list[tuple[str, int, int]] = []
+        held = [(w, a, b, "held") for w, a, b in self._held]
         if self._worker is None:
-            return list(self._held), late_words
+            return held, late_words
         future = self._worker.request(finish, self._vocabulary)
         try:
-            words = future.result(timeout=wait_s)
+            final, partial = future.result(timeout=wait_s)
         except TimeoutError:
             log.debug("recogniser %.0f ms behind: this window's words come with a later scene", wait_s * 1e3)
             if finish:
                 self._late.append(future)
-            words = []
+            final, partial = [], []
         except Exception:  # logged by the worker
-            words = []
+            final, partial = [], []
         for late in [f for f in self._late if f is not future and f.done()]:
             self._late.remove(late)
             if late.exception() is None:
-                late_words += late.result()
-        return self._held + words, late_words
+                late_words += late.result()[0]
+        return held + [(*w, "final") for w in final] + [(*w, "partial") for w in partial], late_words
 
     def _attribute(self, words, late, segments, start_ns: int, end_ns: int, mouths: MouthSeries, final: bool):
         """(text, speaker, start_ns) per voiced segment of the words said in this window
-        (``late``: words of an earlier window whose recognition finished only now)."""
+        (``words`` from ``_recognised``; ``late``: words of an earlier window whose recognition
+        finished only now; ``final``: the worker's ended streams were taken by this request)."""
         pad = int(0.2 * S)
-        cutoff = end_ns if final else end_ns - int(self.settings.word_guard_s * S)
+        guard = end_ns - int(self.settings.word_guard_s * S)
         said, held = [], []
-        for w, a, b in words:
+        for w, a, b, kind in words:
             if (a + b) // 2 <= self._reported_until_ns:
                 continue  # reported in an earlier window (a final hypothesis may move its end a little)
-            if b > cutoff:
-                held.append((w, a, b))
+            if b > (guard if kind == "partial" else end_ns):
+                if kind == "held" or (kind == "final" and final):
+                    held.append((w, a, b))  # a finished stream's later words wait for their window
                 continue
             mid = (a + b) // 2
             seg = next((sg for sg in segments if sg[0] - pad <= mid <= sg[1] + pad), None)
@@ -402,7 +577,7 @@ class SpeechTracker:
             first, last = min(a for _, a, _, _ in late_said), max(b for _, _, b, _ in late_said)
             late_said = [(w, a, b, (first, last)) for w, a, b, _ in late_said]
         said = late_said + said
-        self._held = held if final else []  # a finished stream's later words wait for their window
+        self._held = held
         if said:
             self._reported_until_ns = max(self._reported_until_ns, max(b for _, _, b, _ in said))
         texts: list[tuple[str, str | None, int]] = []
