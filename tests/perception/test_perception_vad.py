@@ -216,6 +216,8 @@ def listen(
             texts += [text for text, _, _ in result.texts]
             voiced += len(result.voiced)
     finally:
+        if tracker._worker is not None:  # end an open stream: the next tracker shares the recogniser
+            tracker._worker.request(True, []).result(timeout=30.0)
         tracker.close()
     return texts, voiced, fed
 

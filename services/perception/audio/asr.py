@@ -280,7 +280,7 @@ class PocketSphinxStream:
 
     def _words(self) -> list[Word]:
         out = []
-        for seg in self._decoder.seg():  # type: ignore[attr-defined]
+        for seg in self._decoder.seg() or ():  # type: ignore[attr-defined]  # None when the search found no path
             word = seg.word.split("(")[0].lower()
             if word not in FILLERS and not word.startswith("["):
                 out.append((word, seg.start_frame / 100.0, (seg.end_frame + 1) / 100.0))

@@ -1,16 +1,29 @@
 """Speech benchmark of ``rgs bench perception``: voice detection cost and word error of
 recognition on spoken sentences (the renderer's espeak-ng voice) in light noise, with the
-default language model beside the scene language model."""
+default language model beside the scene language model; and voice detection in broadband
+noise (``detection_in_noise``): real read speech (tests/data/speech, espeak-ng sentences
+where that folder is absent) mixed with white and pink noise at 10 and 5 dB SNR over the
+speech's power, Silero beside the webrtc backend in the same run, with their false alarms
+and recognised words on noise alone."""
 
 from __future__ import annotations
 
+import json
 import time
 from collections.abc import Callable
+from functools import partial
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from services.perception.audio import VoiceActivityDetector, make_recognizer, word_error_rate
+
+RATE = 16000
+RECORDINGS = Path(__file__).resolve().parents[3] / "tests" / "data" / "speech"
+NOISES = ("white", "pink")
+SNRS_DB = (10.0, 5.0)
+BACKENDS = ("silero", "webrtc")
 
 SENTENCES = [
     "look at the red cup",
@@ -31,8 +44,143 @@ def _timed(fn: Callable[[], Any], n: int) -> dict[str, float]:
     return {"median_ms": round(float(np.median(ms)), 3), "p99_ms": round(float(np.percentile(ms, 99)), 3), "n": n}
 
 
+def colored_noise(kind: str, n: int, seed: int) -> np.ndarray:
+    """Unit-RMS white, pink (1/f power) or brown (1/f^2) noise of ``n`` samples."""
+    rng = np.random.default_rng(seed)
+    f = np.fft.rfftfreq(n, 1 / RATE)
+    f[0] = f[1]
+    power = {"white": 0.0, "pink": 1.0, "brown": 2.0}[kind]
+    y = np.fft.irfft(np.fft.rfft(rng.normal(0, 1, n)) / f ** (power / 2), n)
+    return y / np.std(y)
+
+
+def mix_at_snr(speech: np.ndarray, span_s: tuple[float, float], kind: str, snr_db: float, seed: int) -> np.ndarray:
+    """``speech`` plus noise ``snr_db`` below the speech's power over ``span_s`` (its words)."""
+    x = speech.astype(np.float64)
+    voiced = x[int(span_s[0] * RATE) : int(span_s[1] * RATE)]
+    noise = colored_noise(kind, len(x), seed) * np.sqrt(np.mean(voiced**2) / 10 ** (snr_db / 10))
+    return np.clip(np.round(x + noise), -32768, 32767).astype(np.int16)
+
+
+def _speech_set() -> tuple[str, list[tuple[np.ndarray, tuple[float, float]]]]:
+    """(source, [(samples with 0.5 s of silence around, words span in s)])."""
+    pad = np.zeros(RATE // 2, np.int16)
+    meta_file = RECORDINGS / "transcripts.json"
+    if meta_file.is_file():
+        from common.audio import read_wav
+
+        meta = json.loads(meta_file.read_text())
+        out = []
+        for name, m in meta.items():
+            if m["speech_s"]:
+                pcm, _ = read_wav(RECORDINGS / name)
+                out.append((np.concatenate([pad, pcm, pad]), (m["speech_s"][0] + 0.5, m["speech_s"][1] + 0.5)))
+        return "tests/data/speech (read speech)", out
+    from simulation.render.voice import synthesize
+
+    out = []
+    for s in SENTENCES:
+        pcm = synthesize(s)
+        loud = np.flatnonzero(np.abs(pcm.astype(np.int32)) > 0.05 * np.abs(pcm.astype(np.int32)).max())
+        out.append((np.concatenate([pad, pcm, pad]), (0.5 + loud[0] / RATE, 0.5 + loud[-1] / RATE)))
+    return "espeak-ng sentences", out
+
+
+def _words_from_noise(backend: str, recognizer) -> tuple[int, int]:
+    """(words the speech tracker reports, recognition streams it opens) on 4.5 s of white,
+    pink and brown noise at -40, -20 and -6 dBFS (40 ms chunks, 1.5 s windows)."""
+    from common.messages import AudioChunk
+    from services.perception.speech import SpeechSettings, SpeechTracker
+
+    words, opened, S, chunk = 0, [], 1_000_000_000, RATE // 25
+    for kind in ("white", "pink", "brown"):
+        x = np.concatenate(
+            [colored_noise(kind, int(1.5 * RATE), i) * 10 ** (db / 20) for i, db in enumerate((-40, -20, -6))]
+        )
+        pcm = np.clip(np.round(x * 32768), -32768, 32767).astype(np.int16)
+        tracker = SpeechTracker(SpeechSettings(vad=backend, asr_wait_s=10.0))
+        tracker._make_recognizer = lambda: recognizer
+        make_stream = tracker._stream
+        tracker._stream = lambda vocabulary, make=make_stream: opened.append(1) or make(vocabulary)
+        try:
+            i = 0
+            for w in range(3):
+                end = int((w + 1) * 1.5 * S)
+                while i * chunk < len(pcm) and i * chunk * S // RATE < end:
+                    data = pcm[i * chunk : (i + 1) * chunk].tobytes()
+                    tracker.add(AudioChunk(index=i, stamp_ns=i * chunk * S // RATE, sample_rate=RATE, data=data))
+                    i += 1
+                result = tracker.close_window(end - int(1.5 * S), end, {}, VOCAB)
+                words += sum(len(text.split()) for text, _, _ in result.texts)
+        finally:
+            if tracker._worker is not None:  # end an open stream: the next tracker shares the recogniser
+                tracker._worker.request(True, []).result(timeout=30.0)
+            tracker.close()
+    return words, len(opened)
+
+
+def _run_as_in_the_tracker(vad: VoiceActivityDetector, pcm: np.ndarray) -> None:
+    """A streaming backend on 40 ms chunks; one that takes buffers on 1.5 s windows."""
+    if vad.streams:
+        stream, chunk = vad.stream(), RATE // 25
+        for i in range(0, len(pcm), chunk):
+            stream.push(pcm[i : i + chunk], RATE)
+    else:
+        window = int(1.5 * RATE)
+        for i in range(0, len(pcm), window):
+            vad.segments(pcm[i : i + window], RATE)
+
+
+def detection_in_noise(draws: int = 10, recognizer=None) -> dict[str, Any]:
+    """Per backend: the share of (recording, noise draw) trials in which speech is found (a
+    segment overlapping the words), per noise colour and SNR; the median and largest onset
+    error (s) where found; segments found on noise alone (white, pink, brown at -60 to -3
+    dBFS, 3 draws of 2 s each); ms per second of audio (Silero streamed in 40 ms chunks,
+    webrtc on whole 1.5 s windows); and, given a recogniser, the words the speech tracker
+    reports on noise alone and the recognition streams it opens there."""
+    source, speech = _speech_set()
+    out: dict[str, Any] = {"speech": source, "recordings": len(speech), "draws": draws, "snr_db": list(SNRS_DB)}
+    noise_only = [
+        np.clip(np.round(colored_noise(kind, 2 * RATE, seed) * 10 ** (db / 20) * 32768), -32768, 32767).astype(np.int16)
+        for kind in ("white", "pink", "brown")
+        for db in (-60, -40, -25, -12, -3)
+        for seed in range(3)
+    ]
+    allx = np.concatenate([x for x, _ in speech])
+    seconds = len(allx) / RATE
+    for backend in BACKENDS:
+        row: dict[str, Any] = {}
+        for kind in NOISES:
+            for snr in SNRS_DB:
+                found, errors = 0, []
+                for pcm, span in speech:
+                    for seed in range(draws):
+                        vad = VoiceActivityDetector(backend)
+                        hits = [
+                            (a, b)
+                            for a, b in vad.segments(mix_at_snr(pcm, span, kind, snr, seed), RATE)
+                            if b > span[0] and a < span[1]
+                        ]
+                        found += bool(hits)
+                        if hits:
+                            errors.append(abs(hits[0][0] - span[0]))
+                row[f"{kind}_{snr:g}db"] = {
+                    "rate": round(found / (len(speech) * draws), 3),
+                    "onset_error_median_s": round(float(np.median(errors)), 3) if errors else None,
+                    "onset_error_max_s": round(float(np.max(errors)), 3) if errors else None,
+                }
+        row["noise_only_segments"] = sum(len(VoiceActivityDetector(backend).segments(x, RATE)) for x in noise_only)
+        vad = VoiceActivityDetector(backend)
+        row["ms_per_s"] = round(_timed(partial(_run_as_in_the_tracker, vad, allx), 3)["median_ms"] / seconds, 3)
+        if recognizer is not None:
+            row["words_from_noise_only"], row["asr_streams_on_noise_only"] = _words_from_noise(backend, recognizer)
+        out[backend] = row
+    return out
+
+
 def bench_speech() -> dict[str, Any]:
-    """Voice detection and recognition on spoken sentences in light noise, beside plain webrtcvad."""
+    """Voice detection and recognition on spoken sentences in light noise, beside plain
+    webrtcvad; voice detection in broadband noise, Silero beside webrtc."""
     import webrtcvad
 
     from simulation.render.voice import synthesize
@@ -46,16 +194,18 @@ def bench_speech() -> dict[str, Any]:
         for x in speech
     ]
     seconds = sum(len(x) for x in padded) / 16000
-    vad, raw = VoiceActivityDetector(), webrtcvad.Vad(2)
+    vad, raw = VoiceActivityDetector("webrtc"), webrtcvad.Vad(2)
     allx = np.concatenate(padded)
     gated = _timed(lambda: vad.segments(allx, 16000), 5)
     frames = [allx[i : i + 480].tobytes() for i in range(0, len(allx) - 480, 480)]
     plain = _timed(lambda: [raw.is_speech(f, 16000) for f in frames], 5)
     rec = make_recognizer()
+    silero = VoiceActivityDetector("silero")
     rows: dict[str, Any] = {
         "audio_s": round(seconds, 2),
         "vad_gated_ms_per_s": round(gated["median_ms"] / seconds, 3),
         "vad_webrtc_only_ms_per_s": round(plain["median_ms"] / seconds, 3),
+        "vad_silero_ms_per_s": round(_timed(lambda: silero.segments(allx, 16000), 5)["median_ms"] / seconds, 3),
     }
     for name, vocab in (("asr_default_lm", None), ("asr_scene_lm", VOCAB)):
         t = time.perf_counter()
@@ -64,4 +214,5 @@ def bench_speech() -> dict[str, Any]:
             "wer": round(float(np.mean(wer)), 3),
             "real_time_factor": round((time.perf_counter() - t) / seconds, 3),
         }
+    rows["detection_in_noise"] = detection_in_noise(recognizer=rec)
     return rows
