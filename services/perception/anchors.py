@@ -73,3 +73,18 @@ def face_region(shape: tuple[int, int], face_box: Box, person_mask: np.ndarray |
     if person_mask is not None and np.count_nonzero(inner & person_mask) >= 0.5 * np.count_nonzero(inner):
         return inner & person_mask
     return inner
+
+
+def upper_body_region(
+    shape: tuple[int, int], head_box: Box, person_mask: np.ndarray | None, min_pixels: int = 30
+) -> np.ndarray:
+    """The head and the chest under it (twice the head's width, down to 2.5 head heights below
+    it), on the person's mask where enough of the mask is there: the anchor of a person found
+    by their body alone, and the region a person's mark is placed in."""
+    x0, y0, x1, y1 = head_box
+    hw, hh = x1 - x0, y1 - y0
+    cx = (x0 + x1) / 2
+    box = box_region(shape, (cx - hw, y0, cx + hw, y1 + 2.5 * hh))
+    if person_mask is not None and np.count_nonzero(box & person_mask) >= min_pixels:
+        return box & person_mask
+    return box

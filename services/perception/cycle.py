@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import logging
 import time
-from collections import deque
+from collections import Counter, deque
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -29,9 +29,9 @@ from common.frames import decode_color, decode_depth, depth_to_metres
 from common.geometry import PinholeCamera
 from common.messages import AudioChunk, CameraInfo, Candidate, ColorFrame, DepthFrame, SceneEvent, SceneObservation
 from common.scene import describe
-from services.perception.anchors import Anchor, anchor, face_region
+from services.perception.anchors import Anchor, anchor, box_region, face_region, upper_body_region
 from services.perception.events import EventSettings, Target, find_events, lift_arms
-from services.perception.marks import MarkInstance, draw_marks
+from services.perception.marks import MarkInstance, PlacedMark, draw_marks
 from services.perception.models.base import Timings
 from services.perception.models.objects import colour_name
 from services.perception.models.pipeline import FrameAnalysis, FramePipeline, PersonObs
@@ -95,9 +95,37 @@ class Window:
     bad_frames: int = 0
     final: Sampled | None = None  # the analysed final frame, once the window has ended
     final_ms: float = 0.0  # time to analyse the final frame when it had not been sampled
+    prepared: Prepared | None = None  # the image side of its scene, once its final frame is chosen
+    prepared_early: bool = False  # prepared before the window's end (live: the scene is then ready sooner)
 
     def contains(self, stamp_ns: int) -> bool:
         return self.start_ns <= stamp_ns < self.end_ns
+
+
+@dataclass
+class Prepared:
+    """The image side of a window's scene, from its final frame: candidates, their events, the
+    marked image (what does not need the window's end; speech does)."""
+
+    final: Sampled
+    timings: Timings
+    candidates: list[Candidate]
+    events: list[SceneEvent]
+    image: bytes
+    width: int
+    height: int
+    ms: float = 0.0
+
+
+class CostEstimate:
+    """A running estimate (exponential average) of how long a step takes, in s."""
+
+    def __init__(self, weight: float = 0.3):
+        self.weight = weight
+        self.s: float | None = None
+
+    def add(self, seconds: float) -> None:
+        self.s = seconds if self.s is None else (1 - self.weight) * self.s + self.weight * seconds
 
 
 class MarkBook:
@@ -146,6 +174,8 @@ class CycleBuilder:
         self.depth: deque[DepthFrame] = deque(maxlen=8)
         self.mouths: dict[str, deque[tuple[int, float]]] = {}
         self.marks = MarkBook()
+        self.labels = LabelBook()
+        self.last_marks: list[tuple[MarkInstance, PlacedMark]] = []
         self.events = EventSettings(
             s.look_max_deg,
             s.point_max_deg,
@@ -156,6 +186,10 @@ class CycleBuilder:
         )
         self._last_sample_ns: int | None = None
         self._last_good: Sampled | None = None
+        self._stamps: deque[int] = deque(maxlen=1)  # the latest colour frame's stamp
+        self.sample_cost = CostEstimate()  # people models on one frame (live timing, see add_color)
+        self.prepare_cost = CostEstimate()  # the image side of a scene
+        self._steps: deque[int] = deque(maxlen=8)  # stamp steps between the recent colour frames
         self._unlifted: deque[Sampled] = deque(maxlen=16)  # samples whose depth frame has not come yet
 
     # ------------------------------------------------------------------ inputs
@@ -171,20 +205,62 @@ class CycleBuilder:
             info.source or "sensor/info",
         )
 
-    def add_color(self, frame: ColorFrame) -> list[SceneObservation]:
-        """A colour frame: closes windows it is past, then is sampled into the current one."""
+    def advance(self, stamp_ns: int) -> list[SceneObservation]:
+        """Close the windows a colour frame stamped ``stamp_ns`` is past (what ``add_color`` does
+        first): call it before ``add_color`` to publish their scenes before the frame is analysed."""
+        return self._advance(stamp_ns)
+
+    def add_color(self, frame: ColorFrame, now_ns: int | None = None) -> list[SceneObservation]:
+        """A colour frame: closes windows it is past, then is sampled into the current one.
+
+        A frame is sampled when ``sample_hz`` allows, and also when the next frame (one frame
+        period on, the shortest stamp step of recent frames) would fall past the window's end:
+        the window's final frame is then analysed as it arrives, not when the window closes.
+
+        ``now_ns`` (the live service: sensor time as the frame is taken) lets the window's end
+        come first: when analysing this frame and then preparing the scene's image side would
+        run past the window's end (at the running cost of each), the frame is not sampled and
+        the window's last sampled frame becomes its final frame, prepared now; later frames of
+        the window are only counted, and the scene is ready soon after the window's end."""
         scenes = self._advance(frame.stamp_ns)
         if self.window is None:
             self.window = Window(self.next_cycle, frame.stamp_ns, frame.stamp_ns + int(self.settings.cycle_s * 1e9))
         w = self.window
         w.frames += 1
+        step_ns = self._frame_step(frame.stamp_ns)
+        if w.prepared is not None:
+            return scenes
+        if now_ns is not None and w.samples and self._no_time_for_a_sample(w, now_ns):
+            self._prepare_early(w)
+            return scenes
         period_ns = 1e9 / self.settings.sample_hz
-        if self._last_sample_ns is None or frame.stamp_ns - self._last_sample_ns >= 0.9 * period_ns:
+        due = self._last_sample_ns is None or frame.stamp_ns - self._last_sample_ns >= 0.9 * period_ns
+        final = step_ns is not None and frame.stamp_ns + step_ns >= w.end_ns
+        if due or final:
             if self._sample(frame, w) is None:
                 w.bad_frames += 1
                 return scenes
         w.last_frame = frame
         return scenes
+
+    def _frame_step(self, stamp_ns: int) -> int | None:
+        """The shortest stamp step between the recent colour frames (the camera's frame period
+        when any two came in a row), None until there are two."""
+        if self._stamps and stamp_ns > self._stamps[-1]:
+            self._steps.append(stamp_ns - self._stamps[-1])
+        self._stamps.append(stamp_ns)
+        return min(self._steps) if self._steps else None
+
+    def _no_time_for_a_sample(self, w: Window, now_ns: int) -> bool:
+        """Whether a sample now and the scene's image side after it would end past the window's end."""
+        if self.sample_cost.s is None or self.prepare_cost.s is None:
+            return False
+        return now_ns + int((self.sample_cost.s + self.prepare_cost.s) * 1e9) > w.end_ns
+
+    def _prepare_early(self, w: Window) -> None:
+        final = w.samples[-1]
+        w.last_frame, w.final = final.frame, final
+        w.prepared, w.prepared_early = self._prepare(w), True
 
     def add_depth(self, frame: DepthFrame) -> list[SceneObservation]:
         """A depth frame; it may complete a window that waits for its final frame's depth."""
@@ -219,7 +295,9 @@ class CycleBuilder:
         except RejectedInput as exc:
             log.warning("skipped a colour frame: %s", exc)
             return None
+        started = time.perf_counter()
         analysis = self.pipeline.people(rgb, frame.stamp_ns, frame.index)
+        self.sample_cost.add(time.perf_counter() - started)
         sampled = Sampled(frame, rgb, analysis)
         window.samples.append(sampled)
         self._lift(sampled)
@@ -310,7 +388,7 @@ class CycleBuilder:
             return []
         self.closing = None
         started = time.perf_counter()
-        scene = self._build(w)
+        scene = self._build(w)  # the image side too, unless it was prepared before the window's end
         scene.timings_ms["close"] = round((time.perf_counter() - started) * 1e3 + w.final_ms, 3)
         self.published += 1
         log.info(
@@ -327,6 +405,8 @@ class CycleBuilder:
     # ------------------------------------------------------------------ building the scene
     def _final(self, w: Window) -> Sampled | None:
         """The window's last frame, analysed (or the last good sample if it does not decode)."""
+        if w.prepared is not None:
+            return w.prepared.final
         if w.samples and w.samples[-1].frame is w.last_frame:
             return w.samples[-1]
         started = time.perf_counter()
@@ -370,6 +450,13 @@ class CycleBuilder:
             return None
 
     def _build(self, w: Window) -> SceneObservation:
+        if w.prepared is None:
+            w.prepared = self._prepare(w)
+        return self._conclude(w, w.prepared)
+
+    def _prepare(self, w: Window) -> Prepared:
+        """The image side of the scene from the window's final frame (``w.final``)."""
+        started = time.perf_counter()
         timings = Timings()
         final = w.final
         rgb = final.rgb
@@ -380,25 +467,37 @@ class CycleBuilder:
         timings.merge(analysis.timings)
         self.pipeline.people_tracker.expire(final.frame.stamp_ns)
         left = [t for t in self.pipeline.people_tracker.pop_removed() if t.reported]
+        self.labels.forget(set(self.pipeline.people_tracker.tracks))
         with timings.measure("anchors"):
             candidates, anchors = self._candidates(w, analysis, rgb, depth_m, camera)
         with timings.measure("events"):
             events = self._events(w, analysis, candidates, anchors, camera)
             events += [SceneEvent(type="left", actor=t.id, onset_s=self._onset(w, t.last_seen_ns)) for t in left]
-        speech = self.speech.close_window(
-            w.start_ns, w.end_ns, {k: list(v) for k, v in self.mouths.items()}, self._vocabulary(candidates)
-        )
-        timings.ms.update({f"speech_{k}": v for k, v in speech.timings_ms.items()})
-        events += self._speaking(w, speech, candidates)
-        transcript = " ".join(text for text, _, _ in speech.texts)
         with timings.measure("marks"):
-            marked, _ = draw_marks(rgb, [MarkInstance(c.mark, c.box, anchors[c.mark][1]) for c in candidates])
+            instances = [MarkInstance(c.mark, c.box, *anchors[c.mark][1:]) for c in candidates]
+            marked, placed = draw_marks(rgb, instances)
+            self.last_marks = list(zip(instances, placed))  # what was drawn where (tests, tools)
         with timings.measure("encode"):
             image = encode_jpeg(marked, self.settings.jpeg_quality)
         for c in candidates:
             track = self.pipeline.people_tracker.get(c.track_id) or self.pipeline.object_tracker.get(c.track_id)
             if track is not None:
                 track.reported = True
+        seconds = time.perf_counter() - started
+        self.prepare_cost.add(seconds)
+        return Prepared(final, timings, candidates, events, image, wd, h, seconds * 1e3)
+
+    def _conclude(self, w: Window, p: Prepared) -> SceneObservation:
+        """The scene: the prepared image side, and what needs the window's end (speech)."""
+        timings = Timings()
+        timings.merge(p.timings)
+        candidates = p.candidates
+        speech = self.speech.close_window(
+            w.start_ns, w.end_ns, {k: list(v) for k, v in self.mouths.items()}, self._vocabulary(candidates)
+        )
+        timings.ms.update({f"speech_{k}": v for k, v in speech.timings_ms.items()})
+        events = p.events + self._speaking(w, speech, candidates)
+        transcript = " ".join(text for text, _, _ in speech.texts)
         scene = SceneObservation(
             cycle=w.cycle,
             window_start_ns=w.start_ns,
@@ -406,13 +505,17 @@ class CycleBuilder:
             candidates=candidates,
             events=events,
             transcript=transcript,
-            image=image,
-            image_width=wd,
-            image_height=h,
+            image=p.image,
+            image_width=p.width,
+            image_height=p.height,
             source=self.settings.source,
+            frame_index=p.final.frame.index,
         )
         scene.description = describe(scene)
         scene.timings_ms = timings.as_dict() | self._counts(w)
+        scene.timings_ms["prepare"] = round(p.ms, 3)
+        scene.timings_ms["prepared_early"] = float(w.prepared_early)
+        scene.timings_ms["final_age"] = round((w.end_ns - p.final.frame.stamp_ns) / 1e6, 3)
         return scene
 
     @staticmethod
@@ -430,7 +533,7 @@ class CycleBuilder:
 
     def _candidates(
         self, w, analysis: FrameAnalysis, rgb, depth_m, camera
-    ) -> tuple[list[Candidate], dict[int, tuple[Anchor, np.ndarray | None]]]:
+    ) -> tuple[list[Candidate], dict[int, tuple[Anchor, np.ndarray | None, np.ndarray | None]]]:
         tracker = self.pipeline.people_tracker
         few_samples = len(w.samples) < tracker.min_hits
         people = [p for p in analysis.people if few_samples or tracker.confirmed(p.track_id)]
@@ -438,24 +541,27 @@ class CycleBuilder:
         marks = self.marks.assign([p.track_id for p in people] + [o.track_id for o in objects])
         shape = rgb.shape[:2]
         out: list[Candidate] = []
-        anchors: dict[int, tuple[Anchor, np.ndarray | None]] = {}
+        anchors: dict[int, tuple[Anchor, np.ndarray | None, np.ndarray | None]] = {}  # mark -> anchor, mask, core
         for p in people:
-            point = ((p.face.box[0] + p.face.box[2]) / 2, (p.face.box[1] + p.face.box[3]) / 2)
-            a = anchor(depth_m, face_region(shape, p.face.box, p.mask), point, camera)
+            head = p.head_box
+            point = ((head[0] + head[2]) / 2, (head[1] + head[3]) / 2)
+            # a person found by their body alone: the depth of the head and chest on their mask
+            region = face_region(shape, head, p.mask) if p.face is not None else upper_body_region(shape, head, p.mask)
+            a = anchor(depth_m, region, point, camera)
             mark = marks[p.track_id]
-            anchors[mark] = (a, p.mask)
+            anchors[mark] = (a, p.mask, upper_body_region(shape, head, p.mask) if p.mask is not None else None)
             out.append(
                 Candidate(
                     mark=mark,
                     category="person",
                     track_id=p.track_id,
-                    label=person_label(rgb, p),
+                    label=self.labels.label(p.track_id, person_colour(rgb, p)),
                     box=p.box,
-                    face_box=p.face.box,
+                    face_box=p.face.box if p.face is not None else None,
                     point_2d=point,
                     point_3d=a.point_base,
                     depth_valid=a.valid,
-                    confidence=min(1.0, max(0.0, p.face.score)),
+                    confidence=min(1.0, max(0.0, p.score)),
                 )
             )
         for o in objects:
@@ -463,7 +569,7 @@ class CycleBuilder:
             point = ((d.box[0] + d.box[2]) / 2, (d.box[1] + d.box[3]) / 2)
             a = anchor(depth_m, d.mask, point, camera)
             mark = marks[o.track_id]
-            anchors[mark] = (a, d.mask)
+            anchors[mark] = (a, d.mask, None)
             out.append(
                 Candidate(
                     mark=mark,
@@ -570,17 +676,87 @@ class CycleBuilder:
         self.pipeline.close()
 
 
-def person_label(rgb: np.ndarray, person: PersonObs) -> str:
-    """'person in <colour>' from the clothes under the face (the mask below the face box)."""
-    x0, y0, x1, y1 = (int(v) for v in person.face.box)
-    fh = y1 - y0
-    region = np.zeros(rgb.shape[:2], dtype=bool)
-    region[min(rgb.shape[0], y1 + fh // 2) : min(rgb.shape[0], y1 + 2 * fh), max(0, x0) : max(0, x1)] = True
+LABEL_HISTORY = 7  # a person's colour label is the most frequent of this many last readings
+SKIN_CR = (133, 173)  # YCrCb chroma of skin (Chai and Ngan): the neck and hands, not clothes
+SKIN_CB = (77, 127)
+
+
+class LabelBook:
+    """People's colour labels, each the most frequent of the track's last ``history`` readings
+    (ties: the latest), so one odd frame or a turn of the body does not rename a person."""
+
+    def __init__(self, history: int = LABEL_HISTORY) -> None:
+        self.history = history
+        self.readings: dict[str, deque[str]] = {}
+
+    def label(self, track_id: str, colour: str | None) -> str:
+        seen = self.readings.setdefault(track_id, deque(maxlen=self.history))
+        if colour:
+            seen.append(colour)
+        if not seen:
+            return "person"
+        counts = Counter(seen)
+        best = max(counts.values())
+        return "person in " + next(c for c in reversed(seen) if counts[c] == best)
+
+    def forget(self, keep: set[str]) -> None:
+        for track_id in [t for t in self.readings if t not in keep]:
+            del self.readings[track_id]
+
+
+def torso_region(shape: tuple[int, int], person: PersonObs) -> np.ndarray:
+    """The chest, below the shoulders: with both shoulders in the pose, between them, from a
+    sixth of the shoulder width under the shoulder line down 0.9 shoulder widths (at most 60%
+    of the way to the hips); without, under the head by 0.6 head heights (the neck left out),
+    1.2 head widths wide and 1.5 head heights deep."""
+    pose = person.pose
+    if pose is not None and min(pose.visibility[11], pose.visibility[12]) >= 0.5:
+        left, right = pose.points[11], pose.points[12]
+        sw = float(np.linalg.norm(left - right))
+        if sw >= 8:
+            top = max(left[1], right[1]) + sw / 6
+            bottom = top + 0.9 * sw
+            if min(pose.visibility[23], pose.visibility[24]) >= 0.5:
+                hips = (pose.points[23][1] + pose.points[24][1]) / 2
+                if hips > top + sw / 4:
+                    bottom = min(bottom, top + 0.6 * (hips - top))
+            x0, x1 = min(left[0], right[0]) + 0.15 * sw, max(left[0], right[0]) - 0.15 * sw
+            return box_region(shape, (x0, top, x1, bottom))
+    x0, y0, x1, y1 = person.head_box
+    hw, hh = x1 - x0, y1 - y0
+    cx = (x0 + x1) / 2
+    return box_region(shape, (cx - 0.6 * hw, y1 + 0.6 * hh, cx + 0.6 * hw, y1 + 2.1 * hh))
+
+
+def skin(pixels: np.ndarray) -> np.ndarray:
+    """Which of (N, 3) RGB pixels are skin-coloured (YCrCb chroma box)."""
+    import cv2
+
+    ycc = cv2.cvtColor(pixels.reshape(-1, 1, 3).astype(np.uint8), cv2.COLOR_RGB2YCrCb).reshape(-1, 3)
+    cr, cb = ycc[:, 1], ycc[:, 2]
+    return (cr >= SKIN_CR[0]) & (cr <= SKIN_CR[1]) & (cb >= SKIN_CB[0]) & (cb <= SKIN_CB[1])
+
+
+def person_colour(rgb: np.ndarray, person: PersonObs) -> str | None:
+    """The colour of a person's clothes: the torso region on their mask, skin-coloured pixels
+    left out while enough others remain (a neck or an open collar is no shirt; an orange or
+    beige shirt, mostly 'skin', keeps its pixels). None when too little of the torso is seen."""
+    region = torso_region(rgb.shape[:2], person)
     if person.mask is not None:
         region &= person.mask
     if np.count_nonzero(region) < 30:
-        return "person"
-    return f"person in {colour_name(rgb[region][::3])}"
+        return None
+    pixels = rgb[region]
+    clothes = ~skin(pixels)
+    if np.count_nonzero(clothes) >= max(30, 0.3 * len(pixels)):
+        pixels = pixels[clothes]
+    return colour_name(pixels[::3])
+
+
+def person_label(rgb: np.ndarray, person: PersonObs) -> str:
+    """'person in <colour>' from the clothes of the torso (one frame; ``LabelBook`` keeps it steady)."""
+    colour = person_colour(rgb, person)
+    return f"person in {colour}" if colour else "person"
 
 
 def encode_jpeg(rgb: np.ndarray, quality: int) -> bytes:

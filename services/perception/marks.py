@@ -1,11 +1,14 @@
 """Set-of-Mark drawing: one integer mark per instance, placed so labels never overlap.
 
-Each instance's mark sits at its mask's most interior point (the maximum of the distance
-transform: the point farthest from the mask's border, inside even for concave masks; among
-near-ties, the one nearest the mask's centroid). Labels
-are placed greedily: at the anchor if free, otherwise at the nearest free spot on rings
-around it (a leader line then joins label and anchor). A label never overlaps another label
-and stays inside the image; it avoids covering another instance's anchor where it can. Each
+Each instance's mark sits at the most interior point of its ``core`` (a person's head and
+chest on their mask), else of its mask (the maximum of the distance transform: the point
+farthest from the border, inside even for concave masks; among near-ties, the one nearest
+the centroid). Labels are placed greedily: at the anchor if free, otherwise at the nearest
+free spot on rings around it whose centre is still on the instance's own mask, and only
+when there is none, anywhere on the rings (a leader line then joins label and anchor). A
+label never overlaps another label and stays inside the image; it avoids covering another
+instance's anchor where it can. ``draw_marks`` returns where every label went
+(``PlacedMark.centre``: where the digit is drawn). Each
 mark's colour is the palette colour (distinct, saturated) that differs most from the
 instance's own pixels, one colour per mark while the palette lasts; the text is black or
 white by luminance.
@@ -45,22 +48,29 @@ PALETTE: tuple[tuple[int, int, int], ...] = (
 
 @dataclass
 class MarkInstance:
-    """What to mark: the integer, the instance's mask (or just its box)."""
+    """What to mark: the integer, the instance's mask (or just its box), and optionally the
+    part of the mask the mark should sit on (``core``)."""
 
     mark: int
     box: Box
     mask: np.ndarray | None = None
+    core: np.ndarray | None = None
 
 
 @dataclass
 class PlacedMark:
     mark: int
-    anchor: tuple[int, int]  # the mask's most interior point (u, v)
+    anchor: tuple[int, int]  # the core's (else the mask's) most interior point (u, v)
     rect: Rect  # the label's rectangle
     colour: tuple[int, int, int]
 
+    @property
+    def centre(self) -> tuple[int, int]:
+        """Where the digit is drawn: the label's centre."""
+        return (self.rect[0] + self.rect[2]) // 2, (self.rect[1] + self.rect[3]) // 2
 
-def contrasting_colours(rgb: np.ndarray, instances: list["MarkInstance"]) -> dict[int, tuple[int, int, int]]:
+
+def contrasting_colours(rgb: np.ndarray, instances: list[MarkInstance]) -> dict[int, tuple[int, int, int]]:
     """A palette colour per mark that stands out from the instance's own pixels.
 
     Colours not yet used by another mark are preferred; among them the one farthest (RGB
@@ -123,31 +133,75 @@ def _candidates(anchor: tuple[int, int], size: tuple[int, int], width: int, heig
 
 
 def place_labels(
-    anchors: list[tuple[int, int]], sizes: list[tuple[int, int]], width: int, height: int, step: int = 6
+    anchors: list[tuple[int, int]],
+    sizes: list[tuple[int, int]],
+    width: int,
+    height: int,
+    step: int = 6,
+    regions: list[np.ndarray | None] | None = None,
+    max_radius: int | None = None,
 ) -> list[Rect]:
     """Non-overlapping label rectangles inside the image, each as near its anchor as possible.
 
-    Raises ValueError only if a label cannot fit in the image at all.
+    With ``regions`` (a boolean mask per label, or None), a spot whose centre lies on the
+    label's own region is taken first (searched out to ``max_radius``, default a tenth of the
+    image's larger side), so a label pushed off its anchor stays on its own instance; only
+    when none is free is the nearest free spot anywhere taken. Raises ValueError only if a
+    label cannot fit in the image at all.
     """
     placed: list[Rect] = []
+    radius = max_radius if max_radius is not None else max(width, height) // 10
     for i, (anchor, (w, h)) in enumerate(zip(anchors, sizes)):
         if w > width or h > height:
             raise ValueError(f"label {w}x{h} does not fit a {width}x{height} image")
         others = [a for j, a in enumerate(anchors) if j != i]
+        region = regions[i] if regions is not None else None
         fallback: Rect | None = None
         chosen: Rect | None = None
-        for x, y in _candidates(anchor, (w, h), width, height, step):
-            x, y = min(max(x, 0), width - w), min(max(y, 0), height - h)
-            rect = (x, y, x + w, y + h)
-            if any(overlaps(rect, p) for p in placed):
-                continue
-            if not any(_contains(rect, o) for o in others):
-                chosen = rect
-                break
-            fallback = fallback or rect
+        if region is not None and region.any():
+            chosen = _on_region(anchor, (w, h), width, height, step, radius, region, placed, others)
+        if chosen is None:
+            for x, y in _candidates(anchor, (w, h), width, height, step):
+                x, y = min(max(x, 0), width - w), min(max(y, 0), height - h)
+                rect = (x, y, x + w, y + h)
+                if any(overlaps(rect, p) for p in placed):
+                    continue
+                if not any(_contains(rect, o) for o in others):
+                    chosen = rect
+                    break
+                fallback = fallback or rect
         chosen = chosen or fallback or _scan(placed, (w, h), width, height)
         placed.append(chosen)
     return placed
+
+
+def _on_region(
+    anchor: tuple[int, int],
+    size: tuple[int, int],
+    width: int,
+    height: int,
+    step: int,
+    radius: int,
+    region: np.ndarray,
+    placed: list[Rect],
+    others: list[tuple[int, int]],
+) -> Rect | None:
+    """The nearest free label spot within ``radius`` whose centre is on ``region`` (one not
+    covering another anchor preferred)."""
+    w, h = size
+    fallback: Rect | None = None
+    for x, y in _candidates(anchor, size, width, height, max(2, step // 2)):
+        if math.hypot(x + w // 2 - anchor[0], y + h // 2 - anchor[1]) > radius + step:
+            break
+        x, y = min(max(x, 0), width - w), min(max(y, 0), height - h)
+        rect = (x, y, x + w, y + h)
+        cx, cy = (rect[0] + rect[2]) // 2, (rect[1] + rect[3]) // 2
+        if not region[cy, cx] or any(overlaps(rect, p) for p in placed):
+            continue
+        if not any(_contains(rect, o) for o in others):
+            return rect
+        fallback = fallback or rect
+    return fallback
 
 
 def _scan(placed: list[Rect], size: tuple[int, int], width: int, height: int) -> Rect:
@@ -181,9 +235,10 @@ def draw_marks(
     out = rgb.copy()
     colours = contrasting_colours(rgb, instances)
     _fill_masks(out, instances, colours, alpha)
-    anchors = [interior_point(i.mask, i.box) for i in instances]
+    anchors = [interior_point(i.core if i.core is not None and i.core.any() else i.mask, i.box) for i in instances]
     sizes = [label_size(i.mark, font_scale, thickness, pad) for i in instances]
-    rects = place_labels(anchors, sizes, w, h, step=max(4, sizes[0][1] // 2) if sizes else 6)
+    regions = [i.mask if i.mask is not None and i.mask.any() else None for i in instances]
+    rects = place_labels(anchors, sizes, w, h, step=max(4, sizes[0][1] // 2) if sizes else 6, regions=regions)
     placed = []
     for inst, anchor_pt, rect in zip(instances, anchors, rects):
         colour = colours[inst.mark]

@@ -3,7 +3,8 @@
 A track survives ``max_age_s`` seconds (sensor time) without a detection, so a person who is
 briefly occluded, turns away or blinks out of the detector keeps their id; a detection that
 matches no live track starts a new one. A track counts as confirmed after ``min_hits``
-detections, which keeps one-frame false positives out of the scene.
+detections, which keeps one-frame false positives out of the scene. A track may carry its
+own ``max_age_s`` (people found by their body alone are seen once per cycle, not every frame).
 """
 
 from __future__ import annotations
@@ -31,6 +32,7 @@ class Track:
     hits: int = 1
     reported: bool = False  # has appeared in a published scene
     data: dict = field(default_factory=dict)
+    max_age_s: float | None = None  # overrides the tracker's
 
     def age_s(self, now_ns: int) -> float:
         return (now_ns - self.last_seen_ns) / 1e9
@@ -40,11 +42,15 @@ def _diagonal(box: Box) -> float:
     return math.hypot(box[2] - box[0], box[3] - box[1])
 
 
-def match_cost(track: Track, box: Box, label: str, max_centre_dist: float, min_iou: float) -> float:
-    """0 for a perfect match; GATED when the pair is too far apart to be the same instance."""
+def match_cost(
+    track: Track, box: Box, label: str, max_centre_dist: float, min_iou: float, min_scale_px: float = 1.0
+) -> float:
+    """0 for a perfect match; GATED when the pair is too far apart to be the same instance.
+    Centre distance is in box diagonals, at least ``min_scale_px`` (small boxes of a moving
+    person, seen every few frames, move more than their own size)."""
     iou = box_iou(track.box, box)
     (tx, ty), (bx, by) = box_centre(track.box), box_centre(box)
-    scale = max(1.0, 0.5 * (_diagonal(track.box) + _diagonal(box)))
+    scale = max(min_scale_px, 0.5 * (_diagonal(track.box) + _diagonal(box)))
     dist = math.hypot(tx - bx, ty - by) / scale
     if iou < min_iou and dist > max_centre_dist:
         return GATED
@@ -65,21 +71,26 @@ class Tracker:
         min_hits: int = 2,
         min_iou: float = 0.1,
         max_centre_dist: float = 1.0,
+        min_scale_px: float = 1.0,
     ):
         self.prefix = prefix
         self.max_age_s = max_age_s
         self.min_hits = min_hits
         self.min_iou = min_iou
         self.max_centre_dist = max_centre_dist
+        self.min_scale_px = min_scale_px
         self.tracks: dict[str, Track] = {}
         self._removed: list[Track] = []
         self._ids = itertools.count(1)
 
-    def update(self, boxes: list[Box], stamp_ns: int, labels: list[str] | None = None) -> list[str]:
-        """Assign each detection a track id (new tracks as needed); drop tracks gone too long."""
+    def update(
+        self, boxes: list[Box], stamp_ns: int, labels: list[str] | None = None, exclude: set[str] | None = None
+    ) -> list[str]:
+        """Assign each detection a track id (new tracks as needed); drop tracks gone too long.
+        Tracks in ``exclude`` (already matched in this frame) take no detection."""
         labels = labels or [""] * len(boxes)
         self._expire(stamp_ns)
-        live = list(self.tracks.values())
+        live = [t for t in self.tracks.values() if not exclude or t.id not in exclude]
         ids: list[str | None] = [None] * len(boxes)
         if live and boxes:
             ids = self._assign(live, boxes, labels)
@@ -98,7 +109,13 @@ class Tracker:
         from scipy.optimize import linear_sum_assignment
 
         cost = np.array(
-            [[match_cost(t, b, l, self.max_centre_dist, self.min_iou) for b, l in zip(boxes, labels)] for t in live]
+            [
+                [
+                    match_cost(t, b, lab, self.max_centre_dist, self.min_iou, self.min_scale_px)
+                    for b, lab in zip(boxes, labels)
+                ]
+                for t in live
+            ]
         )
         rows, cols = linear_sum_assignment(cost)
         ids: list[str | None] = [None] * len(boxes)
@@ -108,7 +125,7 @@ class Tracker:
         return ids
 
     def _expire(self, stamp_ns: int) -> None:
-        for tid in [tid for tid, t in self.tracks.items() if t.age_s(stamp_ns) > self.max_age_s]:
+        for tid in [tid for tid, t in self.tracks.items() if t.age_s(stamp_ns) > (t.max_age_s or self.max_age_s)]:
             self._removed.append(self.tracks.pop(tid))
 
     def expire(self, stamp_ns: int) -> None:

@@ -1,20 +1,29 @@
 """Face detection: mediapipe's BlazeFace (default) or OpenCV's Haar cascade (fallback).
 
 Both ship inside their wheels; nothing is downloaded. Models load on first use.
+
+BlazeFace sees the whole frame at 192×192 (full range), so a 640×480 frame is shrunk 3.3
+times and faces under about 30 px (a person beyond 3 m) are lost. ``face_tiles`` cuts the
+frame into overlapping square tiles (256 px: shrunk 1.3 times, faces down to ~15 px, a
+person at 5 m); ``detect_in_tiles`` runs a detector on some of them and ``merge_faces``
+joins those faces with the whole-frame ones by non-maximum suppression. The tiles sit
+symmetrically, so a mirrored frame gets mirrored tiles.
 """
 
 from __future__ import annotations
 
 import logging
-from collections.abc import Callable
+import math
+from collections.abc import Callable, Sequence
 from typing import Protocol
 
 import numpy as np
 
 from common.optional import load_mediapipe
-from services.perception.models.base import FaceDetection, clip_box
+from services.perception.models.base import Box, FaceDetection, clip_box
 
 log = logging.getLogger(__name__)
+Tile = tuple[int, int, int, int]  # x0, y0, x1, y1 in frame pixels
 
 
 class FaceDetector(Protocol):
@@ -25,7 +34,14 @@ class FaceDetector(Protocol):
         ...
 
 
-class MediapipeFaceDetector:
+class TiledSearch:
+    """``detect_tiles``: the detector run on tiles of a frame (see ``detect_in_tiles``)."""
+
+    def detect_tiles(self, rgb: np.ndarray, tiles: Sequence[Tile]) -> list[FaceDetection]:
+        return detect_in_tiles(self, rgb, tiles)  # type: ignore[arg-type]
+
+
+class MediapipeFaceDetector(TiledSearch):
     """BlazeFace through mediapipe's legacy solutions API.
 
     ``model_selection`` 0 is the short-range model (faces within ~2 m), 1 the full-range one
@@ -66,7 +82,7 @@ class MediapipeFaceDetector:
             self._model = None
 
 
-class HaarFaceDetector:
+class HaarFaceDetector(TiledSearch):
     """OpenCV's frontal-face Haar cascade: slower and less accurate, but needs only OpenCV."""
 
     name = "haar"
@@ -107,6 +123,69 @@ class HaarFaceDetector:
 
     def close(self) -> None:
         self._cascade = None
+
+
+TILE_EDGE_PX = 2  # a face this close to a tile's inner edge is cut by it (the whole face is in a neighbour)
+MIN_FACE_PX = 8  # smaller boxes are noise
+
+
+def face_tiles(width: int, height: int, tile_px: int, min_overlap: float = 0.25) -> list[Tile]:
+    """Square tiles of ``tile_px`` covering the frame, neighbours overlapping by at least
+    ``min_overlap`` of a tile, spread evenly so the layout is the same mirrored; [] when the
+    frame is no larger than one tile or ``tile_px`` is 0."""
+    if tile_px <= 0 or (width <= tile_px and height <= tile_px):
+        return []
+
+    def starts(n: int) -> list[int]:
+        if n <= tile_px:
+            return [0]
+        k = math.ceil((n - tile_px) / (tile_px * (1.0 - min_overlap))) + 1
+        return [round(i * (n - tile_px) / (k - 1)) for i in range(k)]
+
+    return [(x, y, min(width, x + tile_px), min(height, y + tile_px)) for y in starts(height) for x in starts(width)]
+
+
+def detect_in_tiles(detector: FaceDetector, rgb: np.ndarray, tiles: Sequence[Tile]) -> list[FaceDetection]:
+    """Faces found in each tile, in frame pixels; a face touching a tile's inner edge is
+    dropped (it is cut there, and whole in the overlapping neighbour or the whole frame)."""
+    h, w = rgb.shape[:2]
+    out = []
+    for x0, y0, x1, y1 in tiles:
+        for face in detector.detect(np.ascontiguousarray(rgb[y0:y1, x0:x1])):
+            bx0, by0, bx1, by1 = face.box
+            if (
+                (x0 > 0 and bx0 <= TILE_EDGE_PX)
+                or (y0 > 0 and by0 <= TILE_EDGE_PX)
+                or (x1 < w and bx1 >= x1 - x0 - TILE_EDGE_PX)
+                or (y1 < h and by1 >= y1 - y0 - TILE_EDGE_PX)
+            ):
+                continue
+            kps = face.keypoints + (x0, y0) if face.keypoints is not None else None
+            out.append(FaceDetection((bx0 + x0, by0 + y0, bx1 + x0, by1 + y0), face.score, kps))
+    return out
+
+
+def _overlap(a: Box, b: Box) -> tuple[float, float]:
+    """(intersection over union, intersection over the smaller box)."""
+    ix = max(0.0, min(a[2], b[2]) - max(a[0], b[0]))
+    iy = max(0.0, min(a[3], b[3]) - max(a[1], b[1]))
+    inter = ix * iy
+    area_a, area_b = (a[2] - a[0]) * (a[3] - a[1]), (b[2] - b[0]) * (b[3] - b[1])
+    union = area_a + area_b - inter
+    return (inter / union if union > 0 else 0.0), (inter / min(area_a, area_b) if min(area_a, area_b) > 0 else 0.0)
+
+
+def merge_faces(faces: list[FaceDetection], max_iou: float = 0.3, max_inside: float = 0.6) -> list[FaceDetection]:
+    """Non-maximum suppression: best score first; a face overlapping a kept one by more
+    than ``max_iou`` (or lying mostly inside it, or it inside the face) is the same face.
+    Ties in score are broken by position, so the result does not depend on input order."""
+    kept: list[FaceDetection] = []
+    for face in sorted(faces, key=lambda f: (-round(f.score, 3), f.box[1], f.box[0])):
+        if min(face.box[2] - face.box[0], face.box[3] - face.box[1]) < MIN_FACE_PX:
+            continue
+        if all(iou <= max_iou and inside <= max_inside for iou, inside in (_overlap(face.box, k.box) for k in kept)):
+            kept.append(face)
+    return kept
 
 
 FACE_DETECTORS: dict[str, Callable[..., FaceDetector]] = {

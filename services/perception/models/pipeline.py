@@ -1,6 +1,16 @@
 """The per-frame pipeline: faces → tracks → face landmarks → body pose; on a cycle's final
-frame also person masks and objects. Models come from the registries by name and load on
-first use; every model's time is recorded under its role name.
+frame also person masks, people found by their body alone, and objects. Models come from
+the registries by name and load on first use; every model's time is recorded under its role
+name.
+
+Faces are searched on the whole frame and, in turn, on ``face_tiles_per_frame`` of the
+frame's tiles (small faces; all tiles on a still image); pose is read for at most
+``pose_per_frame`` people per frame, the least recently read first, so the cost of a frame
+stays bounded as people are added. On the final frame, confirmed people whose face was
+missed in this frame but seen within ``HOLD_S`` are kept at their last box (their tile was
+not searched this frame), and large pieces of the person mask that no face claimed become
+body-only people (``PersonObs.face`` None: seen from behind, the face cut off or too small),
+their head estimated from the piece's top.
 """
 
 from __future__ import annotations
@@ -23,10 +33,18 @@ from services.perception.models.base import (
     clip_box,
     mask_box,
 )
-from services.perception.models.faces import FACE_DETECTORS
+from services.perception.models.faces import FACE_DETECTORS, face_tiles, merge_faces
 from services.perception.models.hands import HAND_MODELS
 from services.perception.models.landmarks import LANDMARK_MODELS
-from services.perception.models.masks import SEGMENTERS, clean, main_piece, split_person_mask
+from services.perception.models.masks import (
+    SEGMENTERS,
+    body_pieces,
+    clean,
+    head_of,
+    main_piece,
+    split_person_mask,
+    unclaimed,
+)
 from services.perception.models.objects import OBJECT_DETECTORS
 from services.perception.models.pose import POSE_MODELS
 from services.perception.tracker import Tracker
@@ -36,6 +54,11 @@ PERSON_DEPTH_BAND_M = (
     0.15  # a person's mask pixel nearer than face depth minus this is not theirs (a torso is ~0.1 m deep)
 )
 BRIDGE_SCORE = 0.5  # confidence given to a face kept by the landmark model when the detector missed it
+BODY_SCORE = 0.5  # confidence of a person found by their body alone
+HOLD_S = 0.5  # a confirmed face missed in the final frame but seen this recently is kept (its tile was not searched)
+POSE_BOX_S = 0.5  # a person's last pose box stands in for their body box this long
+BODY_PROBE_KEY = "_body"  # the pose model instance that looks for bodies without a face
+TRACK_MIN_SCALE_PX = 32.0  # person tracks gate centre distance in box diagonals, at least this many pixels
 SUPPORT_CLEARANCE_M = 0.025  # mask pixels this close to the table plane (or below it) are table, not person
 
 
@@ -66,6 +89,13 @@ class ModelSettings(BaseModel):
         description="person masks: mediapipe | none (people are then their boxes)",
         json_schema_extra={"flag": "--masks"},
     )
+    mask_model: int = Field(
+        2,
+        ge=0,
+        le=2,
+        description="mediapipe person masks: 0 general (whole bodies, people turned away), 1 landscape (near faces), 2 both",
+        json_schema_extra={"choices": [0, 1, 2]},
+    )
     objects: str = Field(
         "depth", description="object detector: depth | onnx | none", json_schema_extra={"flag": "--objects"}
     )
@@ -79,23 +109,59 @@ class ModelSettings(BaseModel):
         description="file of class names, one per line (unset: the model's metadata)",
         json_schema_extra={"metavar": "FILE"},
     )
-    max_people: int = Field(4, ge=1, description="most people tracked at once")
+    max_people: int = Field(8, ge=1, description="most people tracked at once")
     person_max_age_s: float = Field(1.0, gt=0, description="occlusion a person track survives, in s")
     object_max_age_s: float = Field(
         3.5, gt=0, description="time an unseen object track survives (objects are seen once per cycle), in s"
+    )
+    face_tile_px: int = Field(
+        256, ge=0, description="side of the square tiles searched for small faces, px (0: whole frame only)"
+    )
+    face_tiles_per_frame: int = Field(
+        3, ge=0, description="tiles searched per frame, in turn (all of them on a still image)"
+    )
+    pose_per_frame: int = Field(
+        3, ge=1, description="most people whose pose is read per frame, the least recently read first"
+    )
+    body_min_area: float = Field(
+        0.03,
+        ge=0,
+        le=1,
+        description="unclaimed mask piece taken as a body-only person, fraction of the frame (a third with a pose)",
+    )
+    body_max_age_s: float = Field(
+        3.5, gt=0, description="time an unseen body-only person track survives (bodies are seen once per cycle), in s"
     )
 
 
 @dataclass
 class PersonObs:
-    """One person in one frame."""
+    """One person in one frame: found by their face, or (``face`` None) by their body alone,
+    with ``head`` then estimated from the pose or the top of their mask."""
 
     track_id: str
-    face: FaceDetection
+    face: FaceDetection | None
     landmarks: FaceLandmarks | None = None
     pose: BodyPose | None = None
     body_box: Box | None = None
     mask: np.ndarray | None = None
+    head: Box | None = None  # body-only people: where the head is
+
+    @property
+    def head_box(self) -> Box:
+        """The face box, else the estimated head box (else the top of the body box)."""
+        if self.face is not None:
+            return self.face.box
+        if self.head is not None:
+            return self.head
+        b = self.body_box or (0.0, 0.0, 0.0, 0.0)
+        side = 0.4 * (b[2] - b[0])
+        cx = (b[0] + b[2]) / 2
+        return cx - side / 2, b[1], cx + side / 2, b[1] + side
+
+    @property
+    def score(self) -> float:
+        return self.face.score if self.face is not None else BODY_SCORE
 
     @property
     def box(self) -> Box:
@@ -104,7 +170,7 @@ class PersonObs:
             b = mask_box(self.mask)
             if b is not None:
                 return b
-        return self.body_box or self.face.box
+        return self.body_box or self.head_box
 
 
 @dataclass
@@ -159,44 +225,71 @@ class FramePipeline:
         self.landmarks = _make(LANDMARK_MODELS, "landmarks", s.landmarks, max_faces=s.max_people)
         self.pose = _make(POSE_MODELS, "pose", s.pose, max_people=s.max_people)
         self.hands = _make(HAND_MODELS, "hands", s.hands) if self.pose is not None else None
-        self.masks = _make(SEGMENTERS, "masks", s.masks)
+        self.masks = _make(SEGMENTERS, "masks", s.masks, model_selection=s.mask_model)
         self.objects = _make(OBJECT_DETECTORS, "objects", s.objects, model_path=s.object_model, labels=s.object_labels)
-        self.people_tracker = Tracker("P", max_age_s=s.person_max_age_s, min_hits=2)
+        self.people_tracker = Tracker("P", max_age_s=s.person_max_age_s, min_hits=2, min_scale_px=TRACK_MIN_SCALE_PX)
+        self._tile_turn = 0
         self.object_tracker = Tracker("O", max_age_s=s.object_max_age_s, min_hits=1, min_iou=0.2, max_centre_dist=0.5)
 
     # ------------------------------------------------------------------ every sampled frame
-    def people(self, rgb: np.ndarray, stamp_ns: int, index: int = 0) -> FrameAnalysis:
-        """Faces, tracks, landmarks and pose of one frame."""
+    def people(self, rgb: np.ndarray, stamp_ns: int, index: int = 0, still: bool = False) -> FrameAnalysis:
+        """Faces, tracks, landmarks and pose of one frame (``still``: a still image, every
+        face tile searched at once)."""
         h, w = rgb.shape[:2]
         result = FrameAnalysis(stamp_ns, index, w, h)
         with result.timings.measure("faces"):
-            faces = sorted(self.faces.detect(rgb), key=lambda f: -f.score)[: self.settings.max_people]
+            faces = self._faces(rgb, still)
         bridged = self._bridge(rgb, faces, stamp_ns, result.timings)
         faces += [face for face, _ in bridged]
         ids = self.people_tracker.update([f.box for f in faces], stamp_ns)
         result.people = [PersonObs(tid, face) for face, tid in zip(faces, ids)]
+        for person in result.people:
+            track = self.people_tracker.tracks[person.track_id]
+            track.data["body"], track.max_age_s = False, None
+            track.data["score"] = person.score
         known = {id(face): lm for face, lm in bridged}
         if self.landmarks is not None:
             with result.timings.measure("landmarks"):
                 for person in result.people:
                     person.landmarks = known.get(id(person.face)) or self.landmarks.landmarks(
-                        rgb, person.track_id, person.face.box
+                        rgb, person.track_id, person.head_box
                     )
                 self.landmarks.forget(set(self.people_tracker.tracks))
         if self.pose is not None:
             with result.timings.measure("pose"):
-                for person in result.people:
-                    others = [p.face.box for p in result.people if p is not person]
-                    person.pose = self.pose.estimate(rgb, person.track_id, person.face.box, others)
-                self.pose.forget(set(self.people_tracker.tracks))
+                self._poses(rgb, result.people, stamp_ns, len(result.people) if still else self.settings.pose_per_frame)
+                self.pose.forget(set(self.people_tracker.tracks) | {BODY_PROBE_KEY})
         if self.hands is not None:
             self._hands(rgb, result)
         for person in result.people:
-            pose_box = person.pose.box() if person.pose is not None else None
-            person.body_box = (
-                _union(pose_box, person.face.box) if pose_box else body_box_from_face(person.face.box, w, h)
-            )
+            person.body_box = self._body_box(person, stamp_ns, w, h)
+            self.people_tracker.tracks[person.track_id].data["body_box"] = person.body_box
         return result
+
+    def _faces(self, rgb: np.ndarray, still: bool) -> list[FaceDetection]:
+        """Faces of the whole frame and of this frame's turn of tiles, merged, best first."""
+        h, w = rgb.shape[:2]
+        faces = list(self.faces.detect(rgb))
+        search = getattr(self.faces, "detect_tiles", None)  # a detector may not search tiles
+        tiles = face_tiles(w, h, self.settings.face_tile_px) if search is not None else []
+        n = len(tiles) if still else min(len(tiles), self.settings.face_tiles_per_frame)
+        if n:
+            turn = [tiles[(self._tile_turn + k) % len(tiles)] for k in range(n)]
+            self._tile_turn = (self._tile_turn + n) % len(tiles)
+            faces += search(rgb, turn)
+        return merge_faces(faces)[: self.settings.max_people]
+
+    def _poses(self, rgb: np.ndarray, people: list[PersonObs], stamp_ns: int, budget: int) -> None:
+        """Pose of at most ``budget`` people, those whose pose is oldest first."""
+        tracks = self.people_tracker.tracks
+        order = sorted(people, key=lambda p: tracks[p.track_id].data.get("pose_ns", -1))
+        for person in order[:budget]:
+            others = [p.head_box for p in people if p is not person]
+            person.pose = self.pose.estimate(rgb, person.track_id, person.head_box, others)
+            data = tracks[person.track_id].data
+            data["pose_ns"] = stamp_ns
+            if person.pose is not None and (pose_box := person.pose.box()) is not None:
+                data["pose_box"] = (_union(pose_box, person.head_box), stamp_ns)
 
     def _hands(self, rgb: np.ndarray, result: FrameAnalysis) -> None:
         """Hand shape of the arms that may be pointing (none while arms hang, rest or wave)."""
@@ -205,6 +298,16 @@ class FramePipeline:
             with result.timings.measure("hands"):
                 for pose, arm in arms:
                     arm.hand = self.hands.read(rgb, arm, pose.points, pose.visibility)
+
+    def _body_box(self, person: PersonObs, stamp_ns: int, width: int, height: int) -> Box:
+        """Pose box joined with the head, else the last pose box if recent, else one under the face."""
+        pose_box = person.pose.box() if person.pose is not None else None
+        if pose_box:
+            return _union(pose_box, person.head_box)
+        last = self.people_tracker.tracks[person.track_id].data.get("pose_box")
+        if last is not None and (stamp_ns - last[1]) / 1e9 <= POSE_BOX_S:
+            return last[0]
+        return body_box_from_face(person.head_box, width, height)
 
     def _bridge(
         self, rgb: np.ndarray, faces: list[FaceDetection], stamp_ns: int, timings: Timings
@@ -219,6 +322,8 @@ class FramePipeline:
             for track in list(self.people_tracker.tracks.values()):
                 if track.hits < self.people_tracker.min_hits or track.age_s(stamp_ns) > self.settings.person_max_age_s:
                     continue
+                if track.data.get("body"):
+                    continue  # found by the body alone: no face to keep
                 if (
                     any(box_iou(track.box, f.box) > 0.2 for f in faces)
                     or len(faces) + len(out) >= self.settings.max_people
@@ -240,17 +345,23 @@ class FramePipeline:
     ) -> FrameAnalysis:
         """Add person masks and objects to a frame already analysed by ``people``."""
         h, w = rgb.shape[:2]
-        people_mask = None
+        self._hold(result)
         if self.masks is not None:
             with result.timings.measure("masks"):
                 people_mask = self.masks.mask(rgb)
                 split = split_person_mask(
-                    people_mask, [p.face.box for p in result.people], [p.body_box for p in result.people]
+                    people_mask, [p.head_box for p in result.people], [p.body_box for p in result.people]
                 )
                 plane = getattr(self.objects, "last_plane", None)  # the table, from the last cycle
+                leftover = trim_by_plane(unclaimed(people_mask, split), depth_m, camera, plane)
+            with result.timings.measure("bodies"):
+                bodies = self._bodies(result, rgb, leftover)
+            result.people += bodies
+            split += [b.mask for b in bodies]
+            with result.timings.measure("masks"):
                 for person, mask in zip(result.people, split):
                     trimmed = trim_by_plane(trim_by_depth(mask, depth_m, person), depth_m, camera, plane)
-                    person.mask = main_piece(clean(trimmed), person.face.box) if trimmed.any() else trimmed
+                    person.mask = main_piece(clean(trimmed), person.head_box) if trimmed.any() else trimmed
         exclude = people_exclusion(result.people, depth_m, (h, w))
         detections: list[ObjectDetection] = []
         if self.objects is not None:
@@ -260,6 +371,61 @@ class FramePipeline:
         result.objects = [ObjectObs(tid, det) for tid, det in zip(ids, detections)]
         result.final = True
         return result
+
+    def _hold(self, result: FrameAnalysis) -> None:
+        """Confirmed face tracks missed in this frame but seen within ``HOLD_S`` stay, at their
+        last box (a small face is found only when its tile's turn comes); no landmarks or pose."""
+        tracker = self.people_tracker
+        present = {p.track_id for p in result.people}
+        for track in sorted(tracker.tracks.values(), key=lambda t: t.first_seen_ns):
+            if len(result.people) >= self.settings.max_people:
+                break
+            if track.id in present or track.data.get("body") or track.hits < tracker.min_hits:
+                continue
+            if track.first_seen_ns > result.stamp_ns or abs(track.age_s(result.stamp_ns)) > HOLD_S:
+                continue
+            face = FaceDetection(track.box, float(track.data.get("score", BRIDGE_SCORE)))
+            result.people.append(PersonObs(track.id, face, body_box=track.data.get("body_box")))
+
+    def _bodies(self, result: FrameAnalysis, rgb: np.ndarray, leftover: np.ndarray) -> list[PersonObs]:
+        """Body-only people: pieces of the person mask that no face claimed, at least
+        ``body_min_area`` of the frame (down to a third of it when the pose model finds a
+        body there: a cup or a chair the segmenter takes for a person is small and has no
+        pose), each with a head estimated at its top, tracked by that head box (so the track
+        carries on when the face shows again) and kept ``body_max_age_s``."""
+        h, w = leftover.shape
+        room = self.settings.max_people - len(result.people)
+        area = self.settings.body_min_area * h * w
+        if room <= 0 or area <= 0 or not leftover.any():
+            return []
+        found = []
+        probes = 0
+        for piece in body_pieces(leftover, int(area / 3), int(0.12 * h)):
+            head = head_of(piece)
+            pose = None
+            if self.pose is not None and probes < self.settings.pose_per_frame:
+                probes += 1
+                others = [p.head_box for p in result.people]
+                pose = self.pose.estimate(rgb, BODY_PROBE_KEY, head, others)
+            if pose is not None or np.count_nonzero(piece) >= area:
+                found.append((piece, head, pose))
+            if len(found) >= room:
+                break
+        if not found:
+            return []
+        present = {p.track_id for p in result.people}
+        ids = self.people_tracker.update([head for _, head, _ in found], result.stamp_ns, exclude=present)
+        bodies = []
+        for (piece, head, pose), tid in zip(found, ids):
+            track = self.people_tracker.tracks[tid]
+            track.data["body"], track.max_age_s = True, self.settings.body_max_age_s
+            person = PersonObs(tid, None, pose=pose, head=head, mask=piece, body_box=mask_box(piece))
+            pose_box = pose.box() if pose is not None else None
+            if pose_box is not None and person.body_box is not None:
+                person.body_box = _union(pose_box, person.body_box)
+            track.data["body_box"] = person.body_box
+            bodies.append(person)
+        return bodies
 
     def warm_up(self, width: int = 640, height: int = 480) -> None:
         """Load every model now (the first call of a mediapipe graph is slow), leaving no state."""
@@ -300,7 +466,7 @@ def trim_by_depth(mask: np.ndarray, depth_m: np.ndarray | None, person: PersonOb
 
     if depth_m is None:
         return mask
-    z, _ = robust_depth(depth_m, face_region(mask.shape, person.face.box, mask))
+    z, _ = robust_depth(depth_m, face_region(mask.shape, person.head_box, mask))
     if z is None:
         return mask
     with np.errstate(invalid="ignore"):
