@@ -190,6 +190,7 @@ class SceneObservation(Message):
     image_width: int = 0
     image_height: int = 0
     source: str = ""
+    frame_index: NonNegInt | None = None  # the colour frame the image and candidates are from (None: not said)
     timings_ms: dict[str, float] = Field(default_factory=dict)
 
     def candidate(self, mark: int) -> Candidate | None:

@@ -1,19 +1,29 @@
 """The perception service (``rgs run perception``): sensor/* in, one perception/scene per cycle out.
 
-Zenoh callbacks only queue what arrives; one worker thread owns the models and the
-CycleBuilder, so no model is ever called from two threads. The worker converts its
-monotonic clock to sensor time from the stamps of arriving frames, and closes a window on
-time even when frames stop. sensor/info (CameraInfo) is fetched with retries on its own
-thread; until it answers, the robot model's camera is used.
+Perception samples, it never queues: the Zenoh callbacks only drop what arrives into a
+``SamplingInbox`` — one latest-value slot each for colour and depth (a frame that arrives
+before the worker took the one in its slot replaces it and is counted as skipped), every audio
+chunk in order (speech needs each one; bounded, the oldest dropped and counted), one slot for
+CameraInfo. One worker thread owns the models and the CycleBuilder, so no model is ever called
+from two threads; whenever it is free it takes everything pending — CameraInfo, the audio in
+order, the newest depth, then the newest colour frame — so the people models run (at most at
+``sample_hz``) on the newest frame and a window closes on sensor time, never behind a backlog.
+The worker converts its monotonic clock to sensor time from the stamps of arriving frames
+(their least delayed arrivals of the last second), and closes a window on time even when
+frames stop. Each scene's ``timings_ms`` gets ``window_to_scene`` (window end to publication,
+in sensor time) and the inputs skipped or dropped since the previous scene (``skipped_color``,
+``skipped_depth``, ``dropped_audio``). sensor/info (CameraInfo) is fetched with retries on its
+own thread; until it answers, the robot model's camera is used.
 """
 
 from __future__ import annotations
 
 import argparse
 import logging
-import queue
 import threading
 import time
+from collections import deque
+from dataclasses import dataclass, field
 from typing import Any
 
 from common.bus import Node, open_node
@@ -22,47 +32,151 @@ from services.perception.settings import Settings
 
 log = logging.getLogger(__name__)
 SERVICE = "perception"
+STREAMS = ("color", "depth", "audio", "info")
+Arrival = tuple[Any, int]  # (message, local monotonic ns at arrival)
+
+
+@dataclass
+class Pending:
+    """What the worker takes from the inbox at once, in the order it hands it to the builder."""
+
+    info: Arrival | None = None
+    audio: list[Arrival] = field(default_factory=list)
+    depth: Arrival | None = None
+    color: Arrival | None = None
+
+    def items(self) -> list[Arrival]:
+        return [a for a in (self.info, *self.audio, self.depth, self.color) if a is not None]
+
+    def __len__(self) -> int:
+        return len(self.items())
+
+
+class SamplingInbox:
+    """Bounded hand-over from the bus threads to the worker (see the module doc).
+
+    ``received`` counts what arrived per stream, ``skipped`` what was replaced or dropped
+    before the worker took it; memory stays bounded however fast frames come.
+    """
+
+    def __init__(self, audio_keep: int = 750):
+        self.audio_keep = audio_keep  # 30 s of 40 ms chunks
+        self._cond = threading.Condition()
+        self._slots: dict[str, Arrival | None] = {"color": None, "depth": None, "info": None}
+        self._audio: deque[Arrival] = deque()
+        self.received = dict.fromkeys(STREAMS, 0)
+        self.skipped = dict.fromkeys(STREAMS, 0)
+
+    @staticmethod
+    def stream_of(message: Any) -> str | None:
+        for kind, name in ((ColorFrame, "color"), (DepthFrame, "depth"), (AudioChunk, "audio"), (CameraInfo, "info")):
+            if isinstance(message, kind):
+                return name
+        return None
+
+    def put(self, message: Any, arrived_ns: int | None = None) -> bool:
+        """Hand over one input; True when it replaced or pushed out one the worker never took."""
+        stream = self.stream_of(message)
+        if stream is None:
+            raise TypeError(f"perception takes no {type(message).__name__}")
+        arrival = (message, time.monotonic_ns() if arrived_ns is None else arrived_ns)
+        with self._cond:
+            self.received[stream] += 1
+            if stream == "audio":
+                lost = len(self._audio) >= self.audio_keep
+                if lost:
+                    self._audio.popleft()
+                self._audio.append(arrival)
+            else:
+                lost = self._slots[stream] is not None
+                self._slots[stream] = arrival
+            if lost:
+                self.skipped[stream] += 1
+            self._cond.notify()
+        return lost
+
+    def _empty(self) -> bool:
+        return not self._audio and all(v is None for v in self._slots.values())
+
+    def take(self, timeout_s: float | None = None) -> Pending:
+        """Everything pending (waiting up to ``timeout_s`` for something to come), the inbox emptied."""
+        with self._cond:
+            if self._empty() and timeout_s != 0:
+                self._cond.wait_for(lambda: not self._empty(), timeout_s)
+            pending = Pending(self._slots["info"], list(self._audio), self._slots["depth"], self._slots["color"])
+            self._audio.clear()
+            self._slots = dict.fromkeys(self._slots)
+            return pending
+
+    def __len__(self) -> int:
+        with self._cond:
+            return len(self._audio) + sum(v is not None for v in self._slots.values())
+
+    def counts(self) -> dict[str, dict[str, int]]:
+        with self._cond:
+            return {"received": dict(self.received), "skipped": dict(self.skipped)}
+
+
+class SensorClock:
+    """Sensor time from the local monotonic clock: the offset (stamp minus arrival) of the least
+    delayed frame among those of the last ``keep_s`` (a frame delivered late never pulls it back)."""
+
+    def __init__(self, keep_s: float = 1.0):
+        self.keep_ns = int(keep_s * 1e9)
+        self._offsets: deque[tuple[int, int]] = deque()  # (arrival, offset)
+
+    def observe(self, stamp_ns: int, arrived_ns: int) -> None:
+        self._offsets.append((arrived_ns, stamp_ns - arrived_ns))
+        while self._offsets and self._offsets[0][0] < arrived_ns - self.keep_ns:
+            self._offsets.popleft()
+
+    @property
+    def offset_ns(self) -> int | None:
+        return max(o for _, o in self._offsets) if self._offsets else None
+
+    def now_ns(self) -> int | None:
+        offset = self.offset_ns
+        return None if offset is None else time.monotonic_ns() + offset
 
 
 class PerceptionService:
     """Wires a CycleBuilder to the bus (see module doc)."""
 
-    def __init__(self, node: Node, builder: Any, settings: Any, queue_size: int = 256):
+    def __init__(self, node: Node, builder: Any, settings: Any, audio_keep: int = 750):
         self.node = node
         self.builder = builder
         self.settings = settings
-        self.inbox: queue.Queue = queue.Queue(maxsize=queue_size)
+        self.inbox = SamplingInbox(audio_keep)
+        self.clock = SensorClock()
         self.publisher = node.publisher("scene", SceneObservation)
-        self._offset_ns: int | None = None  # sensor stamp minus local monotonic clock
-        self._dropped = 0
         self._threads: list[threading.Thread] = []
+        self._reported = dict.fromkeys(STREAMS, 0)  # skipped counts up to the last scene
         self.published = 0
-        self.handled = 0  # inputs the worker has processed
+        self.handled = 0  # inputs dealt with: processed by the worker, or skipped in the inbox
         self._progress = threading.Condition()
 
     # ------------------------------------------------------------------ bus side (Zenoh threads)
     def start(self) -> None:
         for topic, kind in (("color", ColorFrame), ("depth", DepthFrame), ("audio", AudioChunk)):
-            self.node.subscribe(topic, kind, self._enqueue)
+            self.node.subscribe(topic, kind, self._arrived)
         for target, name in ((self._fetch_info, "perception-info"), (self._work, "perception-cycle")):
             thread = threading.Thread(target=target, name=name, daemon=True)
             thread.start()
             self._threads.append(thread)
 
-    def _enqueue(self, message: Any, key: str) -> None:
-        try:
-            self.inbox.put_nowait((message, time.monotonic_ns()))
-        except queue.Full:
-            self._dropped += 1
-            if self._dropped % 50 == 1:
-                log.warning("perception is behind: dropped %d inputs so far (latest from %s)", self._dropped, key)
+    def _arrived(self, message: Any, key: str) -> None:
+        if self.inbox.put(message):
+            stream = self.inbox.stream_of(message)
+            if stream == "audio" and self.inbox.skipped["audio"] % 50 == 1:
+                log.warning("perception is behind: dropped %d audio chunks so far", self.inbox.skipped["audio"])
+            self._count(1)
 
     def _fetch_info(self) -> None:
         tries = 0
         while not self.node.stopped:
             info = self.node.get("info", CameraInfo, timeout_s=self.settings.info_timeout_s)
             if info is not None:
-                self.inbox.put((info, time.monotonic_ns()))
+                self.inbox.put(info)
                 return
             tries += 1
             level = logging.INFO if tries % 30 == 1 else logging.DEBUG
@@ -74,40 +188,42 @@ class PerceptionService:
     # ------------------------------------------------------------------ worker side
     def _work(self) -> None:
         while not self.node.stopped:
-            try:
-                message, arrived_ns = self.inbox.get(timeout=self._wait_s())
-            except queue.Empty:
-                message = None
-            try:
-                if message is not None:
+            pending = self.inbox.take(timeout_s=self._wait_s())
+            for message, arrived_ns in pending.items():
+                try:
                     self._handle(message, arrived_ns)
-                if self._offset_ns is not None:
-                    self._publish(self.builder.tick(time.monotonic_ns() + self._offset_ns))
-            except Exception:  # the cycle goes on whatever one input does
-                log.exception(
-                    "perception failed on %s; input dropped",
-                    type(message).__name__ if message is not None else "a tick",
-                )
-            if message is not None:
-                with self._progress:
-                    self.handled += 1
-                    self._progress.notify_all()
+                except Exception:  # the cycle goes on whatever one input does
+                    log.exception("perception failed on %s; input dropped", type(message).__name__)
+            try:
+                now = self.clock.now_ns()
+                if now is not None:
+                    self._publish(self.builder.tick(now))
+            except Exception:
+                log.exception("perception failed on a tick")
+            self._count(len(pending))
+
+    def _count(self, n: int) -> None:
+        if n:
+            with self._progress:
+                self.handled += n
+                self._progress.notify_all()
 
     def wait_handled(self, count: int, timeout_s: float = 5.0) -> bool:
-        """Block until the worker has processed ``count`` inputs in all (event-driven)."""
+        """Block until ``count`` inputs in all have been dealt with (processed or skipped; event-driven)."""
         with self._progress:
             return self._progress.wait_for(lambda: self.handled >= count, timeout_s)
 
     def _wait_s(self) -> float:
-        deadline = self.builder.deadline_ns()
-        if deadline is None or self._offset_ns is None:
+        deadline, now = self.builder.deadline_ns(), self.clock.now_ns()
+        if deadline is None or now is None:
             return 0.1
-        return min(0.1, max(0.0, (deadline - self._offset_ns - time.monotonic_ns()) / 1e9))
+        return min(0.1, max(0.0, (deadline - now) / 1e9))
 
     def _handle(self, message: Any, arrived_ns: int) -> None:
         if isinstance(message, ColorFrame):
-            self._offset_ns = message.stamp_ns - arrived_ns
-            self._publish(self.builder.add_color(message))
+            self.clock.observe(message.stamp_ns, arrived_ns)
+            self._publish(self.builder.advance(message.stamp_ns))  # before the frame is analysed
+            self._publish(self.builder.add_color(message, now_ns=self.clock.now_ns()))
         elif isinstance(message, DepthFrame):
             self._publish(self.builder.add_depth(message))
         elif isinstance(message, AudioChunk):
@@ -117,6 +233,13 @@ class PerceptionService:
 
     def _publish(self, scenes: list[SceneObservation]) -> None:
         for scene in scenes:
+            skipped = self.inbox.counts()["skipped"]
+            for stream, name in (("color", "skipped_color"), ("depth", "skipped_depth"), ("audio", "dropped_audio")):
+                scene.timings_ms[name] = float(skipped[stream] - self._reported[stream])
+            self._reported = skipped
+            now = self.clock.now_ns()
+            if now is not None:
+                scene.timings_ms["window_to_scene"] = round((now - scene.window_end_ns) / 1e6, 3)
             self.publisher.put(scene)
             self.published += 1
 
