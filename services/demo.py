@@ -20,6 +20,7 @@ import subprocess
 import sys
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -44,10 +45,13 @@ class Recording:
     targets: dict[int, GazeTarget] = field(default_factory=dict)
     shifts: dict[int, GazeShift] = field(default_factory=dict)
     joints: list[JointState] = field(default_factory=list)
+    arrived_ns: dict[tuple[str, int], int] = field(default_factory=dict)  # (kind, cycle) -> wall clock at arrival
     lock: threading.Lock = field(default_factory=threading.Lock)
 
     def add(self, message: Any, _key: str) -> None:
         with self.lock:
+            if isinstance(message, (SceneObservation, GazeTarget)):
+                self.arrived_ns[(message.kind, message.cycle)] = time.time_ns()
             if isinstance(message, SceneObservation):
                 self.scenes[message.cycle] = message
             elif isinstance(message, GazeTarget):
@@ -58,8 +62,15 @@ class Recording:
                 self.joints.append(message)
 
 
+def service_command(
+    name: str, endpoint: str, robot: str, extra: list[str] | tuple[str, ...] = (), log_level: str | None = None
+) -> list[str]:
+    """``rgs run <name>`` as a child process on the router at ``endpoint``, keys of ``robot``."""
+    cmd = [sys.executable, "-m", "services", "run", name, f"--connect={endpoint}", f"--robot={robot}", *extra]
+    return cmd + (["--log-level", log_level] if log_level else [])
+
+
 def _service_command(name: str, endpoint: str, args: argparse.Namespace, out: Path) -> list[str]:
-    cmd = [sys.executable, "-m", "services", "run", name, f"--connect={endpoint}", f"--robot={args.robot or 'head'}"]
     extra = {
         "memory": ["--log-path", str(out / "memory.log")],
         "actuator": ["--backend", "sim"],
@@ -78,16 +89,40 @@ def _service_command(name: str, endpoint: str, args: argparse.Namespace, out: Pa
             "30",
         ],
     }[name]
-    return cmd + extra + (["--log-level", args.log_level] if args.log_level else [])
+    return service_command(name, endpoint, args.robot or "head", extra, args.log_level)
 
 
-def _start(cmd: list[str], log_file: Path) -> subprocess.Popen:
+def start_logged(cmd: list[str], log_file: Path) -> subprocess.Popen:
+    """Start a child with its stdout and stderr going to ``log_file``."""
     with log_file.open("w") as handle:  # the child keeps its own copy of the descriptor
         return subprocess.Popen(cmd, stdout=handle, stderr=subprocess.STDOUT)
 
 
+def check_running(procs: dict[str, subprocess.Popen], logs: Path, may_end: tuple[str, ...] = ()) -> None:
+    """RgsError naming the first child that has exited (``may_end``: those allowed to end with 0)."""
+    for name, proc in procs.items():
+        code = proc.poll()
+        if code is not None and not (name in may_end and code == 0):
+            raise RgsError(f"{name} exited with code {code} (see {logs / (name + '.log')})")
+
+
+def wait_for_services(
+    node: Any, procs: dict[str, subprocess.Popen], names: tuple[str, ...], timeout_s: float, logs: Path
+) -> None:
+    """Until each of ``names`` has its liveliness token; RgsError naming the one that exits or
+    does not come up in ``timeout_s``."""
+    from common.bus import wait_for_service
+
+    deadline = time.monotonic() + timeout_s
+    for name in names:
+        while not wait_for_service(node.session, node.keys, name, 0.5):
+            check_running(procs, logs)
+            if time.monotonic() > deadline:
+                raise RgsError(f"{name} did not come up in {timeout_s} s (see {logs / (name + '.log')})")
+
+
 def run_demo(args: argparse.Namespace) -> int:
-    from common.bus import free_local_endpoint, open_node, wait_for_service
+    from common.bus import free_local_endpoint, open_node
     from common.process import start_child, stop_all
     from common.scenario import load_scenario
 
@@ -111,15 +146,13 @@ def run_demo(args: argparse.Namespace) -> int:
             ):
                 node.subscribe(topic, kind, record.add)
             for name in ORDER:
-                procs[name] = _start(_service_command(name, endpoint, args, out), out / "logs" / f"{name}.log")
-            for name in ORDER:
-                if not wait_for_service(node.session, node.keys, name, args.start_timeout):
-                    raise RgsError(
-                        f"{name} did not come up in {args.start_timeout} s (see {out / 'logs' / (name + '.log')})"
-                    )
+                procs[name] = start_logged(_service_command(name, endpoint, args, out), out / "logs" / f"{name}.log")
+            wait_for_services(node, procs, ORDER, args.start_timeout, out / "logs")
             print("[demo] services up: " + ", ".join(ORDER), flush=True)
-            procs["capture"] = _start(_service_command("capture", endpoint, args, out), out / "logs" / "capture.log")
-            _wait_for_end(
+            procs["capture"] = start_logged(
+                _service_command("capture", endpoint, args, out), out / "logs" / "capture.log"
+            )
+            wait_for_end(
                 procs["capture"],
                 record,
                 scenario.cycles,
@@ -132,22 +165,33 @@ def run_demo(args: argparse.Namespace) -> int:
     return 0
 
 
-def _wait_for_end(capture: subprocess.Popen, record: Recording, cycles: int, timeout_s: float, quiet_s: float) -> None:
-    """Until every cycle has its target, or the capture has ended and nothing new came for
-    ``quiet_s`` (the last window still closes and is reasoned about), or the timeout."""
+def wait_for_end(
+    capture: subprocess.Popen,
+    record: Recording,
+    cycles: int,
+    timeout_s: float,
+    quiet_s: float,
+    check: Callable[[], None] | None = None,
+) -> bool:
+    """Until every cycle has its target (True), or the capture has ended and nothing new came for
+    ``quiet_s`` (the last window still closes and is reasoned about), or the timeout (False);
+    ``check`` is called on every poll (it raises to stop the wait)."""
     deadline = time.monotonic() + timeout_s
     last_count, last_change = -1, time.monotonic()
     while time.monotonic() < deadline:
+        if check is not None:
+            check()
         with record.lock:
             count = len(record.scenes) + len(record.targets) + len(record.shifts)
             if len(record.targets) >= cycles:
-                return
+                return True
         if count != last_count:
             last_count, last_change = count, time.monotonic()
         elif capture.poll() is not None and time.monotonic() - last_change > quiet_s:
-            return
+            return False
         time.sleep(0.1)
-    log.warning("demo timed out after %.0f s", timeout_s)
+    log.warning("timed out after %.0f s", timeout_s)
+    return False
 
 
 # --------------------------------------------------------------------------- report
