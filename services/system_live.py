@@ -19,10 +19,13 @@ never comes up fails the run (RgsError naming it, exit code 2), as does a trial 
 
 Latencies per scene (ms): ``window_to_scene`` (perception's own figure: the window's end in
 sensor time to publication), ``scene_received`` and ``target_received`` (the window's end to
-their arrival here, on the same host's clock: what the robot's next stage sees), ``close``
-(building the scene), ``reasoner`` (scene to target inside the reasoner); with the inputs
-perception skipped (``skipped_color``, ``skipped_depth``, ``dropped_audio``) and the frames it
-took and sampled.
+their arrival here, on the same host's clock: what the robot's next stage sees),
+``sensor_lag`` (their difference: how far the rendered sensor stream ran behind its own
+stamps), ``close`` (building the scene at the window's end), ``prepare`` (its image side,
+before the end when perception had the time), ``final_age`` (how long before the window's end
+its final frame was taken), ``reasoner`` (scene to target inside the reasoner); with the
+inputs perception skipped (``skipped_color``, ``skipped_depth``, ``dropped_audio``), the frames
+it took and sampled, and the cores each service used.
 """
 
 from __future__ import annotations
@@ -43,7 +46,17 @@ from common.errors import RgsError
 
 log = logging.getLogger(__name__)
 SERVICES = ("memory", "reasoner", "perception")
-STAGES = ("window_to_scene", "scene_received", "target_received", "close", "reasoner", "speech_asr_wait")
+STAGES = (
+    "window_to_scene",
+    "scene_received",
+    "target_received",
+    "sensor_lag",
+    "close",
+    "prepare",
+    "final_age",
+    "reasoner",
+    "speech_asr_wait",
+)
 COUNTS = ("skipped_color", "skipped_depth", "dropped_audio", "frames_received", "frames_sampled")
 
 
@@ -95,11 +108,14 @@ def scene_stages(record: Any, cycles: int) -> list[dict[str, Any]]:
         if scene is not None:
             t = scene.timings_ms
             end = scene.window_end_ns
-            row |= {k: t[k] for k in ("window_to_scene", "close", "speech_asr_wait", *COUNTS) if k in t}
+            row |= {k: t[k] for k in ("window_to_scene", "close", "prepare", "final_age", "speech_asr_wait") if k in t}
+            row |= {k: t[k] for k in COUNTS if k in t}
             row["timings_ms"] = dict(t)
             arrived = record.arrived_ns.get(("SceneObservation", cycle))
             if arrived is not None:
                 row["scene_received"] = round((arrived - end) / 1e6, 1)
+                if "window_to_scene" in row:  # how far the sensor stream ran behind the wall clock
+                    row["sensor_lag"] = round(row["scene_received"] - row["window_to_scene"], 1)
             arrived = record.arrived_ns.get(("GazeTarget", cycle))
             if target is not None and arrived is not None:
                 row["target_received"] = round((arrived - end) / 1e6, 1)

@@ -39,6 +39,7 @@ from services.perception.settings import Settings as PerceptionSettings
 from services.perception.speech import SpeechTracker
 
 log = logging.getLogger(__name__)
+PREPARE_PRIOR_S = 0.25  # the image side of a scene until one has been measured (about that on 2 cores)
 
 
 # --------------------------------------------------------------------------- decoding
@@ -118,14 +119,16 @@ class Prepared:
 
 
 class CostEstimate:
-    """A running estimate (exponential average) of how long a step takes, in s."""
+    """A running estimate (exponential average) of how long a step takes, in s (``prior`` until measured)."""
 
-    def __init__(self, weight: float = 0.3):
+    def __init__(self, prior: float, weight: float = 0.3):
         self.weight = weight
-        self.s: float | None = None
+        self.s = prior
+        self.measured = False
 
     def add(self, seconds: float) -> None:
-        self.s = seconds if self.s is None else (1 - self.weight) * self.s + self.weight * seconds
+        self.s = (1 - self.weight) * self.s + self.weight * seconds if self.measured else seconds
+        self.measured = True
 
 
 class MarkBook:
@@ -187,8 +190,10 @@ class CycleBuilder:
         self._last_sample_ns: int | None = None
         self._last_good: Sampled | None = None
         self._stamps: deque[int] = deque(maxlen=1)  # the latest colour frame's stamp
-        self.sample_cost = CostEstimate()  # people models on one frame (live timing, see add_color)
-        self.prepare_cost = CostEstimate()  # the image side of a scene
+        # live timing (see add_color): the people models on one frame (a sample period until
+        # measured), the image side of a scene (PREPARE_PRIOR_S until measured)
+        self.sample_cost = CostEstimate(1.0 / s.sample_hz)
+        self.prepare_cost = CostEstimate(PREPARE_PRIOR_S)
         self._steps: deque[int] = deque(maxlen=8)  # stamp steps between the recent colour frames
         self._unlifted: deque[Sampled] = deque(maxlen=16)  # samples whose depth frame has not come yet
 
@@ -253,8 +258,6 @@ class CycleBuilder:
 
     def _no_time_for_a_sample(self, w: Window, now_ns: int) -> bool:
         """Whether a sample now and the scene's image side after it would end past the window's end."""
-        if self.sample_cost.s is None or self.prepare_cost.s is None:
-            return False
         return now_ns + int((self.sample_cost.s + self.prepare_cost.s) * 1e9) > w.end_ns
 
     def _prepare_early(self, w: Window) -> None:

@@ -1,0 +1,73 @@
+"""When a window's scene is ready: its final frame analysed as it arrives, and with sensor time
+given (the live service) the image side prepared before the window's end."""
+
+from __future__ import annotations
+
+import pytest
+
+from services.perception.cycle import CycleBuilder, PerceptionSettings
+
+from .frames import color_frame, depth_frame
+
+S = 1_000_000_000
+T0 = 5 * S
+FPS = 15
+
+
+class Cost:
+    """A step cost fixed by the test (the builder measures real ones as it goes)."""
+
+    def __init__(self, s: float):
+        self.s, self.measured = s, True
+
+    def add(self, seconds: float) -> None:
+        pass
+
+
+def _builder(sample, sample_hz: float = 10) -> CycleBuilder:
+    settings = PerceptionSettings(sample_hz=sample_hz)
+    settings.speech.enabled = False
+    return CycleBuilder(settings, camera=sample.camera)
+
+
+def _stamp(i: int) -> int:
+    return T0 + i * S // FPS
+
+
+def test_the_last_frame_of_a_window_is_sampled_as_it_arrives(sample):
+    builder = _builder(sample, sample_hz=6)
+    scenes = []
+    for i in range(24):  # 15 fps, people models at 6 Hz: frames 0, 3, 6, ... 21 are due
+        builder.add_depth(depth_frame(sample.depth_raw, i, _stamp(i)))
+        scenes += builder.add_color(color_frame(sample.rgb, i, _stamp(i)))
+    builder.close()
+    (scene,) = scenes
+    last = max(i for i in range(24) if _stamp(i) < T0 + int(1.5 * S))
+    assert last == 22 and scene.frame_index == last
+    assert builder.closing is None and scene.timings_ms["final_age"] < 1e3 / FPS
+    assert scene.timings_ms["prepared_early"] == 0.0  # offline: built when the window ends
+    assert scene.timings_ms["frames_received"] == 23 and scene.timings_ms["frames_sampled"] < 23
+
+
+def test_with_sensor_time_the_scene_is_prepared_before_the_window_ends(sample):
+    builder = _builder(sample)
+    end = T0 + int(1.5 * S)
+    # as on a busy machine: 200 ms a frame, 300 ms for masks, objects, anchors and marks
+    builder.sample_cost, builder.prepare_cost = Cost(0.2), Cost(0.3)
+    scenes = []
+    for i in range(23):  # the worker takes each frame 10 ms after its stamp
+        builder.add_depth(depth_frame(sample.depth_raw, i, _stamp(i)))
+        scenes += builder.add_color(color_frame(sample.rgb, i, _stamp(i)), now_ns=_stamp(i) + S // 100)
+    assert scenes == []
+    w = builder.window
+    assert w.prepared is not None and w.prepared_early
+    final = w.prepared.final.frame
+    # frame 14 (933 ms) and the image side fit before the end; frame 15 (1000 ms) would not
+    assert final.index == 14 and _stamp(15) + S // 100 + int(0.5 * S) > end
+    assert w.samples[-1].frame is final and w.frames == 23  # later frames only counted
+    scenes = builder.advance(_stamp(23))  # the first frame past the end closes the window
+    builder.close()
+    (scene,) = scenes
+    assert scene.frame_index == final.index and scene.timings_ms["prepared_early"] == 1.0
+    assert sum(c.category == "person" for c in scene.candidates) == 1 and scene.image
+    assert scene.timings_ms["final_age"] == pytest.approx((end - _stamp(final.index)) / 1e6, abs=1e-3)
