@@ -708,27 +708,28 @@ class LabelBook:
 
 
 def torso_region(shape: tuple[int, int], person: PersonObs) -> np.ndarray:
-    """The chest, below the shoulders: with both shoulders in the pose, between them, from a
-    sixth of the shoulder width under the shoulder line down 0.9 shoulder widths (at most 60%
-    of the way to the hips); without, under the head by 0.6 head heights (the neck left out),
-    1.2 head widths wide and 1.5 head heights deep."""
+    """The chest, below the shoulders: with both shoulders in the pose, the middle half between
+    them (long hair falls over the shoulders), from a quarter of the shoulder width under the
+    shoulder line down 0.7 shoulder widths (at most 60% of the way to the hips); without, from
+    0.3 head heights under the chin (the neck left out), a head width wide and 1.2 head
+    heights deep."""
     pose = person.pose
     if pose is not None and min(pose.visibility[11], pose.visibility[12]) >= 0.5:
         left, right = pose.points[11], pose.points[12]
         sw = float(np.linalg.norm(left - right))
         if sw >= 8:
-            top = max(left[1], right[1]) + sw / 6
-            bottom = top + 0.9 * sw
+            top = max(left[1], right[1]) + sw / 4
+            bottom = top + 0.7 * sw
             if min(pose.visibility[23], pose.visibility[24]) >= 0.5:
                 hips = (pose.points[23][1] + pose.points[24][1]) / 2
                 if hips > top + sw / 4:
                     bottom = min(bottom, top + 0.6 * (hips - top))
-            x0, x1 = min(left[0], right[0]) + 0.15 * sw, max(left[0], right[0]) - 0.15 * sw
-            return box_region(shape, (x0, top, x1, bottom))
+            mid, half = (left[0] + right[0]) / 2, max(abs(left[0] - right[0]), 0.5 * sw) / 4
+            return box_region(shape, (mid - half, top, mid + half, bottom))
     x0, y0, x1, y1 = person.head_box
     hw, hh = x1 - x0, y1 - y0
     cx = (x0 + x1) / 2
-    return box_region(shape, (cx - 0.6 * hw, y1 + 0.6 * hh, cx + 0.6 * hw, y1 + 2.1 * hh))
+    return box_region(shape, (cx - 0.5 * hw, y1 + 0.3 * hh, cx + 0.5 * hw, y1 + 1.5 * hh))
 
 
 def skin(pixels: np.ndarray) -> np.ndarray:

@@ -427,6 +427,16 @@ class FramePipeline:
             bodies.append(person)
         return bodies
 
+    def reset(self) -> None:
+        """Start a new scene: no tracks, the face mesh's tracking state released (the pose and
+        the hands run per frame and keep no state; their graphs stay loaded)."""
+        s = self.settings
+        self.people_tracker = Tracker("P", max_age_s=s.person_max_age_s, min_hits=2, min_scale_px=TRACK_MIN_SCALE_PX)
+        self.object_tracker = Tracker("O", max_age_s=s.object_max_age_s, min_hits=1, min_iou=0.2, max_centre_dist=0.5)
+        self._tile_turn = 0
+        if self.landmarks is not None:
+            self.landmarks.forget(set())
+
     def warm_up(self, width: int = 640, height: int = 480) -> None:
         """Load every model now (the first call of a mediapipe graph is slow), leaving no state."""
         from common.geometry import PinholeCamera
