@@ -229,12 +229,13 @@ class FramePipeline:
         self.objects = _make(OBJECT_DETECTORS, "objects", s.objects, model_path=s.object_model, labels=s.object_labels)
         self.people_tracker = Tracker("P", max_age_s=s.person_max_age_s, min_hits=2, min_scale_px=TRACK_MIN_SCALE_PX)
         self._tile_turn = 0
+        self._first_frame = True  # the first frame of a scene searches every tile (a single image, a cold start)
         self.object_tracker = Tracker("O", max_age_s=s.object_max_age_s, min_hits=1, min_iou=0.2, max_centre_dist=0.5)
 
     # ------------------------------------------------------------------ every sampled frame
     def people(self, rgb: np.ndarray, stamp_ns: int, index: int = 0, still: bool = False) -> FrameAnalysis:
         """Faces, tracks, landmarks and pose of one frame (``still``: a still image, every
-        face tile searched at once)."""
+        face tile searched at once, as on the first frame of a scene)."""
         h, w = rgb.shape[:2]
         result = FrameAnalysis(stamp_ns, index, w, h)
         with result.timings.measure("faces"):
@@ -272,7 +273,8 @@ class FramePipeline:
         faces = list(self.faces.detect(rgb))
         search = getattr(self.faces, "detect_tiles", None)  # a detector may not search tiles
         tiles = face_tiles(w, h, self.settings.face_tile_px) if search is not None else []
-        n = len(tiles) if still else min(len(tiles), self.settings.face_tiles_per_frame)
+        n = len(tiles) if still or self._first_frame else min(len(tiles), self.settings.face_tiles_per_frame)
+        self._first_frame = False
         if n:
             turn = [tiles[(self._tile_turn + k) % len(tiles)] for k in range(n)]
             self._tile_turn = (self._tile_turn + n) % len(tiles)
@@ -434,6 +436,7 @@ class FramePipeline:
         self.people_tracker = Tracker("P", max_age_s=s.person_max_age_s, min_hits=2, min_scale_px=TRACK_MIN_SCALE_PX)
         self.object_tracker = Tracker("O", max_age_s=s.object_max_age_s, min_hits=1, min_iou=0.2, max_centre_dist=0.5)
         self._tile_turn = 0
+        self._first_frame = True  # the first frame of a scene searches every tile (a single image, a cold start)
         if self.landmarks is not None:
             self.landmarks.forget(set())
 
