@@ -343,7 +343,8 @@ class CycleBuilder:
             depth_m = depth_for_color(best, w, h)
         except RejectedInput:
             return  # logged when the scene is built
-        lift_arms(sampled.analysis, depth_m, self._camera_for(w, h))
+        hands = lambda which: self.pipeline.hands_for(sampled.rgb, sampled.analysis, which)  # noqa: E731
+        lift_arms(sampled.analysis, depth_m, self._camera_for(w, h), hands)
 
     def _advance(self, stamp_ns: int) -> list[SceneObservation]:
         scenes = []

@@ -36,7 +36,6 @@ from services.perception.models.pipeline import FrameAnalysis, PersonObs
 
 FACE_WIDTH_M = 0.15  # a face box's width, to estimate distance when depth is missing
 POINT_MIN_REACH_M = 0.40  # shoulder→hand in 3-D: an adult arm is ~0.55 m straight, ~0.38 m bent at a right angle
-POINT_HAND_REACH_M = 0.30  # the same when the hand model sees a pointing hand (a bent arm pointing near)
 POINT_MIN_FROM_DOWN_DEG = 45.0  # a hand resting on a knee is ~35° from straight down, a point at a table ~55°
 POINT_MIN_FROM_UP_DEG = 20.0  # an arm straight up is a raised hand (asking to speak), not pointing
 POINT_MAX_DROP_M = 0.35  # the hand no lower below the shoulder than this (the hip is ~0.5 m below it)
@@ -156,9 +155,8 @@ def lift_arm(arm: Arm, depth_m: np.ndarray, camera, face_z: float | None) -> Non
     arm.shoulder_cam, arm.hand_cam = s, p
     d = np.asarray(camera.T_base_cam, dtype=np.float64)[:3, :3] @ (p - s)  # base frame: z up
     up = np.array([0.0, 0.0, 1.0])
-    min_reach = POINT_HAND_REACH_M if arm.hand is not None and arm.hand.pointing else POINT_MIN_REACH_M
     arm.posture_3d = bool(
-        reach >= min_reach
+        reach >= POINT_MIN_REACH_M
         and _angle(d, -up) >= POINT_MIN_FROM_DOWN_DEG
         and _angle(d, up) >= POINT_MIN_FROM_UP_DEG
         and -d[2] <= POINT_MAX_DROP_M
@@ -170,29 +168,41 @@ def _head_box(person: PersonObs):  # noqa: ANN202
     return box if box is not None else person.face.box
 
 
-def lift_arms(analysis: FrameAnalysis, depth_m: np.ndarray, camera) -> int:  # noqa: ANN001 - PinholeCamera
-    """3-D shoulder and hand of every arm that may be pointing in a sampled frame; how many were lifted."""
+def lift_arms(analysis: FrameAnalysis, depth_m: np.ndarray, camera, read_hands=None) -> int:  # noqa: ANN001
+    """3-D shoulder and hand of every arm that may be pointing in a sampled frame (``camera``: a
+    PinholeCamera); how many were lifted. ``read_hands(which)`` reads the hands of the arms
+    ``which(arm)`` picks: it is asked for the arms short in the image that point in 3-D (the
+    hand model has not seen them: it runs as a frame is analysed only for arms straight out in
+    the image); where it finds a pointing hand, the hand is lifted again at the fingertip."""
     from services.perception.anchors import face_region, robust_depth
 
-    lifted = 0
+    arms = []
     for person in analysis.people:
-        arms = [a for a in (person.pose.arms if person.pose is not None else []) if a.candidate]
-        if not arms:
-            continue
-        face_z, _ = robust_depth(depth_m, face_region(depth_m.shape, _head_box(person), None))
-        for arm in arms:
-            lift_arm(arm, depth_m, camera, face_z)
-            lifted += arm.hand_cam is not None
-    return lifted
+        mine = [a for a in (person.pose.arms if person.pose is not None else []) if a.candidate]
+        if mine:
+            face_z, _ = robust_depth(depth_m, face_region(depth_m.shape, _head_box(person), None))
+            arms += [(a, face_z) for a in mine]
+    for arm, face_z in arms:
+        lift_arm(arm, depth_m, camera, face_z)
+    late = lambda arm: arm.posture_3d is True and arm.hand is None and not arm.extended  # noqa: E731
+    if read_hands is not None and any(late(a) for a, _ in arms):
+        read_hands(late)
+        for arm, face_z in arms:
+            if arm.hand is not None and arm.hand.pointing:
+                lift_arm(arm, depth_m, camera, face_z)
+    return sum(arm.hand_cam is not None for arm, _ in arms)
+
+
+def arm_out(arm: Arm) -> bool:
+    """Whether an arm's posture is a pointing one: in 3-D where its depth was valid, else in the image."""
+    if arm.low:
+        return False
+    return arm.posture_3d if arm.posture_3d is not None else arm.extended
 
 
 def arm_points(arm: Arm) -> bool:
-    """Whether one arm in one sample is pointing (posture and hand; see the module notes)."""
-    if arm.low or (arm.hand is not None and arm.hand.open):
-        return False
-    if arm.posture_3d is not None:
-        return arm.posture_3d
-    return arm.extended
+    """Whether one arm in one sample is pointing: its posture, and no open hand (see the module notes)."""
+    return arm_out(arm) and not (arm.hand is not None and arm.hand.open)
 
 
 @dataclass
@@ -253,11 +263,13 @@ def point_reading(person: PersonObs, targets: list[Target], max_deg: float) -> P
     """How the person points in one sample (None: not pointing)."""
     if person.pose is None:
         return None
-    arms = [a for a in person.pose.arms if arm_points(a)]
-    if len(arms) == 2 and _opposite(*arms) and not any(a.hand is not None and a.hand.pointing for a in arms):
-        return None  # both arms out to the sides: balancing or stretching
-    if len(arms) == 2 and any(a.hand is not None and a.hand.pointing for a in arms):
-        arms = [a for a in arms if a.hand is not None and a.hand.pointing]
+    out = [a for a in person.pose.arms if arm_out(a)]
+    hand_cue = [a for a in out if a.hand is not None and a.hand.pointing]
+    if len(out) == 2 and _opposite(*out) and not hand_cue:
+        return None  # both arms out to opposite sides: balancing or stretching
+    arms = [a for a in out if arm_points(a)]
+    if len(arms) == 2 and hand_cue:
+        arms = hand_cue
     best: PointReading | None = None
     for arm in arms:
         target, angle, in_3d = _aim(arm, person, targets, max_deg)

@@ -285,6 +285,8 @@ def test_finger_states_tell_a_pointing_hand_from_an_open_hand_and_a_fist():
     assert not fist.pointing and not fist.open and not any(fist.extended)
     extended, curled = finger_states(_hand_world((5.0, 80.0, 80.0, 5.0)))  # index and pinky out
     assert extended == (True, False, False, True) and curled == (False, True, True, False)
+    world = _hand_world((5.0, 5.0, 80.0, 80.0))  # index and middle out, a 'V': not a point
+    assert not read_hand(world[:, :2] * 1000.0, world).pointing
     np.testing.assert_allclose(_hand(pointing=True).index_direction, [0.0, 1.0], atol=0.05)
 
 
@@ -431,14 +433,15 @@ def test_a_rendered_person_pointing_towards_the_camera_is_found_pointing_at_the_
     for k in range(start, start + int(round(sc.cycle_s * 10))):
         frame = renderer.frame(k)
         analysis = pipeline.people(frame.color, k * S // 10, k)
-        lift_arms(analysis, depth_to_metres(frame.depth, frame.depth_scale), cam)
+        hands = lambda which, a=analysis, rgb=frame.color: pipeline.hands_for(rgb, a, which)  # noqa: E731
+        lift_arms(analysis, depth_to_metres(frame.depth, frame.depth_scale), cam, hands)
         samples.append(analysis)
     tracks = {p.track_id for a in samples for p in a.people if abs(_centre_u(p) - head_u) < 40}
     found = find_events(samples, targets, {}, (cam.fx, cam.fy, cam.cx, cam.cy), start * S // 10, EventSettings())
     pointing = [f for f in found if f.type == "pointing" and f.actor in tracks]
     assert pointing and pointing[0].target is not None and pointing[0].target.track_id == event.target
     assert all(f.actor in tracks for f in found if f.type == "pointing")  # nobody else points
-    assert any("hands" in a.timings.ms for a in samples)  # the pointing arm's hand was looked at
+    assert any("hands" in a.timings.ms for a in samples)  # the pointing arm's hand was looked at, once in 3-D
 
 
 def _centre_u(person: PersonObs) -> float:

@@ -75,7 +75,8 @@ class HandShape:
     """What a hand model read from one hand: which fingers are out, and where the index points.
 
     ``index_tip`` and ``index_base`` are pixels of the full frame; ``pointing``: the index
-    finger extended while at least two of the other three fingers are curled; ``open``: at
+    finger extended while none of the other three is and at least two are curled (two fingers
+    out, a 'V', is not a point); ``open``: at
     least three of the four fingers extended (an open palm: reaching, waving, presenting).
     """
 
@@ -87,7 +88,7 @@ class HandShape:
 
     @property
     def pointing(self) -> bool:
-        return self.extended[0] and sum(self.curled[1:]) >= 2
+        return self.extended[0] and not any(self.extended[1:]) and sum(self.curled[1:]) >= 2
 
     @property
     def open(self) -> bool:
@@ -108,7 +109,7 @@ class Arm:
     up). ``low``: the wrist at or below the hip (hanging, resting on a knee or a table top):
     never pointing. ``foreshortened``: short in the image with the wrist above the hip and not
     a raised hand, so it may point towards or away from the camera (decided in 3-D, from
-    depth). ``hand``: the hand model's reading (run only for candidates). ``shoulder_cam`` /
+    depth). ``hand``: the hand model's reading (only for arms that look like pointing). ``shoulder_cam`` /
     ``hand_cam``: the shoulder and the hand (index fingertip where the hand was read, else the
     wrist) back-projected with the frame's depth, optical frame, metres; ``posture_3d`` what
     the 3-D posture says (None: no valid depth at the hand).
@@ -130,7 +131,7 @@ class Arm:
 
     @property
     def candidate(self) -> bool:
-        """Whether the arm may be pointing: worth the hand model and the depth lookup."""
+        """Whether the arm may be pointing: worth looking up its depth."""
         return not self.low and (self.extended or self.foreshortened)
 
     @property

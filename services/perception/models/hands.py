@@ -1,8 +1,9 @@
 """Hand shape (mediapipe Hands, 21 landmarks) on a crop around the wrist of an arm that may be pointing.
 
-Only arms that look like pointing (``Arm.candidate``: straight and away from the body, or
-short in the image with the wrist above the hip) are read, so the model costs nothing while
-people's arms hang, rest or wave. The crop is a square around the hand as the body pose sees
+Only arms that look like pointing are read, so the model costs nothing while people's arms
+hang, rest, wave or hold something: arms straight out in the image (``Arm.extended``, not
+low), as each frame is analysed, and arms short in the image (``Arm.foreshortened``) once the
+frame's depth shows them pointing in 3-D. The crop is a square around the hand as the body pose sees
 it (wrist, index and pinky landmarks), 2.6 hand lengths wide and at least 24 pixels, scaled
 to ``CROP_PX`` so that the palm detector sees a hand of the size it was trained on. The
 model runs in static mode (each crop on its own) with one hand per crop; a hand whose wrist

@@ -261,7 +261,7 @@ class FramePipeline:
                 self._poses(rgb, result.people, stamp_ns, len(result.people) if still else self.settings.pose_per_frame)
                 self.pose.forget(set(self.people_tracker.tracks) | {BODY_PROBE_KEY})
         if self.hands is not None:
-            self._hands(rgb, result)
+            self.hands_for(rgb, result)
         for person in result.people:
             person.body_box = self._body_box(person, stamp_ns, w, h)
             self.people_tracker.tracks[person.track_id].data["body_box"] = person.body_box
@@ -293,9 +293,14 @@ class FramePipeline:
             if person.pose is not None and (pose_box := person.pose.box()) is not None:
                 data["pose_box"] = (_union(pose_box, person.head_box), stamp_ns)
 
-    def _hands(self, rgb: np.ndarray, result: FrameAnalysis) -> None:
-        """Hand shape of the arms that may be pointing (none while arms hang, rest or wave)."""
-        arms = [(p.pose, arm) for p in result.people if p.pose is not None for arm in p.pose.arms if arm.candidate]
+    def hands_for(self, rgb: np.ndarray, result: FrameAnalysis, which=None) -> None:  # noqa: ANN001
+        """Hand shape of the arms that look like pointing: by default those straight out in the
+        image (not while arms hang, rest, wave or hold something); ``which(arm)`` picks others
+        (the cycle asks again for arms that point in 3-D once a frame's depth is in)."""
+        if self.hands is None:
+            return
+        which = which or (lambda arm: arm.extended and not arm.low and arm.hand is None)
+        arms = [(p.pose, arm) for p in result.people if p.pose is not None for arm in p.pose.arms if which(arm)]
         if arms:
             with result.timings.measure("hands"):
                 for pose, arm in arms:
