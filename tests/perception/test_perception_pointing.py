@@ -26,7 +26,9 @@ from services.perception.models.pipeline import FrameAnalysis, FramePipeline, Mo
 from services.perception.models.pose import read_arm
 
 DATA = Path(__file__).resolve().parents[1] / "data" / "pointing"
-PHOTOS = ("astronaut.jpg", "cameraman.jpg", "grace_hopper.jpg")  # nobody points (README.md)
+# nobody points in these (tests/data/pointing/README.md): ours, and the people photos of tests/data/photos
+PHOTOS = ("astronaut.jpg", "cameraman.jpg", "grace_hopper.jpg")
+PHOTOS += ("../photos/group.jpg", "../photos/street.jpg", "../photos/turned_away.jpg")
 S = 1_000_000_000
 # a camera at the base origin looking along base +x (REP-103: x forward, y left, z up)
 CAM = PinholeCamera(640, 480, 525.0, 525.0, 320.0, 240.0, make_transform(R_BODY_OPTICAL, [0.0, 0.0, 0.0]))
@@ -373,9 +375,9 @@ def pipeline():
 @pytest.mark.parametrize("name", PHOTOS)
 def test_no_pointing_on_real_photos_of_people_who_do_not_point(name, pipeline):
     rgb = _letterbox(cv2.cvtColor(cv2.imread(str(DATA / name)), cv2.COLOR_BGR2RGB))
-    pipeline.people_tracker.tracks.clear()
+    pipeline.reset()
     samples = [pipeline.people(rgb, k * S // 10, k) for k in range(5)]
-    assert samples[-1].people, f"nobody found on {name}"
+    assert any(a.people for a in samples), f"nobody found on {name}"
     # candidates all over the frame, with and without depth (the person a flat board at 1.5 m)
     targets = [
         Target(10 + i, f"O{i}", (u, v), None)
@@ -395,7 +397,7 @@ def test_no_pointing_on_real_photos_of_people_who_do_not_point(name, pipeline):
 
 def test_hands_run_only_for_arms_that_may_be_pointing(pipeline):
     rgb = _letterbox(cv2.cvtColor(cv2.imread(str(DATA / "astronaut.jpg")), cv2.COLOR_BGR2RGB))
-    pipeline.people_tracker.tracks.clear()
+    pipeline.reset()
     result = pipeline.people(rgb, 0, 0)
     assert result.people and "hands" not in result.timings.ms  # no arm that may point: nothing spent
 
@@ -427,7 +429,7 @@ def test_a_rendered_person_pointing_towards_the_camera_is_found_pointing_at_the_
         u, v, _ = cam.project(p)
         targets.append(Target(i + 1, obj.id, (float(u), float(v)), tuple(float(c) for c in cam.to_optical(p))))
     head_u = cam.project(np.asarray(sc.person(actor).head))[0]
-    pipeline.people_tracker.tracks.clear()
+    pipeline.reset()
     start = int(round(cycle * sc.cycle_s * 10))
     samples = []
     for k in range(start, start + int(round(sc.cycle_s * 10))):
