@@ -43,8 +43,14 @@ def register(cli: Any) -> None:
     p.add_argument("--faces", choices=["mediapipe", "haar"], help="face detector (default mediapipe)")
     p.add_argument("--objects", choices=["depth", "onnx", "none"], help="object detector (default depth)")
     p.add_argument("--object-model", dest="object_model", help="ONNX detector file (with --objects onnx)")
-    p.add_argument("--asr", help="speech recogniser backend for --audio (default pocketsphinx)")
-    p.add_argument("--vocabulary", help="comma-separated words to favour in recognition")
+    p.add_argument("--asr", help="speech recogniser backend for --audio (default pocketsphinx; none: voice only)")
+    p.add_argument("--vocabulary", help="comma-separated scene words to favour in recognition (--audio)")
+    p.add_argument(
+        "--language-model",
+        dest="language_model",
+        choices=["combined", "scene", "general"],
+        help="language model for --audio (default combined: general English with the scene words favoured)",
+    )
     p.add_argument("--out", help=f"where to write the marked image (default {DEFAULT_OUT}/<name>_marked.jpg)")
     p.add_argument("--json", action="store_true", help="print JSON instead of text")
 

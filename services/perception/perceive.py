@@ -118,23 +118,27 @@ def perceive_image(args: argparse.Namespace) -> dict[str, Any]:
 
 
 def perceive_audio(args: argparse.Namespace) -> dict[str, Any]:
+    """One WAV file through the service's own speech path (``speech.transcribe_recording``):
+    voice activity, recognition gated by it, noise suppression and the combined language
+    model, with ``--vocabulary`` as the scene's words."""
     from common.audio import read_wav
-    from services.perception.audio import VoiceActivityDetector, make_recognizer
+    from services.perception.speech import SpeechSettings, transcribe_recording
 
     if not Path(args.audio).exists():
         raise ConfigError(f"--audio {args.audio} does not exist")
     pcm, sr = read_wav(args.audio)
-    segments = VoiceActivityDetector().segments(pcm, sr)
     vocabulary = [w.strip() for w in (args.vocabulary or "").split(",") if w.strip()]
-    transcript = ""
-    if segments:
-        recognizer = make_recognizer(args.asr or "pocketsphinx")
-        out = recognizer.transcribe(pcm, sr, vocabulary)
-        transcript = str(getattr(out, "text", out) or "").strip()
+    options: dict[str, Any] = {"asr_wait_s": 30.0}
+    if getattr(args, "asr", None):
+        options["asr"] = args.asr
+    if getattr(args, "language_model", None):
+        options["language_model"] = args.language_model
+    heard = transcribe_recording(pcm, sr, SpeechSettings(**options), vocabulary)
     return {
         "audio": args.audio,
         "sample_rate": sr,
         "duration_s": round(len(pcm) / sr, 3),
-        "segments": [list(s) for s in segments],
-        "transcript": transcript,
+        "segments": [list(s) for s in heard.segments],
+        "texts": [{"text": text, "start_s": round(start, 3)} for text, start in heard.texts],
+        "transcript": heard.transcript,
     }

@@ -19,12 +19,17 @@ spoken across two windows is therefore split between their scenes, each part in 
 the cycle in which it was said. When a window ends in silence the stream is finished (final hypothesis) and its last words go to that
 window; the next stream starts with the vocabulary of the latest scene.
 
-Vocabulary: by default (``language_model: both``) every stream is decoded twice, with the
-recogniser's general language model and with a scene language model, and the hypothesis
-that scores higher is taken (``asr.DualStream``). The scene LM holds the configured
+Vocabulary: by default (``language_model: combined``) every stream is decoded twice, with the
+recogniser's general language model and with a combined one (a scene language model mixed
+with general English), and the general model's words are taken except where the combined
+one heard a scene word (``asr.MergedStream``). The scene LM holds the configured
 ``vocabulary``, perception's own colour and size words of this scene's objects and people
 ("small red object" → small, red), everyday object names (``HOUSEHOLD_OBJECTS``) and the
 common words and deictic phrases of the setting ("look at", "this", "that", "here").
+
+Noise: the audio of a stream is Wiener-filtered against the spectrum of the non-voiced audio
+just before its segment (``denoise``; the voice gate keeps it), so broadband room noise is
+mostly gone before the recogniser hears the segment.
 
 The speaker is the visible person whose mouth moves while the voice is active, more than
 when it is not (``services.perception.audio.active_speaker``; a single microphone gives no
@@ -73,7 +78,16 @@ class SpeechSettings(BaseModel):
         default_factory=list, description="phrases to favour, comma-separated (object labels are added)"
     )
     language_model: str = Field(
-        "both", description="both | scene | general (see services.perception.audio.asr.open_stream)"
+        "combined",
+        description="combined (general English with the scene's words favoured; both is the same) | scene | general"
+        " (see services.perception.audio.asr.open_stream)",
+    )
+    denoise: bool = Field(
+        True,
+        description="Wiener noise suppression of each voiced segment against the non-voiced audio before it",
+    )
+    denoise_floor: float = Field(
+        0.1, gt=0, le=1, description="lowest gain of the noise suppression (0.1: at most -20 dB of attenuation)"
     )
     asr_wait_s: float = Field(
         0.08, ge=0, description="longest wait at a window close for the recogniser to catch up, in s"
@@ -169,6 +183,8 @@ class EnergyGate:
     ``keep`` chunk levels) by ``margin_db``; keeps ``pre_roll`` chunks to feed first. Used
     with VAD backends that do not stream; an open stream runs until a window finishes it."""
 
+    noise = None  # no voice activity per chunk: no audio known to be non-voiced
+
     def __init__(self, margin_db: float = 6.0, keep: int = 375, pre_roll: int = 8, min_level_db: float = -65.0):
         self.margin_db, self.min_level_db = margin_db, min_level_db
         self.levels: deque[float] = deque(maxlen=keep)
@@ -202,6 +218,7 @@ class VoiceGate:
     def __init__(self, pre_roll_s: float = 0.15, keep: int = 40, rate: int = 16000):
         self.pre_roll_ns, self.rate = int(pre_roll_s * S), rate
         self.recent: deque[tuple[int, np.ndarray]] = deque(maxlen=keep)
+        self.noise: np.ndarray | None = None  # the non-voiced audio before the last opening
 
     def push(
         self, stamp_ns: int, pcm: np.ndarray, voiced_from: int | None = None
@@ -211,6 +228,8 @@ class VoiceGate:
             return None
         first = voiced_from - self.pre_roll_ns
         out = [(t, x) for t, x in self.recent if t + len(x) * S // self.rate > first]
+        before = [x for t, x in self.recent if t + len(x) * S // self.rate <= first]
+        self.noise = np.concatenate(before) if before else None
         self.recent.clear()
         return out
 
@@ -305,13 +324,16 @@ class StreamWorker:
         self.max_gap_ns, self.keep_ns = int(max_gap_s * S), int(keep_s * S)
         self.current: _Stream | None = None
         self.ended: list[tuple[str, int, int]] = []  # words of ended streams not yet taken
+        self.noise: np.ndarray | None = None  # non-voiced audio before the stream being opened
+        # seconds from the arrival of the chunk that ended a voiced segment to its words
+        self.latencies: deque[float] = deque(maxlen=200)
         self.queue: queue.Queue = queue.Queue()
         self.thread = threading.Thread(target=self._run, name="asr", daemon=True)
         self.thread.start()
 
     def audio(self, stamp_ns: int, pcm: np.ndarray, rate: int, voiced_from: int | None = None) -> None:
         """A chunk, with the start (ns) of the voiced segment in progress at it (VoiceGate)."""
-        self.queue.put(("audio", stamp_ns, pcm, rate, voiced_from))
+        self.queue.put(("audio", stamp_ns, pcm, rate, voiced_from, time.perf_counter()))
 
     def request(self, finish: bool, vocabulary: list[str]) -> Future:
         future: Future = Future()
@@ -328,7 +350,7 @@ class StreamWorker:
                 return
             try:
                 if item[0] == "audio":
-                    self._audio(item[1], item[2], item[3], item[4])
+                    self._audio(item[1], item[2], item[3], item[4], item[5])
                 else:
                     self._words(item[1], item[2], item[3])
             except Exception as exc:  # a recogniser failure costs words, never the cycle
@@ -341,14 +363,19 @@ class StreamWorker:
     def _timed(cur: _Stream, words) -> list[tuple[str, int, int]]:
         return [(w, cur.start_ns + int(a * S), cur.start_ns + int(b * S)) for w, a, b in words]
 
-    def _end(self) -> None:
-        """Finish the open stream; its words wait for a request."""
+    def _end(self, since: float | None = None) -> None:
+        """Finish the open stream; its words wait for a request. ``since``: when the chunk
+        that ended its segment arrived (perf_counter), for ``latencies``."""
         cur, self.current = self.current, None
         if cur is not None:
             self.ended += self._timed(cur, cur.stream.finish())  # type: ignore[attr-defined]
             self.ended = [w for w in self.ended if w[2] >= cur.fed_ns - self.keep_ns]
+            if since is not None:
+                self.latencies.append(time.perf_counter() - since)
 
-    def _audio(self, stamp_ns: int, pcm: np.ndarray, rate: int, voiced_from: int | None = None) -> None:
+    def _audio(
+        self, stamp_ns: int, pcm: np.ndarray, rate: int, voiced_from: int | None = None, since: float | None = None
+    ) -> None:
         from common.audio import BUS_RATE, resample
 
         if rate != BUS_RATE:  # the recognisers decode 16 kHz
@@ -358,12 +385,13 @@ class StreamWorker:
             log.debug("audio gap of %.2f s: recognition stream restarted", (stamp_ns - cur.fed_ns) / S)
             self._end()
         elif cur is not None and not self.gate.keeps(cur.voiced_from, voiced_from):
-            self._end()  # its voiced segment ended
+            self._end(since)  # its voiced segment ended
         cur = self.current
         if cur is None:
             opened = self.gate.push(stamp_ns, pcm, voiced_from)
             if opened is None:
                 return
+            self.noise = self.gate.noise
             cur = _Stream(self.make_stream(self.vocabulary), opened[0][0], opened[0][0], voiced_from)
             self.current = cur
             chunks = opened
@@ -457,7 +485,10 @@ class SpeechTracker:
     def _stream(self, vocabulary: list[str]):
         from services.perception.audio.asr import open_stream
 
-        return open_stream(self._asr, vocabulary or None, self.settings.language_model)
+        noise = self._worker.noise if self._worker is not None and self.settings.denoise else None
+        return open_stream(
+            self._asr, vocabulary or None, self.settings.language_model, noise, self.settings.denoise_floor
+        )
 
     @property
     def active(self) -> bool:
@@ -590,3 +621,76 @@ class SpeechTracker:
         if self._worker is not None:
             self._worker.stop()
             self._worker = None
+
+
+@dataclass
+class Transcription:
+    """What ``transcribe_recording`` heard: voiced segments and transcripts (times in s from
+    the recording's start), and the recogniser's end-of-segment latencies (s)."""
+
+    segments: list[tuple[float, float]]
+    texts: list[tuple[str, float]]  # (text, start_s) per voiced segment, in order
+    latencies_s: list[float]
+
+    @property
+    def transcript(self) -> str:
+        return " ".join(text for text, _ in self.texts)
+
+
+def transcribe_recording(
+    pcm: np.ndarray,
+    rate: int,
+    settings: SpeechSettings | None = None,
+    vocabulary: list[str] | None = None,
+    chunk_s: float = 0.04,
+    cycle_s: float = 1.5,
+    recognizer=None,
+    pace: float = 0.0,
+) -> Transcription:
+    """A recording through the service's own speech path: ``chunk_s`` chunks into a
+    SpeechTracker (voice activity, the voice gate, noise suppression, the streaming
+    recogniser and its language models), a window closed every ``cycle_s`` with
+    ``vocabulary`` as the scene's words, then 0.6 s of silence so the last segment ends.
+    Each window waits for the recogniser (unless ``settings`` say otherwise); ``pace`` > 0
+    feeds the chunks at that multiple of real time (1: as a microphone would).
+    ``recognizer``: an already loaded one to use (tests and benchmarks share one)."""
+    from common.audio import BUS_RATE, resample
+
+    settings = settings or SpeechSettings(asr_wait_s=30.0)
+    x = np.asarray(pcm, dtype=np.int16)
+    if rate != BUS_RATE:
+        x, rate = resample(x, rate, BUS_RATE), BUS_RATE
+    x = np.concatenate([x, np.zeros(int(0.6 * rate), np.int16)])
+    tracker = SpeechTracker(settings)
+    if recognizer is not None:
+        tracker._make_recognizer = lambda: recognizer
+    chunk = max(int(chunk_s * rate), 1)
+    n_windows = int(np.ceil(len(x) / rate / cycle_s))
+    voiced: list[list[int]] = []
+    texts: list[tuple[str, float]] = []
+    i, t0 = 0, time.perf_counter()
+    try:
+        for w in range(n_windows):
+            start, end = int(w * cycle_s * S), int((w + 1) * cycle_s * S)
+            while i * chunk < len(x) and i * chunk * S // rate < end:
+                stamp = i * chunk * S // rate
+                if pace > 0:
+                    time.sleep(max(0.0, t0 + stamp / S / pace - time.perf_counter()))
+                data = x[i * chunk : (i + 1) * chunk].tobytes()
+                tracker.add(AudioChunk(index=i, stamp_ns=stamp, sample_rate=rate, data=data))
+                i += 1
+            result = tracker.close_window(start, end, {}, list(vocabulary or []))
+            for a, b in result.voiced:
+                if voiced and a <= voiced[-1][1] + S // 100:
+                    voiced[-1][1] = max(voiced[-1][1], b)
+                else:
+                    voiced.append([a, b])
+            texts += [(text, start_ns / S) for text, _, start_ns in result.texts if text]
+        latencies = list(tracker._worker.latencies) if tracker._worker is not None else []
+    finally:
+        if tracker._worker is not None:  # end an open stream: a shared recogniser must be free for the next
+            tracker._worker.request(True, []).result(timeout=60.0)
+        tracker.close()
+    duration = (len(x) - int(0.6 * rate)) / rate
+    segments = [(round(a / S, 3), round(min(b / S, duration), 3)) for a, b in voiced if a / S < duration]
+    return Transcription(segments, texts, latencies)

@@ -1,19 +1,27 @@
 """Speech recognition backends behind one protocol, chosen by name from a registry.
 
-* ``pocketsphinx`` (default, embedded): the English acoustic model and language model ship
-  inside the wheel. With the default language model the word error on synthetic speech is
-  high; given a ``vocabulary`` (the scene's object labels, people's names), it decodes with
-  a small bigram language model built on the fly from that vocabulary, a fixed list of
-  common words of the gaze-shift setting and sentence templates ("look at the red cup",
-  "hello alice", ...). That lowers the word error a lot on in-domain speech; speech far
-  outside the setting is then forced onto scene words (see docs/perception-capture.md).
+* ``pocketsphinx`` (default, embedded): the English acoustic model, dictionary and general
+  language model ship inside the wheel. Given a ``vocabulary`` (the scene's object labels,
+  people's names) it also builds, on the fly, a *scene* language model: a bigram model of
+  that vocabulary, a fixed list of common words of the gaze-shift setting and sentence
+  templates ("look at the red cup", "hello alice", ...). The scene model alone forces speech
+  far outside the setting onto scene words; the *combined* model mixes it with general
+  English (the general model's most frequent words as a unigram background), so words
+  outside the scene compete with the scene words instead of being replaced by them.
+  ``open_stream`` with ``language_model="combined"`` (the default) decodes each stretch with
+  the general model and with the combined one and takes the general model's words, except
+  where the combined one heard a scene word (``MergedStream``).
   A JSGF word loop was tried first: as accurate, but 20-40x slower than real time.
 * ``whisper``: faster-whisper with a CTranslate2 Whisper model directory the user provides
   (``model_dir``); the vocabulary becomes the initial prompt.
+
+Before recognition a stream may pass its audio through a Wiener noise suppressor whose noise
+spectrum comes from the non-voiced audio before the segment (``denoise.py``).
 """
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import logging
 import math
@@ -59,6 +67,14 @@ HOUSEHOLD_OBJECTS = tuple(
 )
 HOUSEHOLD_OBJECTS = tuple(" ".join(item.split()) for item in HOUSEHOLD_OBJECTS)
 SIZE_WORDS = ("small", "medium", "large", "little", "big", "tall", "short")
+# Words that never count as scene words when the combined model's words are merged into the
+# general model's: articles, pronouns, prepositions, conjunctions and auxiliaries.
+FUNCTION_WORDS = frozenset(
+    """a an the this that these those here there it its i me my you your he him his she her we our they
+    them their is are was were be been am do does did have has had can could would will shall should may
+    might must of to in on at by for from with as and or but not no so if then than what where who which
+    how when why up down out over""".split()
+)
 FILLERS = frozenset({"<s>", "</s>", "<sil>", "[noise]", "<unk>"})
 Word = tuple[str, float, float]  # (word, start_s, end_s) from the start of a stream
 _WORD = re.compile(r"[a-z']+")
@@ -106,58 +122,128 @@ class BufferedStream:
         return [(text, 0.0, len(pcm) / BUS_RATE)] if text else []
 
 
-class DualStream:
-    """Two streams on the same audio, one with the scene LM and one with the general LM; the
-    words come from the one whose current hypothesis scores higher (``score()``).
+class MergedStream:
+    """Two streams on the same audio, one with the general LM and one with the combined LM
+    (scene + general English); their words are merged (``merge_words``): the general
+    model's, except where the combined model heard a scene word with a posterior of at
+    least ``min_posterior`` that the general model did not: it replaces the general words
+    it overlaps in time.
 
-    The scene LM decodes referring speech ("look at the red cup") far better and forces
-    everything else onto scene words; the general LM is the reverse. On espeak-ng speech of
-    the reasoner suite's 55 sentences plus referring phrases the higher score picked the
-    better of the two in most sentences (docs/perception-capture.md).
+    Measured on real read speech (docs/perception.md, "Speech recognition"): out-of-domain
+    speech keeps the general model's word error, while scene words in noise come through.
     """
 
-    def __init__(self, scene: RecognitionStream, general: RecognitionStream):
-        self.streams = (scene, general)
+    def __init__(
+        self, general: RecognitionStream, combined: RecognitionStream, scene: Iterable[str], min_posterior: float = 0.3
+    ):
+        self.streams = (general, combined)
+        self.scene = frozenset(scene) - FUNCTION_WORDS
+        self.min_posterior = min_posterior
 
     def feed(self, pcm: np.ndarray) -> None:
         for st in self.streams:
             st.feed(pcm)
 
-    def _best(self) -> RecognitionStream:
-        return max(self.streams, key=lambda st: st.score())  # type: ignore[attr-defined]
+    def _merge(self, general: list, combined: list) -> list[Word]:
+        return [w[:3] for w in merge_words(general, combined, self.scene, self.min_posterior)]
 
     def words(self) -> list[Word]:
-        return self._best().words()
+        general, combined = (st.scored_words() for st in self.streams)  # type: ignore[attr-defined]
+        return self._merge(general, combined)
 
     def finish(self) -> list[Word]:
-        done = [st.finish() for st in self.streams]
-        best = max(range(2), key=lambda i: self.streams[i].score())  # type: ignore[attr-defined]
-        return done[best]
+        for st in self.streams:
+            st.finish()
+        general, combined = (st.scored_words() for st in self.streams)  # type: ignore[attr-defined]
+        return self._merge(general, combined)
 
 
-LANGUAGE_MODELS = ("both", "scene", "general")
+def merge_words(
+    general: list[tuple[str, float, float, float]],
+    combined: list[tuple[str, float, float, float]],
+    scene: Iterable[str],
+    min_posterior: float = 0.5,
+) -> list[tuple[str, float, float, float]]:
+    """The general hypothesis with the combined one's scene words put in: a scene word
+    (in ``scene``) with a posterior of at least ``min_posterior`` that no general word
+    overlapping it (by half the shorter of the two) already is replaces those general words,
+    or goes in between them when none overlaps."""
+    scene = set(scene)
+    out = list(general)
+    for word, a, b, p in combined:
+        if word not in scene or p < min_posterior:
+            continue
+        hit = [i for i, (_, ga, gb, _) in enumerate(out) if min(b, gb) - max(a, ga) > 0.5 * min(b - a, gb - ga)]
+        if any(out[i][0] == word for i in hit):
+            continue
+        for i in reversed(hit):
+            out.pop(i)
+        out.append((word, a, b, p))
+        out.sort(key=lambda w: w[1])
+    return out
+
+
+class DenoisedStream:
+    """A stream whose audio first goes through a ``denoise.NoiseSuppressor`` (word times are
+    unchanged: the suppressor only delays its output by at most 16 ms, flushed at the end)."""
+
+    def __init__(self, stream: RecognitionStream, suppressor):
+        self.stream, self.suppressor = stream, suppressor
+
+    def feed(self, pcm: np.ndarray) -> None:
+        out = self.suppressor.process(_check_pcm(np.asarray(pcm)))
+        if len(out):
+            self.stream.feed(out)
+
+    def words(self) -> list[Word]:
+        return self.stream.words()
+
+    def finish(self) -> list[Word]:
+        rest = self.suppressor.flush()
+        if len(rest):
+            self.stream.feed(rest)
+        return self.stream.finish()
+
+
+LANGUAGE_MODELS = ("combined", "both", "scene", "general")
 
 
 def open_stream(
-    recognizer: SpeechRecognizer, vocabulary: list[str] | None = None, language_model: str = "both"
+    recognizer: SpeechRecognizer,
+    vocabulary: list[str] | None = None,
+    language_model: str = "combined",
+    noise: np.ndarray | None = None,
+    denoise_floor: float = 0.1,
 ) -> RecognitionStream:
     """A recognition stream of ``recognizer`` (its own when it has one, else a BufferedStream).
 
-    ``language_model``: "scene" (the vocabulary's scene LM), "general" (the recogniser's own
-    LM, vocabulary ignored) or "both" (a DualStream; needs a vocabulary and a streaming
-    recogniser with scores, else the scene LM alone).
+    ``language_model``: "combined" (default; "both" is the same) merges the general LM's
+    words with the scene words of the combined LM (``MergedStream``; needs a vocabulary and
+    a recogniser that streams with posteriors, else the general LM alone); "scene" (the
+    vocabulary's scene LM alone) or "general" (the recogniser's own LM, vocabulary ignored).
+    ``noise``: int16 samples the voice activity detector marked non-voiced, just before the
+    stretch; with at least ~0.1 s of them the stream's audio is Wiener-filtered against their
+    spectrum (``denoise.py``) with the gain floor ``denoise_floor``; None: no filtering.
     """
     if language_model not in LANGUAGE_MODELS:
         raise ConfigError(f"unknown language model {language_model!r}; known: {list(LANGUAGE_MODELS)}")
     make = getattr(recognizer, "stream", None)
     if make is None:
-        return BufferedStream(recognizer, None if language_model == "general" else vocabulary)
-    if language_model == "general" or not vocabulary:
-        return make(None)
-    scene = make(vocabulary)
-    if language_model == "both" and hasattr(scene, "score"):
-        return DualStream(scene, make(None))
-    return scene
+        stream: RecognitionStream = BufferedStream(recognizer, None if language_model == "general" else vocabulary)
+    elif language_model == "general" or not vocabulary:
+        stream = make(None)
+    elif language_model == "scene":
+        stream = make(vocabulary)
+    else:
+        streams = make(None, combined=vocabulary)
+        stream = MergedStream(*streams, scene=words_of(vocabulary)) if isinstance(streams, tuple) else streams
+    if noise is not None and make is not None:
+        from services.perception.audio.denoise import NoiseSuppressor, noise_spectrum
+
+        power = noise_spectrum(noise)
+        if power is not None:
+            stream = DenoisedStream(stream, NoiseSuppressor(power, floor=denoise_floor))
+    return stream
 
 
 def scene_words(labels: Iterable[str]) -> list[str]:
@@ -216,10 +302,20 @@ def scene_sentences(vocabulary: Iterable[str]) -> list[list[str]]:
     return sentences + [p.split() for p in PHRASES]
 
 
-def bigram_arpa(sentences: list[list[str]], words: Iterable[str], discount: float = 0.5) -> str:
+def bigram_arpa(
+    sentences: list[list[str]],
+    words: Iterable[str],
+    discount: float = 0.5,
+    background: dict[str, float] | None = None,
+    scene_weight: float = 1.0,
+) -> str:
     """ARPA text of a bigram model: absolute discounting backed off to add-one unigrams.
 
-    Every word of ``words`` gets a unigram, so any sequence of them stays decodable.
+    Every word of ``words`` gets a unigram, so any sequence of them stays decodable. With a
+    ``background`` (word -> probability, e.g. general English unigrams) the model is the
+    interpolation ``scene_weight`` · scene + (1 − ``scene_weight``) · background: every
+    n-gram's probability is mixed and the back-off weights are computed again so that each
+    history's probabilities still add up to one.
     """
     uni: Counter[str] = Counter()
     bi: Counter[tuple[str, str]] = Counter()
@@ -230,6 +326,14 @@ def bigram_arpa(sentences: list[list[str]], words: Iterable[str], discount: floa
     vocab = sorted(set(words) | {w for s in sentences for w in s})
     total = sum(uni.values()) + len(vocab) + 1
     p_uni = {w: (uni[w] + 1) / total for w in [*vocab, "</s>"]}
+    lam = 1.0 if not background else float(scene_weight)
+    bg_total = sum(background.values()) if background else 1.0
+    bg = {w: p / bg_total for w, p in (background or {}).items()}
+
+    def mixed(p_scene: float, w: str) -> float:
+        return lam * p_scene + (1.0 - lam) * bg.get(w, 0.0)
+
+    p1 = {w: mixed(p_uni.get(w, 0.0), w) for w in [*sorted(set(vocab) | set(bg)), "</s>"]}
     following: dict[str, dict[str, int]] = defaultdict(dict)
     for (a, b), c in bi.items():
         following[a][b] = c
@@ -237,15 +341,38 @@ def bigram_arpa(sentences: list[list[str]], words: Iterable[str], discount: floa
     bigrams: list[tuple[str, str, float]] = []
     for h, nexts in following.items():
         n = sum(nexts.values())
-        probs = {w: (c - discount) / n for w, c in nexts.items()}
-        backoff[h] = (1.0 - sum(probs.values())) / max(1.0 - sum(p_uni.get(w, 0.0) for w in probs), 1e-9)
+        probs = {w: mixed((c - discount) / n, w) for w, c in nexts.items()}
+        backoff[h] = (1.0 - sum(probs.values())) / max(1.0 - sum(p1.get(w, 0.0) for w in probs), 1e-9)
         bigrams += [(h, w, p) for w, p in probs.items()]
-    lines = ["\\data\\", f"ngram 1={len(p_uni) + 1}", f"ngram 2={len(bigrams)}", "", "\\1-grams:"]
+    lines = ["\\data\\", f"ngram 1={len(p1) + 1}", f"ngram 2={len(bigrams)}", "", "\\1-grams:"]
     lines.append(f"-99.0000\t<s>\t{math.log10(backoff.get('<s>', 1.0)):.4f}")
-    for w, p in p_uni.items():
-        lines.append(f"{math.log10(p):.4f}\t{w}\t{math.log10(backoff.get(w, 1.0)):.4f}")
+    for w, p in p1.items():
+        lines.append(f"{math.log10(max(p, 1e-99)):.4f}\t{w}\t{math.log10(backoff.get(w, 1.0)):.4f}")
     lines += ["", "\\2-grams:"] + [f"{math.log10(p):.4f}\t{a} {b}" for a, b, p in bigrams]
     return "\n".join([*lines, "", "\\end\\", ""])
+
+
+def general_unigrams(pocketsphinx_module, n: int) -> dict[str, float]:
+    """The ``n`` most probable words of the wheel's general English language model that the
+    dictionary can pronounce, with their unigram probabilities (read once per process)."""
+    return dict(_general_unigrams(pocketsphinx_module, n))
+
+
+@functools.lru_cache(maxsize=4)
+def _general_unigrams(ps, n: int) -> tuple[tuple[str, float], ...]:
+    model = Path(ps.get_model_path("en-us"))
+    lm = ps.NGramModel.readfile(str(model / "en-us.lm.bin"))
+    unknown = lm.prob(["<unk>"])
+    probs: dict[str, float] = {}
+    with open(model / "cmudict-en-us.dict") as f:
+        for line in f:
+            word = line.split(" ", 1)[0]
+            if "(" in word or not _WORD.fullmatch(word):
+                continue
+            logp = lm.prob([word])  # natural log in units of 1e-4 (the model's log base 1.0001)
+            if logp > unknown:
+                probs[word] = math.exp(logp * math.log(1.0001))
+    return tuple(sorted(probs.items(), key=lambda item: -item[1])[:n])
 
 
 def _check_pcm(pcm: np.ndarray) -> np.ndarray:
@@ -255,22 +382,22 @@ def _check_pcm(pcm: np.ndarray) -> np.ndarray:
     return x
 
 
+ScoredWord = tuple[str, float, float, float]  # (word, start_s, end_s, posterior)
+
+
 class PocketSphinxStream:
     """Streaming decoding with pocketsphinx: audio is searched as it is fed; ``words`` reads
-    the current best path with word times (10 ms frames)."""
+    the current best path with word times (10 ms frames). ``cmn``: the cepstral mean to start
+    from; ``on_finish(decoder)`` is called once the utterance has ended."""
 
-    def __init__(self, decoder: object, lock: threading.Lock):
-        self._decoder, self._lock = decoder, lock
+    def __init__(self, decoder: object, lock: threading.Lock, cmn: str | None = None, on_finish=None):
+        self._decoder, self._lock, self._on_finish = decoder, lock, on_finish
         with self._lock:
+            if cmn:
+                decoder.set_cmn(cmn)  # type: ignore[attr-defined]
             decoder.start_utt()  # type: ignore[attr-defined]
         self._open = True
-        self._score = float("-inf")
-
-    def score(self) -> float:
-        """pocketsphinx's score of the current best hypothesis (``Hypothesis.score``), -inf without one."""
-        with self._lock:
-            hyp = self._decoder.hyp()  # type: ignore[attr-defined]
-        return float(hyp.score) if hyp is not None else self._score
+        self._final: list[ScoredWord] = []
 
     def feed(self, pcm: np.ndarray) -> None:
         x = _check_pcm(np.asarray(pcm))
@@ -278,17 +405,23 @@ class PocketSphinxStream:
             with self._lock:
                 self._decoder.process_raw(x.tobytes(), False, False)  # type: ignore[attr-defined]
 
-    def _words(self) -> list[Word]:
+    def _scored(self) -> list[ScoredWord]:
         out = []
         for seg in self._decoder.seg() or ():  # type: ignore[attr-defined]  # None when the search found no path
             word = seg.word.split("(")[0].lower()
             if word not in FILLERS and not word.startswith("["):
-                out.append((word, seg.start_frame / 100.0, (seg.end_frame + 1) / 100.0))
+                out.append((word, seg.start_frame / 100.0, (seg.end_frame + 1) / 100.0, float(seg.prob)))
         return out
+
+    def scored_words(self) -> list[ScoredWord]:
+        """The words with their posterior probabilities (final ones once finished; while open
+        the search's best path, whose words have no posterior yet: 1)."""
+        with self._lock:
+            return [(w, a, b, 1.0) for w, a, b, _ in self._scored()] if self._open else list(self._final)
 
     def words(self) -> list[Word]:
         with self._lock:
-            return self._words() if self._open else []
+            return [w[:3] for w in self._scored()] if self._open else []
 
     def finish(self) -> list[Word]:
         with self._lock:
@@ -296,29 +429,42 @@ class PocketSphinxStream:
                 return []
             self._decoder.end_utt()  # type: ignore[attr-defined]
             self._open = False
-            hyp = self._decoder.hyp()  # type: ignore[attr-defined]
-            self._score = float(hyp.score) if hyp is not None else float("-inf")
-            return self._words()
+            self._final = self._scored()
+            if self._on_finish is not None:
+                self._on_finish(self._decoder)
+            return [w[:3] for w in self._final]
 
 
 class PocketSphinxRecognizer:
     """Embedded CMU PocketSphinx 5 (English model from the wheel).
 
-    ``max_hmm_per_frame`` bounds the search per 10 ms frame (speed); ``pad_s`` of faint dither is added around each utterance so its edges decode cleanly.
+    ``max_hmm_per_frame`` bounds the search per 10 ms frame (speed); ``pad_s`` of faint
+    dither is added around each utterance so its edges decode cleanly. The combined language
+    model mixes the scene LM (weight ``scene_weight``) with the ``background_words`` most
+    frequent words of the general model as unigrams.
     """
 
     name = "pocketsphinx"
     max_cached = 8
 
-    def __init__(self, max_hmm_per_frame: int = 3000, pad_s: float = 0.3, common_words: Iterable[str] = COMMON_WORDS):
+    def __init__(
+        self,
+        max_hmm_per_frame: int = 3000,
+        pad_s: float = 0.3,
+        common_words: Iterable[str] = COMMON_WORDS,
+        background_words: int = 5000,
+        scene_weight: float = 0.8,
+    ):
         self._ps = require("pocketsphinx", "pip install pocketsphinx")
         self._maxhmmpf = int(max_hmm_per_frame)
         self._decoder = self._ps.Decoder(samprate=BUS_RATE, loglevel="FATAL", maxhmmpf=self._maxhmmpf)
         self._common = list(common_words)
+        self._background_words, self._scene_weight = int(background_words), float(scene_weight)
         self._pad = np.random.default_rng(0).normal(0.0, 20.0, int(pad_s * BUS_RATE)).astype(np.int16)
         self._scene: dict[str, object] = {}
         self._stream_scene: dict[str, object] = {}
         self._stream_default: object | None = None
+        self._cmn: str | None = None  # where the next stream's cepstral mean starts (None: the decoder's own)
         self._lock = threading.Lock()
         self._stream_lock = threading.Lock()
 
@@ -334,45 +480,80 @@ class PocketSphinxRecognizer:
             n += 1
         return lines
 
-    def _scene_decoder(self, vocabulary: list[str], cache: dict[str, object] | None = None) -> object:
-        """A decoder on the scene LM of ``vocabulary`` with a dictionary of its words only.
+    def _scene_decoder(
+        self, vocabulary: list[str], cache: dict[str, object] | None = None, combined: bool = False
+    ) -> object:
+        """A decoder on the scene LM of ``vocabulary`` (``combined``: mixed with the general
+        model's most frequent words) with a dictionary of its words only.
 
         Loading an LM into the full 130k-word dictionary takes seconds; a small dictionary
-        makes a new vocabulary cost ~15 ms. Decoders are cached per vocabulary (LRU).
+        makes a new vocabulary cost ~15 ms (~0.1 s combined). Decoders are cached per
+        vocabulary (LRU).
         """
         unknown = [w for w in words_of(vocabulary) if not self.known(w)]
         if unknown:
             log.debug("words not in the pronunciation dictionary, left out of the scene LM: %s", unknown)
         known = [v for v in vocabulary if all(self.known(w) for w in words_of([v]))]
         words = [w for w in words_of([*known, *self._common]) if self.known(w)]
-        key = hashlib.sha1(("|".join(sorted(known)) + "#" + " ".join(sorted(words))).encode()).hexdigest()
+        tag = f"#combined{self._background_words}:{self._scene_weight}" if combined else ""
+        key = hashlib.sha1(("|".join(sorted(known)) + "#" + " ".join(sorted(words)) + tag).encode()).hexdigest()
         scene = self._scene if cache is None else cache
         if key in scene:
             scene[key] = scene.pop(key)  # most recently used last
             return scene[key]
+        background = general_unigrams(self._ps, self._background_words) if combined else None
         with tempfile.TemporaryDirectory(prefix="rgs-scene-lm-") as tmp:
             lm, dic = os.path.join(tmp, "scene.lm"), os.path.join(tmp, "scene.dict")
             with open(lm, "w") as f:
-                f.write(bigram_arpa(scene_sentences(known), words))
+                f.write(
+                    bigram_arpa(scene_sentences(known), words, background=background, scene_weight=self._scene_weight)
+                )
+            lexicon = sorted(set(words) | set(background or ()))
             with open(dic, "w") as f:
-                f.write("\n".join(line for w in words for line in self.pronunciations(w)) + "\n")
+                f.write("\n".join(line for w in lexicon for line in self.pronunciations(w)) + "\n")
             decoder = self._ps.Decoder(samprate=BUS_RATE, loglevel="FATAL", lm=lm, dict=dic, maxhmmpf=self._maxhmmpf)
         scene[key] = decoder
         while len(scene) > self.max_cached:
             scene.pop(next(iter(scene)))
         return decoder
 
-    def stream(self, vocabulary: list[str] | None = None) -> PocketSphinxStream:
-        """A streaming decoder (scene LM when a vocabulary is given). It has its own decoder,
-        so ``transcribe`` may run beside it; one stream at a time per recogniser."""
+    def _carry_cmn(self, decoder: object) -> None:
+        """Keep the cepstral mean a finished utterance left, for the next stream to start from."""
+        try:
+            self._cmn = decoder.get_cmn()  # type: ignore[attr-defined]
+        except Exception:  # an older pocketsphinx without it: each decoder keeps its own
+            pass
+
+    def _general_stream_decoder(self) -> object:
+        if self._stream_default is None:
+            self._stream_default = self._ps.Decoder(samprate=BUS_RATE, loglevel="FATAL", maxhmmpf=self._maxhmmpf)
+        return self._stream_default
+
+    def stream(
+        self, vocabulary: list[str] | None = None, combined: list[str] | None = None
+    ) -> PocketSphinxStream | tuple[PocketSphinxStream, PocketSphinxStream]:
+        """A streaming decoder: the general LM, or the scene LM of ``vocabulary``; with
+        ``combined`` (a vocabulary) a pair of streams on the same audio, general LM and
+        combined LM, for ``MergedStream``. Streams have their own decoders, so ``transcribe``
+        may run beside them; one stream (or pair) at a time per recogniser. Every stream
+        starts from the cepstral mean the last finished one left (pocketsphinx's live
+        normalisation, carried from decoder to decoder), so the two of a pair see the same
+        features."""
+        cmn = self._cmn
+        if combined:
+            with self._lock:
+                scene = self._scene_decoder(combined, cache=self._stream_scene, combined=True)
+            general = self._general_stream_decoder()
+            return (
+                PocketSphinxStream(general, self._stream_lock, cmn, on_finish=self._carry_cmn),
+                PocketSphinxStream(scene, self._stream_lock, cmn),
+            )
         if vocabulary:
             with self._lock:
                 decoder = self._scene_decoder(vocabulary, cache=self._stream_scene)
         else:
-            if self._stream_default is None:
-                self._stream_default = self._ps.Decoder(samprate=BUS_RATE, loglevel="FATAL", maxhmmpf=self._maxhmmpf)
-            decoder = self._stream_default
-        return PocketSphinxStream(decoder, self._stream_lock)
+            decoder = self._general_stream_decoder()
+        return PocketSphinxStream(decoder, self._stream_lock, cmn, on_finish=self._carry_cmn)
 
     def transcribe(self, pcm: np.ndarray, sample_rate: int, vocabulary: list[str] | None = None) -> str:
         x = resample(_check_pcm(pcm), sample_rate, BUS_RATE)

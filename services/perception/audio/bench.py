@@ -178,6 +178,130 @@ def detection_in_noise(draws: int = 10, recognizer=None) -> dict[str, Any]:
     return out
 
 
+# Words of the recordings that are not scene-like (besides asr.FUNCTION_WORDS): adverbs and
+# verbs. The rest — nouns, adjectives, numbers, names — is the scene vocabulary of the
+# scene-word check (no recording names a thing on a table, so its own content words stand in).
+NOT_SCENE_WORDS = frozenset("go like still made ill unless rather much more even himself".split())
+OOD_VOCABULARY = VOCAB  # scene words that none of the recordings says
+
+
+def recordings() -> list[tuple[str, np.ndarray, str, tuple[float, float]]]:
+    """(name, samples, transcript, words span in s) of every read-speech recording of
+    tests/data/speech (transcripts.json and recognition.json)."""
+    from common.audio import read_wav
+
+    out = []
+    for meta_name in ("transcripts.json", "recognition.json"):
+        meta = json.loads((RECORDINGS / meta_name).read_text())
+        for name, m in meta.items():
+            if m["speech_s"]:
+                out.append((name, read_wav(RECORDINGS / name)[0], m["text"], tuple(m["speech_s"])))
+    return out
+
+
+def content_words(texts: list[str]) -> list[str]:
+    """The scene vocabulary of the scene-word check: the texts' words less function words."""
+    from services.perception.audio.asr import FUNCTION_WORDS, words_of
+
+    return [w for w in words_of(texts) if w not in FUNCTION_WORDS | NOT_SCENE_WORDS]
+
+
+def pooled_wer(refs: list[str], hyps: list[str]) -> float:
+    """Word errors over all references divided by their words."""
+    n = sum(len(r.split()) for r in refs)
+    return sum(word_error_rate(r, h) * len(r.split()) for r, h in zip(refs, hyps)) / max(n, 1)
+
+
+def scene_recall(refs: list[str], hyps: list[str], vocabulary: list[str]) -> float:
+    """Share of the references' words in ``vocabulary`` that the hypotheses have (counted)."""
+    from collections import Counter
+
+    v, hit, total = set(vocabulary), 0, 0
+    for r, h in zip(refs, hyps):
+        want, got = Counter(w for w in r.split() if w in v), Counter(h.split())
+        total += sum(want.values())
+        hit += sum(min(c, got[w]) for w, c in want.items())
+    return hit / max(total, 1)
+
+
+def recognise(
+    items, language_model: str, vocabulary: list[str], recognizer, kind: str | None = None, seed: int = 0, **settings
+) -> list[str]:
+    """Transcripts of ``items`` (from ``recordings()``) through the service's speech path
+    (``speech.transcribe_recording``), with 1 s of silence before each, in ``kind`` noise at
+    10 dB SNR over the speech's power (None: clean)."""
+    from services.perception.speech import SpeechSettings, transcribe_recording
+
+    out = []
+    for i, (_, pcm, _, span) in enumerate(items):
+        x = np.concatenate([np.zeros(RATE, np.int16), pcm])
+        if kind is not None:
+            x = mix_at_snr(x, (span[0] + 1.0, span[1] + 1.0), kind, 10.0, 1000 * seed + i)
+        s = SpeechSettings(asr_wait_s=30.0, language_model=language_model, **settings)
+        out.append(transcribe_recording(x, RATE, s, vocabulary, recognizer=recognizer).transcript)
+    return out
+
+
+def recognition(draws: int = 2, recognizer=None, latency: bool = True) -> dict[str, Any]:
+    """Word error and scene words on the real recordings: clean and in 10 dB white and pink
+    noise (``draws`` noise draws each), general vs combined language model (the latter with
+    the recordings' content words as the scene vocabulary); the combined model with scene
+    words that none of the recordings says (out-of-domain speech); the recogniser's real-time
+    factor (combined model, noise suppression on, wall clock, this machine); and, fed at real
+    time, the latency from the chunk that ends a voiced segment to its words (p50/p95)."""
+    from services.perception.audio.asr import open_stream
+    from services.perception.speech import SpeechSettings, transcribe_recording
+
+    rec = recognizer or make_recognizer()
+    items = recordings()
+    refs = [t for _, _, t, _ in items]
+    vocab = content_words(refs)
+    out: dict[str, Any] = {"recordings": len(items), "words": sum(len(r.split()) for r in refs), "draws": draws}
+    out["scene_vocabulary"] = vocab
+    for kind in (None, "white", "pink"):
+        row: dict[str, Any] = {}
+        for lm in ("general", "combined"):
+            hyps, all_refs = [], []
+            for seed in range(1 if kind is None else draws):
+                hyps += recognise(items, lm, vocab if lm == "combined" else [], rec, kind, seed)
+                all_refs += refs
+            row[lm] = {
+                "wer": round(pooled_wer(all_refs, hyps), 3),
+                "scene_recall": round(scene_recall(all_refs, hyps, vocab), 3),
+            }
+        out["clean" if kind is None else f"{kind}_10db"] = row
+    default = recognise(items, "combined", [], rec)
+    ood = recognise(items, "combined", list(OOD_VOCABULARY), rec)
+    out["clean"]["combined_default_vocabulary"] = {"wer": round(pooled_wer(refs, default), 3)}
+    out["clean"]["combined_ood_vocabulary"] = {
+        "wer": round(pooled_wer(refs, ood), 3),
+        "vocabulary": list(OOD_VOCABULARY),
+    }
+    busy, audio = 0.0, 0.0
+    room = np.round(colored_noise("pink", RATE // 2, 0) * 30).astype(np.int16)  # faint room noise: the filter runs
+    for _, pcm, _, _ in items:
+        t = time.perf_counter()
+        st = open_stream(rec, vocab, "combined", noise=room)
+        for i in range(0, len(pcm), RATE // 25):
+            st.feed(pcm[i : i + RATE // 25])
+        st.finish()
+        busy += time.perf_counter() - t
+        audio += len(pcm) / RATE
+    out["real_time_factor"] = round(busy / audio, 3)
+    if latency:
+        lat: list[float] = []
+        for _, pcm, _, _ in items:
+            x = np.concatenate([np.zeros(RATE // 2, np.int16), pcm])
+            s = SpeechSettings(asr_wait_s=30.0)
+            lat += transcribe_recording(x, RATE, s, vocab, recognizer=rec, pace=1.0).latencies_s
+        out["segment_end_to_words_s"] = {
+            "p50": round(float(np.percentile(lat, 50)), 3) if lat else None,
+            "p95": round(float(np.percentile(lat, 95)), 3) if lat else None,
+            "n": len(lat),
+        }
+    return out
+
+
 def bench_speech() -> dict[str, Any]:
     """Voice detection and recognition on spoken sentences in light noise, beside plain
     webrtcvad; voice detection in broadband noise, Silero beside webrtc."""
