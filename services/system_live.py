@@ -14,7 +14,8 @@ perception state reaches the next.
 Scoring is the offline mode's: each scene names its final colour frame (``frame_index``); the
 renderer is deterministic, so that frame's instance labels are rendered again here, after the
 services stopped, with the same scenario, seed and frame rate, and a chosen track is named by
-the entity under it. A cycle without a target counts as nothing chosen. A service that dies or
+the entity under it. A scene counts for the scenario cycle that holds the middle of its window
+on the capture's clock (``align``); a cycle without a target counts as nothing chosen. A service that dies or
 never comes up fails the run (RgsError naming it, exit code 2), as does a trial without scenes.
 
 Latencies per scene (ms): ``window_to_scene`` (perception's own figure: the window's end in
@@ -99,24 +100,51 @@ def relabel(scenario: Any, scenes: list[Any], fps: float, seed: int, seconds: fl
     return ScenarioRun(scenario, scenes, labels, renderer.label_ids, renderer.speech, seconds)
 
 
-def scene_stages(record: Any, cycles: int) -> list[dict[str, Any]]:
-    """Per cycle: the latencies (ms) and input counts of its scene and target."""
+def align(scenes: list[Any], scenario: Any, fps: float) -> dict[int, int]:
+    """Scenario cycle -> perception cycle of the scene whose window's middle lies in it, on the
+    capture's clock (its origin: a scene's final frame stamp, window end minus ``final_age``,
+    minus the frame's index over the frame rate). Perception numbers its windows itself; after
+    a stalled sensor its windows may no longer be the scenario's cycles one for one."""
+    origins = [
+        s.window_end_ns - round(s.timings_ms["final_age"] * 1e6) - round(s.frame_index * 1e9 / fps)
+        for s in scenes
+        if s.frame_index is not None and "final_age" in s.timings_ms
+    ]
+    if not origins:
+        return {s.cycle: s.cycle for s in scenes if s.cycle < scenario.cycles}
+    origin = float(np.median(origins))
+    out: dict[int, int] = {}
+    for s in scenes:
+        slot = int(((s.window_start_ns + s.window_end_ns) / 2 - origin) // (scenario.cycle_s * 1e9))
+        if 0 <= slot < scenario.cycles and slot not in out:
+            out[slot] = s.cycle
+    return out
+
+
+def scene_stages(record: Any, aligned: dict[int, int], cycles: int) -> list[dict[str, Any]]:
+    """Per scenario cycle: the latencies (ms) and input counts of its scene and target."""
     rows = []
     for cycle in range(cycles):
-        scene, target = record.scenes.get(cycle), record.targets.get(cycle)
-        row: dict[str, Any] = {"cycle": cycle, "scene": scene is not None, "target": target is not None}
+        own = aligned.get(cycle)
+        scene, target = record.scenes.get(own), record.targets.get(own)
+        row: dict[str, Any] = {
+            "cycle": cycle,
+            "perception_cycle": own,
+            "scene": scene is not None,
+            "target": target is not None,
+        }
         if scene is not None:
             t = scene.timings_ms
             end = scene.window_end_ns
             row |= {k: t[k] for k in ("window_to_scene", "close", "prepare", "final_age", "speech_asr_wait") if k in t}
             row |= {k: t[k] for k in COUNTS if k in t}
             row["timings_ms"] = dict(t)
-            arrived = record.arrived_ns.get(("SceneObservation", cycle))
+            arrived = record.arrived_ns.get(("SceneObservation", own))
             if arrived is not None:
                 row["scene_received"] = round((arrived - end) / 1e6, 1)
                 if "window_to_scene" in row:  # how far the sensor stream ran behind the wall clock
                     row["sensor_lag"] = round(row["scene_received"] - row["window_to_scene"], 1)
-            arrived = record.arrived_ns.get(("GazeTarget", cycle))
+            arrived = record.arrived_ns.get(("GazeTarget", own))
             if target is not None and arrived is not None:
                 row["target_received"] = round((arrived - end) / 1e6, 1)
                 row["reasoner"] = round(1e3 * target.latency_s, 1)
@@ -198,13 +226,15 @@ def run_live_trial(
         if proc.returncode not in (0, -15):
             log.warning("%s exited with %s when stopped (see %s)", name, proc.returncode, logs / f"{name}.log")
     with record.lock:
-        scenes = [record.scenes[c] for c in sorted(record.scenes)]
-        targets = dict(record.targets)
-    if not scenes:
+        published = [record.scenes[c] for c in sorted(record.scenes)]
+    if not published:
         raise RgsError(f"{scenario.name}: perception published no scene (see {logs / 'perception.log'})")
-    if not complete:
-        missing = [c for c in range(scenario.cycles) if c not in targets]
-        log.warning("%s: no gaze target for cycles %s", scenario.name, missing)
+    aligned = align(published, scenario, fps)
+    scenes = [record.scenes[own].model_copy(update={"cycle": c}) for c, own in sorted(aligned.items())]
+    targets = {c: record.targets[own] for c, own in aligned.items() if own in record.targets}
+    missing = [c for c in range(scenario.cycles) if c not in targets]
+    if missing or not complete:
+        log.warning("%s: no gaze target for scenario cycles %s", scenario.name, missing)
     run = relabel(scenario, scenes, fps, args.seed, run_s)
     chosen, sources = chosen_entities(run, targets)
     fallbacks = sum(s == "rules" for s in sources) if args.reasoner == "vlm" else 0
@@ -213,15 +243,16 @@ def run_live_trial(
     details = {
         "scenario": scenario.name,
         "robot": robot,
-        "scenes": len(scenes),
-        "targets": len(targets),
+        "scenes": len(published),
+        "targets": len(record.targets),
+        "aligned": {str(c): own for c, own in sorted(aligned.items())},  # scenario cycle -> perception cycle
         "startup_s": round(up_s, 1),
         "seconds": round(run_s, 1),
         # cores each service used while the scenario played (capture: its start-up too)
         "cpu_cores": {k: round((v - cpu0.get(k, 0.0)) / live_s, 2) for k, v in cpu.items()},
         "cues": cue_rates(tallies),
         "transcripts": [(s.cycle, s.transcript) for s in scenes if s.transcript],
-        "cycles": scene_stages(record, scenario.cycles),
+        "cycles": scene_stages(record, aligned, scenario.cycles),
     }
     return trial, details, tallies
 

@@ -276,20 +276,28 @@ class CycleBuilder:
         self.speech.add(chunk)
 
     def tick(self, sensor_now_ns: int) -> list[SceneObservation]:
-        """Close windows whose end plus the grace period sensor time has passed."""
+        """Close windows whose end plus the grace period sensor time has passed (a window that
+        has no usable frame yet waits a whole cycle more: it publishes nothing either way, and a
+        stalled sensor's late frames still find it)."""
         grace = int(self.settings.grace_s * 1e9)
         scenes = []
         if self.closing is not None and sensor_now_ns >= self.closing.end_ns + grace:
             scenes += self._finish()
-        if self.window is not None and sensor_now_ns >= self.window.end_ns + grace:
+        if self.window is not None and sensor_now_ns >= self._deadline(self.window):
             self._end_window()
             scenes += self._finish()
         return scenes
 
+    def _deadline(self, w: Window) -> int:
+        grace = self.settings.grace_s if w.last_frame is not None else self.settings.cycle_s
+        return w.end_ns + int(grace * 1e9)
+
     def deadline_ns(self) -> int | None:
         """Sensor time at which ``tick`` will close a window (None: no window open)."""
-        ends = [w.end_ns for w in (self.closing, self.window) if w is not None]
-        return min(ends) + int(self.settings.grace_s * 1e9) if ends else None
+        ends = [self._deadline(self.window)] if self.window is not None else []
+        if self.closing is not None:
+            ends.append(self.closing.end_ns + int(self.settings.grace_s * 1e9))
+        return min(ends) if ends else None
 
     # ------------------------------------------------------------------ sampling
     def _sample(self, frame: ColorFrame, window: Window) -> Sampled | None:
@@ -350,25 +358,31 @@ class CycleBuilder:
         scenes = []
         while self.window is not None and stamp_ns >= self.window.end_ns:
             scenes += self._finish()  # an older window still waiting for depth closes now
-            self._end_window()
+            # a frame that skips a window (the newest frame is taken; a sensor stalled) keeps the
+            # clock's phase when it falls within two windows of that one's end
+            self._end_window(keep_phase=stamp_ns < self.window.end_ns + int(2 * self.settings.cycle_s * 1e9))
         return scenes + self._try_finish()
 
-    def _end_window(self) -> None:
+    def _end_window(self, keep_phase: bool = False) -> None:
         """The current window stops taking frames; the next one opens at its end.
 
         Its final frame is analysed now, before any later frame reaches the models. The scene
         is built once that frame's depth is in (depth and colour travel separately), or at
-        the grace deadline. A window without a usable frame stops the clock instead.
+        the grace deadline. A window without a usable frame stops the clock instead, or with
+        ``keep_phase`` publishes nothing and the next window opens at its end with its number.
         """
         w = self.window
         self.window = None
         w.final = self._final(w) if w.last_frame is not None else None
         if w.final is None:
             log.warning(
-                "cycle %d: no usable colour frame in its window (%d received); nothing published, clock stopped",
+                "cycle %d: no usable colour frame in its window (%d received); nothing published, %s",
                 w.cycle,
                 w.frames,
+                "the next window opens at its end" if keep_phase else "clock stopped",
             )
+            if keep_phase:
+                self.window = Window(w.cycle, w.end_ns, w.end_ns + int(self.settings.cycle_s * 1e9))
             return
         self.closing = w
         self.next_cycle = w.cycle + 1

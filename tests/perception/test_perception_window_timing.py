@@ -71,3 +71,29 @@ def test_with_sensor_time_the_scene_is_prepared_before_the_window_ends(sample):
     assert scene.frame_index == final.index and scene.timings_ms["prepared_early"] == 1.0
     assert sum(c.category == "person" for c in scene.candidates) == 1 and scene.image
     assert scene.timings_ms["final_age"] == pytest.approx((end - _stamp(final.index)) / 1e6, abs=1e-3)
+
+
+def test_a_frame_that_skips_a_window_keeps_the_clock_in_phase(sample):
+    builder = _builder(sample)
+    scenes = []
+    for i in list(range(23)) + list(range(48, 70)):  # no frame reaches the models in 1.5-3.0 s
+        builder.add_depth(depth_frame(sample.depth_raw, i, _stamp(i)))
+        scenes += builder.add_color(color_frame(sample.rgb, i, _stamp(i)))
+    builder.close()
+    assert [s.cycle for s in scenes] == [0, 1]  # numbers continue: the empty window published nothing
+    assert scenes[1].window_start_ns == T0 + 3 * S  # the grid of windows is kept, not restarted at 3.2 s
+
+
+def test_a_window_without_frames_waits_a_cycle_for_late_ones(sample):
+    builder = _builder(sample)
+    scenes = []
+    for i in range(23):
+        scenes += builder.add_color(color_frame(sample.rgb, i, _stamp(i)))
+    scenes += builder.tick(T0 + int(1.56 * S))  # window 0 closes on time
+    assert builder.deadline_ns() == T0 + 3 * S + int(1.5 * S)  # window 1 has no frame yet
+    assert builder.tick(T0 + int(3.2 * S)) == [] and builder.window is not None  # past its end and grace
+    for i in range(25, 45):  # the sensor stalled; its frames of 1.67-2.93 s come late
+        scenes += builder.add_color(color_frame(sample.rgb, i, _stamp(i)))
+    scenes += builder.tick(T0 + int(3.3 * S))
+    builder.close()
+    assert [(s.cycle, s.window_start_ns) for s in scenes] == [(0, T0), (1, T0 + int(1.5 * S))]
