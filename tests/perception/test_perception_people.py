@@ -246,3 +246,38 @@ def test_colour_labels_come_from_the_torso_and_hold_over_the_track(seen):
     assert book.label("P2", None) == "person"
     book.forget({"P2"})
     assert "P1" not in book.readings
+
+
+def main() -> None:
+    """Print the figures of docs/perception.md's 'Real photographs': per photo, the people
+    found (of them by the body alone), faces of >= 35 px found, phantoms, and the mirrored
+    photo's people and count difference."""
+    pipe = FramePipeline(ModelSettings())
+    print(f"{'photo':20s} people found bodies faces>=35 phantoms | mirrored: found phantoms difference")
+    try:
+        for name, a in ANNOTATIONS.items():
+            rgb, scale, x0, y0 = letterbox(cv2.imread(str(PHOTOS / name)))
+            row = []
+            for flip in (False, True):
+                result = analyse(pipe, np.ascontiguousarray(rgb[:, ::-1]) if flip else rgb)
+                boxes = people_boxes(name, scale, x0, y0, flip)
+                on = [[i for i, (b, _) in enumerate(boxes) if inside(centre(p.head_box), b)] for p in result.people]
+                found = {min(hits, key=lambda i: boxes[i][0][2] - boxes[i][0][0]) for hits in on if hits}
+                heads = [p.head_box for p in result.people if p.face is not None]
+                big = [f for _, f in boxes if f is not None and f[2] - f[0] >= MIN_FACE_PX]
+                faces = sum(any(inside(centre(h), f) and inside(centre(f), h) for h in heads) for f in big)
+                bodies = sum(p.face is None for p in result.people)
+                row.append(
+                    (len(found), bodies, f"{faces}/{len(big)}", sum(not hits for hits in on), len(result.people))
+                )
+            (n, bodies, faces, phantoms, count), (mn, _, _, mphantoms, mcount) = row
+            print(
+                f"{name:20s} {len(a['people']):6d} {n:5d} {bodies:6d} {faces:>10s} {phantoms:8d} |"
+                f" {mn:15d} {mphantoms:8d} {mcount - count:+10d}"
+            )
+    finally:
+        pipe.close()
+
+
+if __name__ == "__main__":
+    main()
