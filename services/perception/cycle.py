@@ -40,6 +40,7 @@ from services.perception.speech import SpeechTracker
 
 log = logging.getLogger(__name__)
 PREPARE_PRIOR_S = 0.25  # the image side of a scene until one has been measured (about that on 2 cores)
+FINAL_LEAD = 1 / 3  # a scene's image side is prepared early only in this last part of its window
 
 
 # --------------------------------------------------------------------------- decoding
@@ -224,7 +225,8 @@ class CycleBuilder:
 
         ``now_ns`` (the live service: sensor time as the frame is taken) lets the window's end
         come first: when analysing this frame and then preparing the scene's image side would
-        run past the window's end (at the running cost of each), the frame is not sampled and
+        run past the window's end (at the running cost of each) and the window is in its last
+        ``FINAL_LEAD`` (a third), the frame is not sampled and
         the window's last sampled frame becomes its final frame, prepared now; later frames of
         the window are only counted, and the scene is ready soon after the window's end."""
         scenes = self._advance(frame.stamp_ns)
@@ -257,7 +259,11 @@ class CycleBuilder:
         return min(self._steps) if self._steps else None
 
     def _no_time_for_a_sample(self, w: Window, now_ns: int) -> bool:
-        """Whether a sample now and the scene's image side after it would end past the window's end."""
+        """Whether a sample now and the scene's image side after it would end past the window's
+        end, in the window's last ``FINAL_LEAD`` (a starved machine does not give up on a window
+        after its first sample: the final frame stays within the last part of the window)."""
+        if w.end_ns - now_ns > FINAL_LEAD * (w.end_ns - w.start_ns):
+            return False
         return now_ns + int((self.sample_cost.s + self.prepare_cost.s) * 1e9) > w.end_ns
 
     def _prepare_early(self, w: Window) -> None:

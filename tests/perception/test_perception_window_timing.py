@@ -97,3 +97,15 @@ def test_a_window_without_frames_waits_a_cycle_for_late_ones(sample):
     scenes += builder.tick(T0 + int(3.3 * S))
     builder.close()
     assert [(s.cycle, s.window_start_ns) for s in scenes] == [(0, T0), (1, T0 + int(1.5 * S))]
+
+
+def test_a_starved_machine_still_samples_the_window_until_its_last_third(sample):
+    builder = _builder(sample)
+    builder.sample_cost, builder.prepare_cost = Cost(1.0), Cost(0.8)  # nothing fits in a window
+    for i in range(23):
+        builder.add_depth(depth_frame(sample.depth_raw, i, _stamp(i)))
+        builder.add_color(color_frame(sample.rgb, i, _stamp(i)), now_ns=_stamp(i) + S // 100)
+    w = builder.window
+    builder.close()
+    assert w.prepared_early and w.prepared.final.frame.index == 14  # the last sample before 1.0 s
+    assert [s.frame.index for s in w.samples] == list(range(0, 15, 2))
