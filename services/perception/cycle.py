@@ -358,7 +358,8 @@ class CycleBuilder:
         except RejectedInput:
             return  # logged when the scene is built
         hands = lambda which: self.pipeline.hands_for(sampled.rgb, sampled.analysis, which)  # noqa: E731
-        lift_arms(sampled.analysis, depth_m, self._camera_for(w, h), hands)
+        plane = getattr(self.pipeline.objects, "last_plane", None)  # the table, from the last cycle
+        lift_arms(sampled.analysis, depth_m, self._camera_for(w, h), hands, plane)
 
     def _advance(self, stamp_ns: int) -> list[SceneObservation]:
         scenes = []

@@ -40,6 +40,8 @@ POINT_MIN_FROM_DOWN_DEG = 45.0  # a hand resting on a knee is ~35° from straigh
 POINT_MIN_FROM_UP_DEG = 20.0  # an arm straight up is a raised hand (asking to speak), not pointing
 POINT_MAX_DROP_M = 0.35  # the hand no lower below the shoulder than this (the hip is ~0.5 m below it)
 POINT_MAX_REACH_M = 1.0  # a longer shoulder→hand is a depth error (background or foreground at the hand)
+FOREARM_MAX_M = 0.5  # elbow→hand (fingertip) at most; farther, the 'hand' is something in front of or behind the arm
+ON_SUPPORT_M = 0.06  # a hand this close to the table plane rests on it (or is the pose model's guess onto it)
 OPPOSITE_DEG = 120.0  # two arms out this far apart in direction: balancing or stretching
 SHOULDER_PATCH_SW = 0.2  # depth patch radii around the shoulder and the hand, in shoulder widths
 HAND_PATCH_SW = 0.25
@@ -125,15 +127,19 @@ def _depth_patch(depth_m: np.ndarray, point: np.ndarray, radius: float) -> np.nd
     return patch[np.isfinite(patch) & (patch > 0)]
 
 
-def lift_arm(arm: Arm, depth_m: np.ndarray, camera, face_z: float | None) -> None:  # noqa: ANN001 - PinholeCamera
-    """Set ``arm.shoulder_cam``, ``arm.hand_cam`` and ``arm.posture_3d`` from a depth frame (m).
+def lift_arm(arm: Arm, depth_m: np.ndarray, camera, face_z: float | None, plane=None) -> None:  # noqa: ANN001
+    """Set ``arm.shoulder_cam``, ``arm.hand_cam`` and ``arm.posture_3d`` from a depth frame (m)
+    (``camera``: a PinholeCamera; ``plane``: the table's plane in the base frame, if known).
 
     The shoulder's depth is the median of its patch within ``BODY_BAND_M`` of the face's
     depth (an arm held out in front of the shoulder, or background beside it, is left out),
     else the face's depth. The hand's is a low percentile of the patch around the index
     fingertip (where the hand model read a pointing hand) or the wrist: the hand is the
-    nearest surface there. Too few valid pixels at the hand, or a reach no arm has, leave
-    the arm without 3-D (the image-plane reading is used then).
+    nearest surface there. Too few valid pixels at the hand, a reach no arm has, or a hand
+    farther than ``FOREARM_MAX_M`` from the elbow (read the same way: the pose model guesses
+    an arm hidden behind a box onto the box's front) leave the arm without 3-D (the
+    image-plane reading is used then). A hand within ``ON_SUPPORT_M`` of the table plane rests
+    on it: no point (behind a table the pose model also guesses hidden arms onto its top).
     """
     sw = max(arm.shoulder_width_px, 8.0)
     shoulder = _depth_patch(depth_m, arm.shoulder, SHOULDER_PATCH_SW * sw)
@@ -152,8 +158,18 @@ def lift_arm(arm: Arm, depth_m: np.ndarray, camera, face_z: float | None) -> Non
     reach = float(np.linalg.norm(p - s))
     if not 0.05 <= reach <= POINT_MAX_REACH_M:
         return
+    elbow = _depth_patch(depth_m, arm.elbow, SHOULDER_PATCH_SW * sw)
+    if elbow.size >= 5:
+        z_e = float(np.percentile(elbow, HAND_PERCENTILE))
+        e = np.array([(arm.elbow[0] - cx) * z_e / fx, (arm.elbow[1] - cy) * z_e / fy, z_e])
+        if float(np.linalg.norm(p - e)) > FOREARM_MAX_M:
+            return
     arm.shoulder_cam, arm.hand_cam = s, p
-    d = np.asarray(camera.T_base_cam, dtype=np.float64)[:3, :3] @ (p - s)  # base frame: z up
+    T = np.asarray(camera.T_base_cam, dtype=np.float64)
+    if plane is not None and float(plane.height(T[:3, :3] @ p + T[:3, 3])) < ON_SUPPORT_M:
+        arm.posture_3d = False  # resting on the table
+        return
+    d = T[:3, :3] @ (p - s)  # base frame: z up
     up = np.array([0.0, 0.0, 1.0])
     arm.posture_3d = bool(
         reach >= POINT_MIN_REACH_M
@@ -168,10 +184,16 @@ def _head_box(person: PersonObs):  # noqa: ANN202
     return box if box is not None else person.face.box
 
 
-def lift_arms(analysis: FrameAnalysis, depth_m: np.ndarray, camera, read_hands=None) -> int:  # noqa: ANN001
-    """3-D shoulder and hand of every arm that may be pointing in a sampled frame (``camera``: a
-    PinholeCamera); how many were lifted. ``read_hands(which)`` reads the hands of the arms
-    ``which(arm)`` picks: it is asked for the arms short in the image that point in 3-D (the
+def lift_arms(
+    analysis: FrameAnalysis,
+    depth_m: np.ndarray,
+    camera,  # noqa: ANN001 - PinholeCamera
+    read_hands=None,  # noqa: ANN001
+    plane=None,  # noqa: ANN001
+) -> int:
+    """3-D shoulder and hand of every arm that may be pointing in a sampled frame (``plane``: the
+    table's, see ``lift_arm``); how many were lifted. ``read_hands(which)`` reads the hands of
+    the arms ``which(arm)`` picks: it is asked for the arms short in the image that point in 3-D (the
     hand model has not seen them: it runs as a frame is analysed only for arms straight out in
     the image); where it finds a pointing hand, the hand is lifted again at the fingertip."""
     from services.perception.anchors import face_region, robust_depth
@@ -183,13 +205,13 @@ def lift_arms(analysis: FrameAnalysis, depth_m: np.ndarray, camera, read_hands=N
             face_z, _ = robust_depth(depth_m, face_region(depth_m.shape, _head_box(person), None))
             arms += [(a, face_z) for a in mine]
     for arm, face_z in arms:
-        lift_arm(arm, depth_m, camera, face_z)
+        lift_arm(arm, depth_m, camera, face_z, plane)
     late = lambda arm: arm.posture_3d is True and arm.hand is None and not arm.extended  # noqa: E731
     if read_hands is not None and any(late(a) for a, _ in arms):
         read_hands(late)
         for arm, face_z in arms:
             if arm.hand is not None and arm.hand.pointing:
-                lift_arm(arm, depth_m, camera, face_z)
+                lift_arm(arm, depth_m, camera, face_z, plane)
     return sum(arm.hand_cam is not None for arm, _ in arms)
 
 

@@ -221,6 +221,35 @@ def test_foreshortened_arm_towards_the_camera_points_at_the_right_target_with_de
     assert reading is not None and reading.in_3d and reading.target.mark == 1 and reading.angle_deg < 8.0
 
 
+def test_a_hand_on_the_table_plane_rests_and_a_box_in_front_of_the_hand_is_no_hand():
+    """Behind a table the pose model guesses hidden arms onto the table top or onto a box in
+    front: a hand on the table's plane rests (no point); a 'hand' far nearer than its elbow
+    is something in front of the arm, so the arm keeps no 3-D reading."""
+    from services.perception.models.objects import Plane
+
+    body = Body(x=2.0)
+    cup = np.array([0.9, -0.25, -0.4])
+    body.point("left", cup)
+    person = body.person()
+    (arm,) = person.pose.arms
+    depth = body.depth()
+    table = Plane(np.array([0.0, 0.0, 1.0]), float(body.joints[15][2]) - 0.03, 1000)  # 3 cm under the hand
+    lift_arm(arm, depth, CAM, body.x - 0.05, table)
+    assert arm.posture_3d is False and point_reading(person, [_target(1, cup)], 15.0) is None
+    lift_arm(arm, depth, CAM, body.x - 0.05, Plane(np.array([0.0, 0.0, 1.0]), -1.0, 1000))  # a low table
+    assert arm.posture_3d is True
+
+    body = Body(x=2.0)
+    body.arm_to("left", body.joints[11] + [0.0, -0.1, -0.3], body.joints[11] + [0.0, -0.05, -0.15])  # bent down
+    pts, vis = body.landmarks()
+    arm = read_arm("left", pts, vis)
+    depth = body.depth()
+    u, v = (int(c) for c in arm.wrist)
+    depth[v - 20 : v + 20, u - 20 : u + 20] = 1.4  # a box between the hand and the camera, 0.6 m in front
+    lift_arm(arm, depth, CAM, body.x - 0.05)
+    assert arm.hand_cam is None and arm.posture_3d is None
+
+
 def test_invalid_depth_at_the_hand_falls_back_to_the_image():
     body = Body()
     lamp = np.array([2.0, -1.5, 0.1])
