@@ -23,6 +23,8 @@ from __future__ import annotations
 import argparse
 import json
 import logging
+import os
+import time
 from collections import defaultdict
 from pathlib import Path
 from typing import Any
@@ -139,6 +141,7 @@ def cmd_eval_system(args: argparse.Namespace) -> int:
 
         return run_live(args, scenarios)
     fps = args.fps or OFFLINE_FPS
+    started = time.monotonic()
     settings = load_settings(ReasonerSettings, "reasoner", file_config(args), {"backend": args.reasoner})
     result = SuiteResult()
     tallies = []
@@ -161,6 +164,8 @@ def cmd_eval_system(args: argparse.Namespace) -> int:
                 "seed": args.seed,
                 "reasoner": args.reasoner,
                 "cues": cues,
+                "seconds": round(time.monotonic() - started, 1),
+                "load_average": [round(v, 2) for v in os.getloadavg()],
                 "trials": [vars(t) for t in result.trials],
             },
             indent=2,
