@@ -268,7 +268,8 @@ class FramePipeline:
         return result
 
     def _faces(self, rgb: np.ndarray, still: bool) -> list[FaceDetection]:
-        """Faces of the whole frame and of this frame's turn of tiles, merged, best first."""
+        """Faces of the whole frame and of this frame's turn of tiles, merged, best first, at
+        most ``max_people``."""
         h, w = rgb.shape[:2]
         faces = list(self.faces.detect(rgb))
         search = getattr(self.faces, "detect_tiles", None)  # a detector may not search tiles
@@ -279,7 +280,15 @@ class FramePipeline:
             turn = [tiles[(self._tile_turn + k) % len(tiles)] for k in range(n)]
             self._tile_turn = (self._tile_turn + n) % len(tiles)
             faces += search(rgb, turn)
-        return merge_faces(faces)[: self.settings.max_people]
+        faces = merge_faces(faces)
+        if len(faces) <= self.settings.max_people:
+            return faces
+        # more faces than people kept: those of live tracks first (ids and per-person models
+        # stay with them instead of changing hands each frame), then the best scores
+        boxes = [t.box for t in self.people_tracker.tracks.values()]
+        tracked = [any(box_iou(f.box, b) > 0.3 for b in boxes) for f in faces]
+        order = sorted(range(len(faces)), key=lambda i: (not tracked[i], i))
+        return [faces[i] for i in order[: self.settings.max_people]]
 
     def _poses(self, rgb: np.ndarray, people: list[PersonObs], stamp_ns: int, budget: int) -> None:
         """Pose of at most ``budget`` people, those whose pose is oldest first."""
