@@ -82,6 +82,13 @@ class SpeechSettings(BaseModel):
         description="combined (general English with the scene's words favoured; both is the same) | scene | general"
         " (see services.perception.audio.asr.open_stream)",
     )
+    scene_word_posterior: float = Field(
+        0.3,
+        ge=0,
+        le=1,
+        description="combined language model: a scene word goes into the general model's words when its"
+        " posterior is at least this",
+    )
     denoise: bool = Field(
         True,
         description="Wiener noise suppression of each voiced segment against the non-voiced audio before it",
@@ -95,6 +102,13 @@ class SpeechSettings(BaseModel):
     word_guard_s: float = Field(
         0.05, ge=0, description="a word must end this long before the window's end to count in it, in s"
     )
+    partial_hold_words: int = Field(
+        1,
+        ge=0,
+        description="the newest words of a stream still open at a window's end wait for the next window"
+        " when they ended within partial_hold_s of it (they may still change)",
+    )
+    partial_hold_s: float = Field(0.15, ge=0, description="see partial_hold_words: how close to the window's end, in s")
     gate_db: float = Field(
         6.0,
         ge=0,
@@ -325,8 +339,10 @@ class StreamWorker:
         self.current: _Stream | None = None
         self.ended: list[tuple[str, int, int]] = []  # words of ended streams not yet taken
         self.noise: np.ndarray | None = None  # non-voiced audio before the stream being opened
-        # seconds from the arrival of the chunk that ended a voiced segment to its words
+        # seconds from the arrival of the chunk that ended a voiced segment to its words, and
+        # (stamp_ns just past a finished stream's audio, perf_counter when its words were ready)
         self.latencies: deque[float] = deque(maxlen=200)
+        self.finished: deque[tuple[int, float]] = deque(maxlen=200)
         self.queue: queue.Queue = queue.Queue()
         self.thread = threading.Thread(target=self._run, name="asr", daemon=True)
         self.thread.start()
@@ -370,8 +386,10 @@ class StreamWorker:
         if cur is not None:
             self.ended += self._timed(cur, cur.stream.finish())  # type: ignore[attr-defined]
             self.ended = [w for w in self.ended if w[2] >= cur.fed_ns - self.keep_ns]
+            now = time.perf_counter()
+            self.finished.append((cur.fed_ns, now))
             if since is not None:
-                self.latencies.append(time.perf_counter() - since)
+                self.latencies.append(now - since)
 
     def _audio(
         self, stamp_ns: int, pcm: np.ndarray, rate: int, voiced_from: int | None = None, since: float | None = None
@@ -439,6 +457,7 @@ class SpeechTracker:
         self._reported_until_ns = 0  # words ending before this were reported
         self._held: list[tuple[str, int, int]] = []  # finished words not yet reported (they end after a window)
         self._vocabulary: list[str] = self._words_for([])
+        self._scene_labels: list[str] = []  # the latest scene's own words (close_window's vocabulary)
         self._late: list[Future] = []  # finishing requests that timed out; their words are kept
 
     def _load(self) -> bool:
@@ -483,11 +502,21 @@ class SpeechTracker:
         return sorted({*self.settings.vocabulary, *scene_vocabulary, *extra})
 
     def _stream(self, vocabulary: list[str]):
-        from services.perception.audio.asr import open_stream
+        from services.perception.audio.asr import COMMON_WORDS, open_stream, words_of
 
         noise = self._worker.noise if self._worker is not None and self.settings.denoise else None
+        # scene words that may replace the general model's: the configured ones, this scene's
+        # and the setting's common ones; everyday object names only favour (they are common
+        # English words, and put in for the general model's they cost more than they bring)
+        scene = {*words_of([*self.settings.vocabulary, *self._scene_labels]), *COMMON_WORDS}
         return open_stream(
-            self._asr, vocabulary or None, self.settings.language_model, noise, self.settings.denoise_floor
+            self._asr,
+            vocabulary or None,
+            self.settings.language_model,
+            noise,
+            self.settings.denoise_floor,
+            self.settings.scene_word_posterior,
+            scene,
         )
 
     @property
@@ -552,6 +581,7 @@ class SpeechTracker:
         result.voiced = [(max(a, start_ns), min(b, end_ns)) for a, b in segments if b > start_ns and a < end_ns]
         result.speaker = choose_speaker(mouths, result.voiced) if result.voiced else None
         self._vocabulary = self._words_for(vocabulary)
+        self._scene_labels = list(vocabulary)
         t1 = time.perf_counter()
         words, late = self._recognised(finish=not ongoing, wait_s=self.settings.asr_wait_s)
         result.timings_ms["asr_wait"] = (time.perf_counter() - t1) * 1e3
@@ -591,8 +621,15 @@ class SpeechTracker:
         finished only now; ``final``: the worker's ended streams were taken by this request)."""
         pad = int(0.2 * S)
         guard = end_ns - int(self.settings.word_guard_s * S)
+        partial = [i for i, (*_, kind) in enumerate(words) if kind == "partial"]
+        hold = self.settings.partial_hold_words
+        recent = end_ns - int(self.settings.partial_hold_s * S)
+        # the open stream's newest words, just ended at the window's end, may still change
+        unstable = {i for i in (partial[-hold:] if hold else []) if words[i][2] > recent}
         said, held = [], []
-        for w, a, b, kind in words:
+        for i, (w, a, b, kind) in enumerate(words):
+            if i in unstable:
+                continue  # asked for again at the next window (as partial or final words)
             if (a + b) // 2 <= self._reported_until_ns:
                 continue  # reported in an earlier window (a final hypothesis may move its end a little)
             if b > (guard if kind == "partial" else end_ns):
@@ -631,6 +668,7 @@ class Transcription:
     segments: list[tuple[float, float]]
     texts: list[tuple[str, float]]  # (text, start_s) per voiced segment, in order
     latencies_s: list[float]
+    ready_s: list[float]  # with ``pace``: when each stream's words were ready, in recording time (s)
 
     @property
     def transcript(self) -> str:
@@ -657,6 +695,8 @@ def transcribe_recording(
     from common.audio import BUS_RATE, resample
 
     settings = settings or SpeechSettings(asr_wait_s=30.0)
+    if vocabulary:  # known from the start, so the first stream already favours it
+        settings = settings.model_copy(update={"vocabulary": [*settings.vocabulary, *vocabulary]})
     x = np.asarray(pcm, dtype=np.int16)
     if rate != BUS_RATE:
         x, rate = resample(x, rate, BUS_RATE), BUS_RATE
@@ -686,11 +726,13 @@ def transcribe_recording(
                 else:
                     voiced.append([a, b])
             texts += [(text, start_ns / S) for text, _, start_ns in result.texts if text]
-        latencies = list(tracker._worker.latencies) if tracker._worker is not None else []
+        worker = tracker._worker
+        latencies = list(worker.latencies) if worker is not None else []
+        ready = [(at - t0) * pace for _, at in worker.finished] if worker is not None and pace > 0 else []
     finally:
         if tracker._worker is not None:  # end an open stream: a shared recogniser must be free for the next
             tracker._worker.request(True, []).result(timeout=60.0)
         tracker.close()
     duration = (len(x) - int(0.6 * rate)) / rate
     segments = [(round(a / S, 3), round(min(b / S, duration), 3)) for a, b in voiced if a / S < duration]
-    return Transcription(segments, texts, latencies)
+    return Transcription(segments, texts, latencies, ready)

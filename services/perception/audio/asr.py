@@ -148,14 +148,29 @@ class MergedStream:
         return [w[:3] for w in merge_words(general, combined, self.scene, self.min_posterior)]
 
     def words(self) -> list[Word]:
+        """The words so far up to the first that the two models do not agree on (the same
+        word, overlapping in time; a scene word the merge put in counts as agreed): from there
+        on the words may still change, and they come later (with a later window or the final
+        words)."""
         general, combined = (st.scored_words() for st in self.streams)  # type: ignore[attr-defined]
-        return self._merge(general, combined)
+        agreed = []
+        for w in self._merge(general, combined):
+            put_in = w[0] in self.scene and not any(_same(w, g) for g in general)  # the combined model's
+            if not put_in and not (any(_same(w, c) for c in combined) and any(_same(w, g) for g in general)):
+                break
+            agreed.append(w)
+        return agreed
 
     def finish(self) -> list[Word]:
         for st in self.streams:
             st.finish()
         general, combined = (st.scored_words() for st in self.streams)  # type: ignore[attr-defined]
         return self._merge(general, combined)
+
+
+def _same(a: tuple, b: tuple) -> bool:
+    """The same word, overlapping by half the shorter of the two."""
+    return a[0] == b[0] and min(a[2], b[2]) - max(a[1], b[1]) > 0.5 * min(a[2] - a[1], b[2] - b[1])
 
 
 def merge_words(
@@ -214,6 +229,8 @@ def open_stream(
     language_model: str = "combined",
     noise: np.ndarray | None = None,
     denoise_floor: float = 0.1,
+    min_posterior: float = 0.3,
+    scene: Iterable[str] | None = None,
 ) -> RecognitionStream:
     """A recognition stream of ``recognizer`` (its own when it has one, else a BufferedStream).
 
@@ -224,6 +241,8 @@ def open_stream(
     ``noise``: int16 samples the voice activity detector marked non-voiced, just before the
     stretch; with at least ~0.1 s of them the stream's audio is Wiener-filtered against their
     spectrum (``denoise.py``) with the gain floor ``denoise_floor``; None: no filtering.
+    ``min_posterior``: the combined model's scene words need at least this posterior to go in;
+    ``scene``: the words that may go in (default: all of the vocabulary's).
     """
     if language_model not in LANGUAGE_MODELS:
         raise ConfigError(f"unknown language model {language_model!r}; known: {list(LANGUAGE_MODELS)}")
@@ -236,7 +255,11 @@ def open_stream(
         stream = make(vocabulary)
     else:
         streams = make(None, combined=vocabulary)
-        stream = MergedStream(*streams, scene=words_of(vocabulary)) if isinstance(streams, tuple) else streams
+        if isinstance(streams, tuple):
+            merge = words_of(vocabulary) if scene is None else [w for w in words_of(vocabulary) if w in set(scene)]
+            stream = MergedStream(*streams, scene=merge, min_posterior=min_posterior)
+        else:
+            stream = streams
     if noise is not None and make is not None:
         from services.perception.audio.denoise import NoiseSuppressor, noise_spectrum
 
@@ -441,7 +464,8 @@ class PocketSphinxRecognizer:
     ``max_hmm_per_frame`` bounds the search per 10 ms frame (speed); ``pad_s`` of faint
     dither is added around each utterance so its edges decode cleanly. The combined language
     model mixes the scene LM (weight ``scene_weight``) with the ``background_words`` most
-    frequent words of the general model as unigrams.
+    frequent words of the general model as unigrams. Further keyword options are
+    pocketsphinx decoder settings (``fwdflat``, ``bestpath``, ``beam``, ...).
     """
 
     name = "pocketsphinx"
@@ -454,10 +478,12 @@ class PocketSphinxRecognizer:
         common_words: Iterable[str] = COMMON_WORDS,
         background_words: int = 5000,
         scene_weight: float = 0.8,
+        **decoder_options: object,
     ):
         self._ps = require("pocketsphinx", "pip install pocketsphinx")
         self._maxhmmpf = int(max_hmm_per_frame)
-        self._decoder = self._ps.Decoder(samprate=BUS_RATE, loglevel="FATAL", maxhmmpf=self._maxhmmpf)
+        self._options = decoder_options
+        self._decoder = self._new_decoder()
         self._common = list(common_words)
         self._background_words, self._scene_weight = int(background_words), float(scene_weight)
         self._pad = np.random.default_rng(0).normal(0.0, 20.0, int(pad_s * BUS_RATE)).astype(np.int16)
@@ -467,6 +493,16 @@ class PocketSphinxRecognizer:
         self._cmn: str | None = None  # where the next stream's cepstral mean starts (None: the decoder's own)
         self._lock = threading.Lock()
         self._stream_lock = threading.Lock()
+
+    def _new_decoder(self, **files: str) -> object:
+        """A decoder on the general LM, or on the given ``lm`` and ``dict`` files. The general
+        LM's flat-lexicon second pass at an utterance's end is off: on the read-speech
+        recordings it did not lower the word error, and it delays the words at a segment's
+        end; the small scene and combined LMs keep it (it is cheap there and it helps them)."""
+        general = {} if files else {"fwdflat": False}
+        return self._ps.Decoder(
+            samprate=BUS_RATE, loglevel="FATAL", maxhmmpf=self._maxhmmpf, **{**general, **self._options, **files}
+        )
 
     def known(self, word: str) -> bool:
         """Whether the pronunciation dictionary has ``word``."""
@@ -511,7 +547,7 @@ class PocketSphinxRecognizer:
             lexicon = sorted(set(words) | set(background or ()))
             with open(dic, "w") as f:
                 f.write("\n".join(line for w in lexicon for line in self.pronunciations(w)) + "\n")
-            decoder = self._ps.Decoder(samprate=BUS_RATE, loglevel="FATAL", lm=lm, dict=dic, maxhmmpf=self._maxhmmpf)
+            decoder = self._new_decoder(lm=lm, dict=dic)
         scene[key] = decoder
         while len(scene) > self.max_cached:
             scene.pop(next(iter(scene)))
@@ -526,7 +562,7 @@ class PocketSphinxRecognizer:
 
     def _general_stream_decoder(self) -> object:
         if self._stream_default is None:
-            self._stream_default = self._ps.Decoder(samprate=BUS_RATE, loglevel="FATAL", maxhmmpf=self._maxhmmpf)
+            self._stream_default = self._new_decoder()
         return self._stream_default
 
     def stream(
