@@ -411,10 +411,25 @@ ScoredWord = tuple[str, float, float, float]  # (word, start_s, end_s, posterior
 class PocketSphinxStream:
     """Streaming decoding with pocketsphinx: audio is searched as it is fed; ``words`` reads
     the current best path with word times (10 ms frames). ``cmn``: the cepstral mean to start
-    from; ``on_finish(decoder)`` is called once the utterance has ended."""
+    from (None: the decoder's own, then ``estimate_cmn`` of the first ``lookahead`` samples);
+    ``on_finish(decoder)`` is called once the utterance has ended."""
 
-    def __init__(self, decoder: object, lock: threading.Lock, cmn: str | None = None, on_finish=None):
+    def __init__(
+        self,
+        decoder: object,
+        lock: threading.Lock,
+        cmn: str | None = None,
+        on_finish=None,
+        estimate_cmn=None,
+        lookahead: int = 0,
+    ):
         self._decoder, self._lock, self._on_finish = decoder, lock, on_finish
+        # with no cepstral mean to start from, the search starts from the decoder's own, and
+        # after ``lookahead`` samples (or at the end, if sooner) it starts again on them from
+        # ``estimate_cmn(samples)``
+        self._estimate = estimate_cmn if not cmn and lookahead > 0 else None
+        self._lookahead = int(lookahead)
+        self._held: list[np.ndarray] = []
         with self._lock:
             if cmn:
                 decoder.set_cmn(cmn)  # type: ignore[attr-defined]
@@ -422,11 +437,29 @@ class PocketSphinxStream:
         self._open = True
         self._final: list[ScoredWord] = []
 
+    def _restart(self) -> None:
+        """Estimate the cepstral mean from the audio so far, and search it again from there."""
+        x = np.concatenate(self._held)
+        estimate, self._held, self._estimate = self._estimate, [], None
+        cmn = estimate(x) if estimate is not None else None
+        if not cmn:
+            return
+        with self._lock:
+            self._decoder.end_utt()  # type: ignore[attr-defined]
+            self._decoder.set_cmn(cmn)  # type: ignore[attr-defined]
+            self._decoder.start_utt()  # type: ignore[attr-defined]
+            self._decoder.process_raw(x.tobytes(), False, False)  # type: ignore[attr-defined]
+
     def feed(self, pcm: np.ndarray) -> None:
         x = _check_pcm(np.asarray(pcm))
-        if self._open and len(x):
-            with self._lock:
-                self._decoder.process_raw(x.tobytes(), False, False)  # type: ignore[attr-defined]
+        if not self._open or not len(x):
+            return
+        with self._lock:
+            self._decoder.process_raw(x.tobytes(), False, False)  # type: ignore[attr-defined]
+        if self._estimate is not None:
+            self._held.append(x)
+            if sum(len(h) for h in self._held) >= self._lookahead:
+                self._restart()
 
     def _scored(self) -> list[ScoredWord]:
         out = []
@@ -447,6 +480,8 @@ class PocketSphinxStream:
             return [w[:3] for w in self._scored()] if self._open else []
 
     def finish(self) -> list[Word]:
+        if self._open and self._held:
+            self._restart()
         with self._lock:
             if not self._open:
                 return []
@@ -478,6 +513,7 @@ class PocketSphinxRecognizer:
         common_words: Iterable[str] = COMMON_WORDS,
         background_words: int = 5000,
         scene_weight: float = 0.8,
+        cmn_lookahead_s: float = 2.5,
         **decoder_options: object,
     ):
         self._ps = require("pocketsphinx", "pip install pocketsphinx")
@@ -490,7 +526,8 @@ class PocketSphinxRecognizer:
         self._scene: dict[str, object] = {}
         self._stream_scene: dict[str, object] = {}
         self._stream_default: object | None = None
-        self._cmn: str | None = None  # where the next stream's cepstral mean starts (None: the decoder's own)
+        self._cmn: str | None = None  # where the next stream's cepstral mean starts (None: estimated)
+        self._lookahead = int(cmn_lookahead_s * BUS_RATE)
         self._lock = threading.Lock()
         self._stream_lock = threading.Lock()
 
@@ -553,6 +590,17 @@ class PocketSphinxRecognizer:
             scene.pop(next(iter(scene)))
         return decoder
 
+    def _estimate_cmn(self, pcm: np.ndarray) -> str | None:
+        """The cepstral mean of ``pcm`` (pocketsphinx's batch normalisation over it, no search)."""
+        try:
+            with self._lock:
+                self._decoder.start_utt()  # type: ignore[attr-defined]
+                self._decoder.process_raw(pcm.tobytes(), True, True)  # type: ignore[attr-defined]
+                self._decoder.end_utt()  # type: ignore[attr-defined]
+                return self._decoder.get_cmn()  # type: ignore[attr-defined]
+        except Exception:  # an older pocketsphinx: the decoder's own mean
+            return None
+
     def _carry_cmn(self, decoder: object) -> None:
         """Keep the cepstral mean a finished utterance left, for the next stream to start from."""
         try:
@@ -574,22 +622,24 @@ class PocketSphinxRecognizer:
         may run beside them; one stream (or pair) at a time per recogniser. Every stream
         starts from the cepstral mean the last finished one left (pocketsphinx's live
         normalisation, carried from decoder to decoder), so the two of a pair see the same
-        features."""
+        features; the first one, with no mean to start from, searches its first
+        ``cmn_lookahead_s`` of audio again from their own mean."""
         cmn = self._cmn
+        first = {"estimate_cmn": self._estimate_cmn, "lookahead": self._lookahead}
         if combined:
             with self._lock:
                 scene = self._scene_decoder(combined, cache=self._stream_scene, combined=True)
             general = self._general_stream_decoder()
             return (
-                PocketSphinxStream(general, self._stream_lock, cmn, on_finish=self._carry_cmn),
-                PocketSphinxStream(scene, self._stream_lock, cmn),
+                PocketSphinxStream(general, self._stream_lock, cmn, on_finish=self._carry_cmn, **first),
+                PocketSphinxStream(scene, self._stream_lock, cmn, **first),
             )
         if vocabulary:
             with self._lock:
                 decoder = self._scene_decoder(vocabulary, cache=self._stream_scene)
         else:
             decoder = self._general_stream_decoder()
-        return PocketSphinxStream(decoder, self._stream_lock, cmn, on_finish=self._carry_cmn)
+        return PocketSphinxStream(decoder, self._stream_lock, cmn, on_finish=self._carry_cmn, **first)
 
     def transcribe(self, pcm: np.ndarray, sample_rate: int, vocabulary: list[str] | None = None) -> str:
         x = resample(_check_pcm(pcm), sample_rate, BUS_RATE)
