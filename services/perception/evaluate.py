@@ -69,7 +69,7 @@ class Tally:
         for k, v in extra.items():
             self.extra[k] = self.extra.get(k, 0) + int(v)
 
-    def merge(self, other: "Tally") -> None:
+    def merge(self, other: Tally) -> None:
         self.cues += other.cues
         self.hits += other.hits
         self.false_events += other.false_events
