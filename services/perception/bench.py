@@ -223,4 +223,34 @@ def format_report(r: dict) -> str:
         f"  speech word error: {s['asr_scene_lm']['wer']:.3f} with the scene language model, "
         f"{s['asr_default_lm']['wer']:.3f} with the default one"
     )
+    lines += _recognition_lines(s.get("recognition"))
     return "\n".join(lines)
+
+
+def _recognition_lines(g: dict | None) -> list[str]:
+    """Recognition of the real recordings (``audio.bench.recognition``)."""
+    if not g:
+        return []
+    out = [
+        f"  recognition of real read speech ({g['recordings']} recordings, {g['words']} words; general / combined LM):"
+    ]
+    for cond, name in (("clean", "clean"), ("white_10db", "10 dB white"), ("pink_10db", "10 dB pink")):
+        c = g[cond]
+        out.append(
+            f"    {name:<12} word error {c['general']['wer']:.3f} / {c['combined']['wer']:.3f}"
+            f"   scene words heard {c['general']['scene_recall']:.0%} / {c['combined']['scene_recall']:.0%}"
+        )
+    out.append(
+        f"    combined LM, default vocabulary: word error {g['clean']['combined_default_vocabulary']['wer']:.3f}"
+        f" (target <= 0.25); with scene words none says: {g['clean']['combined_ood_vocabulary']['wer']:.3f}"
+    )
+    out.append(f"    real-time factor {g['real_time_factor']:.2f}")
+    lat = g.get("latency")
+    if lat:
+        a, b = lat["segment_end_to_words_s"], lat["speech_end_to_words_s"]
+        if a["n"] and b["n"]:
+            out.append(
+                f"    end of segment -> words p50 {a['p50']:.2f} s, p95 {a['p95']:.2f} s; end of speech -> words"
+                f" p50 {b['p50']:.2f} s, p95 {b['p95']:.2f} s; cycles late {lat['cycles_late']}"
+            )
+    return out

@@ -502,13 +502,14 @@ class SpeechTracker:
         return sorted({*self.settings.vocabulary, *scene_vocabulary, *extra})
 
     def _stream(self, vocabulary: list[str]):
-        from services.perception.audio.asr import COMMON_WORDS, open_stream, words_of
+        from services.perception.audio.asr import SCENE_COMMON_WORDS, open_stream, words_of
 
         noise = self._worker.noise if self._worker is not None and self.settings.denoise else None
         # scene words that may replace the general model's: the configured ones, this scene's
-        # and the setting's common ones; everyday object names only favour (they are common
-        # English words, and put in for the general model's they cost more than they bring)
-        scene = {*words_of([*self.settings.vocabulary, *self._scene_labels]), *COMMON_WORDS}
+        # and the colours, sizes and tabletop things of any scene; everyday object names and
+        # the setting's other common words only favour (they are common English words, and put
+        # in for the general model's they cost more than they bring)
+        scene = {*words_of([*self.settings.vocabulary, *self._scene_labels]), *SCENE_COMMON_WORDS}
         return open_stream(
             self._asr,
             vocabulary or None,
@@ -691,7 +692,8 @@ def transcribe_recording(
     ``vocabulary`` as the scene's words, then 0.6 s of silence so the last segment ends.
     Each window waits for the recogniser (unless ``settings`` say otherwise); ``pace`` > 0
     feeds the chunks at that multiple of real time (1: as a microphone would).
-    ``recognizer``: an already loaded one to use (tests and benchmarks share one)."""
+    ``recognizer``: an already loaded one to use (tests and benchmarks share one; what it
+    carried from earlier audio, the cepstral mean, is forgotten first)."""
     from common.audio import BUS_RATE, resample
 
     settings = settings or SpeechSettings(asr_wait_s=30.0)
@@ -704,6 +706,8 @@ def transcribe_recording(
     tracker = SpeechTracker(settings)
     if recognizer is not None:
         tracker._make_recognizer = lambda: recognizer
+        if hasattr(recognizer, "reset"):  # a recording is a channel of its own
+            recognizer.reset()
     chunk = max(int(chunk_s * rate), 1)
     n_windows = int(np.ceil(len(x) / rate / cycle_s))
     voiced: list[list[int]] = []

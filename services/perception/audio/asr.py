@@ -67,6 +67,12 @@ HOUSEHOLD_OBJECTS = tuple(
 )
 HOUSEHOLD_OBJECTS = tuple(" ".join(item.split()) for item in HOUSEHOLD_OBJECTS)
 SIZE_WORDS = ("small", "medium", "large", "little", "big", "tall", "short")
+# The things and their colours and sizes among COMMON_WORDS: scene words in any scene.
+SCENE_COMMON_WORDS = (
+    *"red green blue yellow orange purple pink white black brown grey gray".split(),
+    *"cup book bottle ball box table phone glass mug".split(),
+    *SIZE_WORDS,
+)
 # Words that never count as scene words when the combined model's words are merged into the
 # general model's: articles, pronouns, prepositions, conjunctions and auxiliaries.
 FUNCTION_WORDS = frozenset(
@@ -148,29 +154,14 @@ class MergedStream:
         return [w[:3] for w in merge_words(general, combined, self.scene, self.min_posterior)]
 
     def words(self) -> list[Word]:
-        """The words so far up to the first that the two models do not agree on (the same
-        word, overlapping in time; a scene word the merge put in counts as agreed): from there
-        on the words may still change, and they come later (with a later window or the final
-        words)."""
         general, combined = (st.scored_words() for st in self.streams)  # type: ignore[attr-defined]
-        agreed = []
-        for w in self._merge(general, combined):
-            put_in = w[0] in self.scene and not any(_same(w, g) for g in general)  # the combined model's
-            if not put_in and not (any(_same(w, c) for c in combined) and any(_same(w, g) for g in general)):
-                break
-            agreed.append(w)
-        return agreed
+        return self._merge(general, combined)
 
     def finish(self) -> list[Word]:
         for st in self.streams:
             st.finish()
         general, combined = (st.scored_words() for st in self.streams)  # type: ignore[attr-defined]
         return self._merge(general, combined)
-
-
-def _same(a: tuple, b: tuple) -> bool:
-    """The same word, overlapping by half the shorter of the two."""
-    return a[0] == b[0] and min(a[2], b[2]) - max(a[1], b[1]) > 0.5 * min(a[2] - a[1], b[2] - b[1])
 
 
 def merge_words(
@@ -590,6 +581,11 @@ class PocketSphinxRecognizer:
             scene.pop(next(iter(scene)))
         return decoder
 
+    def reset(self) -> None:
+        """Forget the carried cepstral mean (a new microphone, room or speaker): the next
+        stream estimates its own from its first ``cmn_lookahead_s``."""
+        self._cmn = None
+
     def _estimate_cmn(self, pcm: np.ndarray) -> str | None:
         """The cepstral mean of ``pcm`` (pocketsphinx's batch normalisation over it, no search)."""
         try:
@@ -625,7 +621,14 @@ class PocketSphinxRecognizer:
         features; the first one, with no mean to start from, searches its first
         ``cmn_lookahead_s`` of audio again from their own mean."""
         cmn = self._cmn
-        first = {"estimate_cmn": self._estimate_cmn, "lookahead": self._lookahead}
+        estimated: dict[int, str | None] = {}
+
+        def estimate_once(x: np.ndarray) -> str | None:  # the two of a pair hold the same audio
+            if len(x) not in estimated:
+                estimated[len(x)] = self._estimate_cmn(x)
+            return estimated[len(x)]
+
+        first = {"estimate_cmn": estimate_once, "lookahead": self._lookahead}
         if combined:
             with self._lock:
                 scene = self._scene_decoder(combined, cache=self._stream_scene, combined=True)

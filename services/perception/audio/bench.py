@@ -4,7 +4,11 @@ default language model beside the scene language model; and voice detection in b
 noise (``detection_in_noise``): real read speech (tests/data/speech, espeak-ng sentences
 where that folder is absent) mixed with white and pink noise at 10 and 5 dB SNR over the
 speech's power, Silero beside the webrtc backend in the same run, with their false alarms
-and recognised words on noise alone."""
+and recognised words on noise alone; and recognition of the real recordings through the
+service's own speech path (``recognition``): word error clean and in 10 dB white and pink
+noise with the general and the combined language model, scene-word recall, the word error
+with scene words none of them says, the real-time factor and the latency from the end of a
+voiced segment to its words."""
 
 from __future__ import annotations
 
@@ -242,15 +246,46 @@ def recognise(
     return out
 
 
+def recognition_latency(items, vocabulary: list[str], recognizer, cycle_s: float = 1.5) -> dict[str, Any]:
+    """Fed at real time (as a microphone would, 40 ms chunks, 1.5 s windows, the service's
+    0.08 s wait at a close): seconds from the chunk that ends a voiced segment to its words
+    (``segment_end_to_words_s``), from the end of the last word to its words
+    (``speech_end_to_words_s``, the voice detector's closing silence included), and how many
+    cycles after the one in which the last word ended its words were ready for (0: the same,
+    1: the next)."""
+    from services.perception.speech import SpeechSettings, transcribe_recording
+
+    lead = 0.5
+    seg, speech, late = [], [], []
+    for _, pcm, _, span in items:
+        x = np.concatenate([np.zeros(int(lead * RATE), np.int16), pcm])
+        heard = transcribe_recording(x, RATE, SpeechSettings(), vocabulary, recognizer=recognizer, pace=1.0)
+        seg += heard.latencies_s
+        if heard.ready_s:
+            end, ready = span[1] + lead, heard.ready_s[-1]
+            speech.append(ready - end)
+            late.append(int(ready // cycle_s) - int(end // cycle_s))
+
+    def pct(v: list[float]) -> dict[str, Any]:
+        if not v:
+            return {"p50": None, "p95": None, "n": 0}
+        return {"p50": round(float(np.percentile(v, 50)), 3), "p95": round(float(np.percentile(v, 95)), 3), "n": len(v)}
+
+    return {
+        "segment_end_to_words_s": pct(seg),
+        "speech_end_to_words_s": pct(speech),
+        "cycles_late": {str(k): late.count(k) for k in sorted(set(late))},
+    }
+
+
 def recognition(draws: int = 2, recognizer=None, latency: bool = True) -> dict[str, Any]:
     """Word error and scene words on the real recordings: clean and in 10 dB white and pink
     noise (``draws`` noise draws each), general vs combined language model (the latter with
     the recordings' content words as the scene vocabulary); the combined model with scene
     words that none of the recordings says (out-of-domain speech); the recogniser's real-time
     factor (combined model, noise suppression on, wall clock, this machine); and, fed at real
-    time, the latency from the chunk that ends a voiced segment to its words (p50/p95)."""
+    time, the latencies of ``recognition_latency``."""
     from services.perception.audio.asr import open_stream
-    from services.perception.speech import SpeechSettings, transcribe_recording
 
     rec = recognizer or make_recognizer()
     items = recordings()
@@ -289,16 +324,7 @@ def recognition(draws: int = 2, recognizer=None, latency: bool = True) -> dict[s
         audio += len(pcm) / RATE
     out["real_time_factor"] = round(busy / audio, 3)
     if latency:
-        lat: list[float] = []
-        for _, pcm, _, _ in items:
-            x = np.concatenate([np.zeros(RATE // 2, np.int16), pcm])
-            s = SpeechSettings(asr_wait_s=30.0)
-            lat += transcribe_recording(x, RATE, s, vocab, recognizer=rec, pace=1.0).latencies_s
-        out["segment_end_to_words_s"] = {
-            "p50": round(float(np.percentile(lat, 50)), 3) if lat else None,
-            "p95": round(float(np.percentile(lat, 95)), 3) if lat else None,
-            "n": len(lat),
-        }
+        out["latency"] = recognition_latency(items, vocab, rec)
     return out
 
 
@@ -339,4 +365,5 @@ def bench_speech() -> dict[str, Any]:
             "real_time_factor": round((time.perf_counter() - t) / seconds, 3),
         }
     rows["detection_in_noise"] = detection_in_noise(recognizer=rec)
+    rows["recognition"] = recognition(recognizer=rec)
     return rows
