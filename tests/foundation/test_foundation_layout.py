@@ -2,7 +2,7 @@
 
 common/ knows no service and no simulation; simulation/ knows common/ only; a service imports
 common/, simulation/ and its own package, never another service nor the launcher
-(``services/cli.py``, ``services/demo.py``, ``services/system_eval.py``).
+(``services/cli.py``, ``services/demo.py``, ``services/system_eval.py``, ``services/system_live.py``).
 """
 
 from __future__ import annotations
@@ -14,7 +14,7 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[2]
 SERVICES = sorted(p.name for p in (ROOT / "services").iterdir() if (p / "__init__.py").exists())
-LAUNCHER = {"services.cli", "services.demo", "services.system_eval", "services.__main__"}
+LAUNCHER = {"services.cli", "services.demo", "services.system_eval", "services.system_live", "services.__main__"}
 
 
 def imported_modules(path: Path) -> set[str]:
