@@ -232,7 +232,8 @@ def _recognition_lines(g: dict | None) -> list[str]:
     if not g:
         return []
     out = [
-        f"  recognition of real read speech ({g['recordings']} recordings, {g['words']} words; general / combined LM):"
+        f"  recognition of real read speech ({g['recordings']} recordings, {g['words']} words; general / combined LM"
+        " with the recordings' content words as scene words):"
     ]
     for cond, name in (("clean", "clean"), ("white_10db", "10 dB white"), ("pink_10db", "10 dB pink")):
         c = g[cond]
