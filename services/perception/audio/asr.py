@@ -136,7 +136,8 @@ class MergedStream:
     it overlaps in time.
 
     Measured on real read speech (docs/perception.md, "Speech recognition"): out-of-domain
-    speech keeps the general model's word error, while scene words in noise come through.
+    speech keeps about the general model's word error, and more scene words come through
+    in noise.
     """
 
     def __init__(
@@ -168,7 +169,7 @@ def merge_words(
     general: list[tuple[str, float, float, float]],
     combined: list[tuple[str, float, float, float]],
     scene: Iterable[str],
-    min_posterior: float = 0.5,
+    min_posterior: float = 0.3,
 ) -> list[tuple[str, float, float, float]]:
     """The general hypothesis with the combined one's scene words put in: a scene word
     (in ``scene``) with a posterior of at least ``min_posterior`` that no general word
