@@ -9,16 +9,7 @@ import time
 from collections.abc import Callable
 from typing import Any
 
-import numpy as np
-
-
-def _times(fn: Callable[[], Any], n: int) -> dict[str, float]:
-    ms = []
-    for _ in range(n):
-        t = time.perf_counter()
-        fn()
-        ms.append((time.perf_counter() - t) * 1000)
-    return {"median_ms": round(float(np.median(ms)), 3), "p99_ms": round(float(np.percentile(ms, 99)), 3), "n": n}
+from common.benchmark import timed
 
 
 def _print(name: str, row: dict[str, Any]) -> None:
@@ -34,8 +25,8 @@ def bench_render(n: int) -> dict[str, Any]:
     r = ScenarioRenderer(load_scenario(DEMO_SCENARIO))
     r.frame(0)
     i = iter(range(10**9))
-    full = _times(lambda: r.frame(int(8.0 * 15) + next(i) % 30), n)
-    base = _times(lambda: Canvas.copy_of(r.static_background()), n)
+    full = timed(lambda: r.frame(int(8.0 * 15) + next(i) % 30), n)
+    base = timed(lambda: Canvas.copy_of(r.static_background()), n)
     return {
         "frame_640x480": full,
         "baseline_background_copy": base,
@@ -52,8 +43,8 @@ def bench_encode(n: int) -> dict[str, Any]:
 
     f = ScenarioRenderer(load_scenario(DEMO_SCENARIO)).frame(100)
     frame = RgbdFrame(0, 0.0, f.color, f.depth)
-    out = {enc: _times(lambda enc=enc: color_message(frame, 0, enc, 90), n) for enc in ("jpeg", "png", "rgb8")}
-    out["depth_u16"] = _times(lambda: depth_message(frame, 0, 0.001), n)
+    out = {enc: timed(lambda enc=enc: color_message(frame, 0, enc, 90), n) for enc in ("jpeg", "png", "rgb8")}
+    out["depth_u16"] = timed(lambda: depth_message(frame, 0, 0.001), n)
     out["jpeg_bytes"] = len(color_message(frame, 0, "jpeg", 90).data)
     out["ratio_jpeg_vs_rgb8"] = round(out["jpeg"]["median_ms"] / max(out["rgb8"]["median_ms"], 1e-6), 1)
     return out

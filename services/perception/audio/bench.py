@@ -14,13 +14,13 @@ from __future__ import annotations
 
 import json
 import time
-from collections.abc import Callable
 from functools import partial
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from common.benchmark import timed
 from services.perception.audio import VoiceActivityDetector, make_recognizer, word_error_rate
 
 RATE = 16000
@@ -37,15 +37,6 @@ SENTENCES = [
     "can you see the red cup",
 ]
 VOCAB = ["red cup", "blue book", "green bottle", "alice", "bob"]
-
-
-def _timed(fn: Callable[[], Any], n: int) -> dict[str, float]:
-    ms = []
-    for _ in range(n):
-        t = time.perf_counter()
-        fn()
-        ms.append((time.perf_counter() - t) * 1000)
-    return {"median_ms": round(float(np.median(ms)), 3), "p99_ms": round(float(np.percentile(ms, 99)), 3), "n": n}
 
 
 def colored_noise(kind: str, n: int, seed: int) -> np.ndarray:
@@ -175,7 +166,7 @@ def detection_in_noise(draws: int = 10, recognizer=None) -> dict[str, Any]:
                 }
         row["noise_only_segments"] = sum(len(VoiceActivityDetector(backend).segments(x, RATE)) for x in noise_only)
         vad = VoiceActivityDetector(backend)
-        row["ms_per_s"] = round(_timed(partial(_run_as_in_the_tracker, vad, allx), 3)["median_ms"] / seconds, 3)
+        row["ms_per_s"] = round(timed(partial(_run_as_in_the_tracker, vad, allx), 3)["median_ms"] / seconds, 3)
         if recognizer is not None:
             row["words_from_noise_only"], row["asr_streams_on_noise_only"] = _words_from_noise(backend, recognizer)
         out[backend] = row
@@ -346,16 +337,16 @@ def bench_speech() -> dict[str, Any]:
     seconds = sum(len(x) for x in padded) / 16000
     vad, raw = VoiceActivityDetector("webrtc"), webrtcvad.Vad(2)
     allx = np.concatenate(padded)
-    gated = _timed(lambda: vad.segments(allx, 16000), 5)
+    gated = timed(lambda: vad.segments(allx, 16000), 5)
     frames = [allx[i : i + 480].tobytes() for i in range(0, len(allx) - 480, 480)]
-    plain = _timed(lambda: [raw.is_speech(f, 16000) for f in frames], 5)
+    plain = timed(lambda: [raw.is_speech(f, 16000) for f in frames], 5)
     rec = make_recognizer()
     silero = VoiceActivityDetector("silero")
     rows: dict[str, Any] = {
         "audio_s": round(seconds, 2),
         "vad_gated_ms_per_s": round(gated["median_ms"] / seconds, 3),
         "vad_webrtc_only_ms_per_s": round(plain["median_ms"] / seconds, 3),
-        "vad_silero_ms_per_s": round(_timed(lambda: silero.segments(allx, 16000), 5)["median_ms"] / seconds, 3),
+        "vad_silero_ms_per_s": round(timed(lambda: silero.segments(allx, 16000), 5)["median_ms"] / seconds, 3),
     }
     for name, vocab in (("asr_default_lm", None), ("asr_scene_lm", VOCAB)):
         t = time.perf_counter()
