@@ -16,12 +16,14 @@ import logging
 import subprocess
 import sys
 import threading
+import time
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 from common.cli import bus_config, bus_flags, forward_bus_flags, guarded, json_default
 from common.config import DEFAULT_ENDPOINT
+from common.errors import RgsError
 from common.logging_setup import setup_logging
 from common.process import start_child, stop_all
 
@@ -202,34 +204,69 @@ def _child_command(name: str, args: argparse.Namespace, listen: list[str]) -> li
 
 
 def cmd_up(args: argparse.Namespace) -> int:
-    """Start the services of a profile as separate processes; stop them all on Ctrl-C."""
+    """Start the services of a profile as separate processes, restart any that dies; stop all on Ctrl-C."""
     from common.bus import stop_on_signals
 
     listen = args.listen or [DEFAULT_ENDPOINT]
     flags = forward_bus_flags(args, endpoints=False)
+    commands: dict[str, list[str]] = {}
     procs: dict[str, subprocess.Popen] = {}
     stop = threading.Event()
     try:
         with stop_on_signals(stop.set):
             for name in PROFILES[args.profile]:
-                cmd = [sys.executable, "-m", "services", *_child_command(name, args, listen), *flags]
-                procs[name] = start_child(cmd, "listening on" if name == "router" else None)
-                print(f"started {name} (pid {procs[name].pid})", flush=True)
-            _supervise(procs, stop)
+                commands[name] = [sys.executable, "-m", "services", *_child_command(name, args, listen), *flags]
+                procs[name] = _start(name, commands[name])
+            _supervise(procs, commands, stop, restart=not args.no_restart)
     finally:
         stop_all(procs)
         print("all services stopped", flush=True)
     return 0
 
 
-def _supervise(procs: dict[str, subprocess.Popen], stop: threading.Event) -> None:
-    reported: set[str] = set()
-    while not stop.wait(0.5):
+def _start(name: str, cmd: list[str]) -> subprocess.Popen:
+    proc = start_child(cmd, "listening on" if name == "router" else None)
+    print(f"started {name} (pid {proc.pid})", flush=True)
+    return proc
+
+
+class Backoff:
+    """Restart delay per service: 0.5 s doubling to 10 s, back to 0.5 s after 30 s up."""
+
+    FIRST_S, MAX_S, STEADY_S = 0.5, 10.0, 30.0
+
+    def __init__(self) -> None:
+        self.delay_s = self.FIRST_S
+        self.started = time.monotonic()
+
+    def next_delay(self) -> float:
+        if time.monotonic() - self.started > self.STEADY_S:
+            self.delay_s = self.FIRST_S
+        delay, self.delay_s = self.delay_s, min(self.delay_s * 2, self.MAX_S)
+        return delay
+
+
+def _supervise(
+    procs: dict[str, subprocess.Popen], commands: dict[str, list[str]], stop: threading.Event, restart: bool
+) -> None:
+    """Report each child that exits; restart it after its backoff (or, without restart, wait for all)."""
+    backoff = {name: Backoff() for name in procs}
+    due: dict[str, float] = {}  # name -> monotonic time of its restart
+    while not stop.wait(0.1):
+        now = time.monotonic()
         for name, proc in procs.items():
-            if proc.poll() is not None and name not in reported:
-                reported.add(name)
+            if name not in due and proc.poll() is not None:
                 print(f"{name} exited with {proc.returncode}", file=sys.stderr, flush=True)
-        if len(reported) == len(procs):
+                due[name] = now + backoff[name].next_delay() if restart else float("inf")
+        for name in [n for n, at in due.items() if at <= now]:
+            try:
+                procs[name] = _start(name, commands[name])
+                backoff[name].started = time.monotonic()
+                del due[name]
+            except RgsError as exc:  # e.g. the router's port still taken: try again later
+                print(f"{name} did not restart: {exc}", file=sys.stderr, flush=True)
+                due[name] = now + backoff[name].next_delay()
+        if not restart and len(due) == len(procs):
             return
 
 
@@ -255,6 +292,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = cli.add("up", "start the services of a profile as processes (Ctrl-C stops all)", cmd_up)
     p.add_argument("--profile", choices=sorted(PROFILES), default="local")
     p.add_argument("--zenoh-config", metavar="JSON5", help="Zenoh config file for the profile's router")
+    p.add_argument("--no-restart", action="store_true", help="leave a service that exits stopped (default: restart it)")
     p = cli.add("status", "list the services whose liveliness tokens are alive", cmd_status)
     p.add_argument("--timeout", type=float, default=1.0)
     p.add_argument("--json", action="store_true")

@@ -48,3 +48,50 @@ def test_up_local_profile_starts_every_service_and_stops_them_all(tmp_path, free
     assert proc.returncode == 0
     assert "all services stopped" in out
     assert "Traceback" not in out + log.read_text()
+
+
+@pytest.mark.slow
+def test_up_restarts_a_killed_service(tmp_path, router_process):
+    config = tmp_path / "rgs.yaml"
+    config.write_text(f"memory: {{log_path: {tmp_path / 'memory.log'}}}\n")
+    out = tmp_path / "up.out"
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "services",
+            "up",
+            "--profile",
+            "pc",
+            "--connect",
+            router_process,
+            "--config",
+            str(config),
+        ],
+        stdout=out.open("w"),
+        stderr=subprocess.STDOUT,
+        text=True,
+        start_new_session=True,
+    )
+    session = open_session(BusConfig(connect=[router_process]))
+    try:
+        assert wait_for_service(session, Keys(), "memory", 120), "memory did not come up"
+        os.kill(_started_pids(out, "memory")[0], signal.SIGKILL)
+        assert wait_for_service(session, Keys(), "memory", 60, alive=False), "the killed memory stayed listed"
+        assert wait_for_service(session, Keys(), "memory", 60), "memory was not restarted"
+        proc.send_signal(signal.SIGINT)
+        proc.wait(timeout=60)
+    finally:
+        session.close()
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+    text = out.read_text()
+    assert "memory exited with -9" in text
+    assert len(_started_pids(out, "memory")) == 2
+    assert "all services stopped" in text
+
+
+def _started_pids(out, name: str) -> list[int]:
+    """The pids ``rgs up`` printed for ``name``, in order."""
+    prefix = f"started {name} (pid "
+    return [int(line[len(prefix) :].rstrip(")")) for line in out.read_text().splitlines() if line.startswith(prefix)]
