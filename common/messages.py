@@ -95,7 +95,8 @@ class ColorFrame(Message):
 
 
 class DepthFrame(Message):
-    """Depth image aligned to colour: little-endian uint16 rows, metres = value·depth_scale; 0 = invalid."""
+    """Depth image aligned to colour, metres = value·depth_scale, 0 = invalid. ``encoding``:
+    'raw16' (little-endian uint16 rows) or 'png16' (the same values as a lossless 16-bit PNG)."""
 
     kind: Literal["DepthFrame"] = "DepthFrame"
     index: NonNegInt
@@ -103,6 +104,7 @@ class DepthFrame(Message):
     height: int = Field(gt=0)
     depth_scale: float = Field(gt=0, allow_inf_nan=False)
     aligned_to_color: bool = True
+    encoding: Literal["raw16", "png16"] = "raw16"
     data: bytes
 
 

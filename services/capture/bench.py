@@ -45,7 +45,12 @@ def bench_encode(n: int) -> dict[str, Any]:
     frame = RgbdFrame(0, 0.0, f.color, f.depth)
     out = {enc: timed(lambda enc=enc: color_message(frame, 0, enc, 90), n) for enc in ("jpeg", "png", "rgb8")}
     out["depth_u16"] = timed(lambda: depth_message(frame, 0, 0.001), n)
+    out["depth_png16"] = timed(lambda: depth_message(frame, 0, 0.001, "png16"), n)
     out["jpeg_bytes"] = len(color_message(frame, 0, "jpeg", 90).data)
+    out["depth_raw16_bytes"] = len(depth_message(frame, 0, 0.001).data)
+    out["depth_png16_bytes"] = len(depth_message(frame, 0, 0.001, "png16").data)
+    out["depth_png16_half"] = timed(lambda: depth_message(frame, 0, 0.001, "png16", 2), n)
+    out["depth_png16_half_bytes"] = len(depth_message(frame, 0, 0.001, "png16", 2).data)
     out["ratio_jpeg_vs_rgb8"] = round(out["jpeg"]["median_ms"] / max(out["rgb8"]["median_ms"], 1e-6), 1)
     return out
 

@@ -18,6 +18,7 @@ import numpy as np
 
 from common.codec import encode, encoding_of
 from common.errors import RgsError
+from common.frames import decimate_depth, encode_depth
 from common.messages import AudioChunk, CameraInfo, ColorFrame, DepthFrame, Message, now_ns
 from services.capture.base import AudioBlock, AudioSource, CameraCalibration, FrameSource, RgbdFrame, ended
 from services.capture.settings import Settings as CaptureSettings
@@ -70,13 +71,16 @@ def color_message(frame: RgbdFrame, stamp_ns: int, encoding: str = "jpeg", quali
     return ColorFrame(stamp_ns=stamp_ns, index=frame.index, width=w, height=h, encoding=encoding, data=data)  # type: ignore[arg-type]
 
 
-def depth_message(frame: RgbdFrame, stamp_ns: int, depth_scale: float) -> DepthFrame:
-    """A DepthFrame (little-endian uint16 rows) of a frame whose depth is aligned to colour."""
+def depth_message(
+    frame: RgbdFrame, stamp_ns: int, depth_scale: float, encoding: str = "raw16", decimation: int = 1
+) -> DepthFrame:
+    """A DepthFrame (raw16 or lossless png16, optionally decimated) of a frame whose depth is aligned to colour."""
     depth = frame.depth
     if depth is None or depth.ndim != 2 or depth.dtype != np.uint16:
         raise RgsError(f"frame {frame.index}: depth must be HxW uint16")
     if depth.shape != frame.color.shape[:2]:
         raise RgsError(f"frame {frame.index}: depth {depth.shape} is not aligned to colour {frame.color.shape[:2]}")
+    depth = decimate_depth(depth, decimation)
     h, w = depth.shape
     return DepthFrame(
         stamp_ns=stamp_ns,
@@ -85,7 +89,8 @@ def depth_message(frame: RgbdFrame, stamp_ns: int, depth_scale: float) -> DepthF
         height=h,
         depth_scale=depth_scale,
         aligned_to_color=True,
-        data=np.ascontiguousarray(depth).astype("<u2").tobytes(),
+        encoding=encoding,  # type: ignore[arg-type]
+        data=encode_depth(depth, encoding),
     )
 
 
@@ -154,8 +159,9 @@ class Capture:
         stamp = self.start_ns + int(round(frame.t_s * 1e9))
         try:
             color = color_message(frame, stamp, s.color_encoding, s.jpeg_quality)
+            has_depth = frame.depth is not None and k and k.has_depth
             depth = (
-                depth_message(frame, stamp, k.depth_scale) if (frame.depth is not None and k and k.has_depth) else None
+                depth_message(frame, stamp, k.depth_scale, s.depth_encoding, s.depth_decimation) if has_depth else None
             )
         except RgsError as exc:
             self.counts["dropped"] += 1

@@ -36,6 +36,12 @@ class Settings(BaseModel):
     chunk_ms: int = Field(40, ge=20, le=100, description="audio chunk length, 20-100 ms")
     color_encoding: Literal["jpeg", "png", "rgb8"] = Field("jpeg", description="encoding of the colour frames")
     jpeg_quality: int = Field(90, ge=1, le=100, description="JPEG quality of the colour frames, 1-100")
+    depth_encoding: Literal["raw16", "png16"] = Field(
+        "raw16", description="encoding of the depth frames: raw16 (raw rows) | png16 (lossless, for a narrow link)"
+    )
+    depth_decimation: int = Field(
+        1, ge=1, le=4, description="shrink depth this many times each way (block median, as a sensor's filter), 1-4"
+    )
     realtime: bool = Field(True, description="pace offline sources in real time (--no-realtime: as fast as possible)")
     loop: bool = Field(False, description="loop offline sources")
     seed: int = Field(0, description="scenario renderer seed")
