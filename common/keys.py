@@ -76,6 +76,18 @@ class Keys:
     def health_all(self) -> str:
         return f"{self.prefix}/health/*"
 
+    def beat(self, service: str) -> str:
+        """Heartbeat key of one service (a Heartbeat put every period, and a queryable for the latest)."""
+        return f"{self.health(service)}/beat"
+
+    @property
+    def beat_all(self) -> str:
+        return f"{self.prefix}/health/*/beat"
+
+    def service_of_beat(self, beat_key: str) -> str:
+        """Service name from a heartbeat key built by ``beat``."""
+        return str(beat_key).rsplit("/", 2)[-2]
+
     @property
     def everything(self) -> str:
         return f"{self.prefix}/**"

@@ -14,18 +14,44 @@ import math
 import time
 from typing import Annotated, Any, ClassVar, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, field_validator
+from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
-Vec2 = tuple[float, float]
-Vec3 = tuple[float, float, float]
-Box = tuple[float, float, float, float]  # x0, y0, x1, y1 in pixels
+# Bounds for hostile but valid messages: generous for real use (the largest of what the
+# simulator, perception and the tests produce is far below each), small enough that no field
+# can carry an absurd value or size. An out-of-bounds message fails validation, so the
+# subscriber drops it with one line naming the field.
+MAX_COORD_M = 1e3  # a 3-D point further than a kilometre from the head is no gaze target
+MAX_PIXELS = 1e5  # pixel coordinates (boxes, 2-D points), beyond any image side allowed
+MAX_SIDE = 8192  # image width and height
+MAX_SHIFT_S = 10.0  # the longest gaze shift (a human one lasts well under a second)
+MAX_AUDIO_S = 10.0  # the longest audio chunk
+MAX_SAMPLE_RATE = 192_000
+COMPRESSED_SLACK = 65_536  # headers and incompressible data: a compressed image may exceed its raw size a little
+MAX_IMAGE_BYTES = MAX_SIDE * MAX_SIDE * 3 * 2 + COMPRESSED_SLACK
+
+Name = Annotated[str, Field(max_length=128)]  # ids, sources, origins, joint and fault names
+Label = Annotated[str, Field(max_length=256)]  # labels and short reasons
+Text = Annotated[str, Field(max_length=4096)]  # one utterance, one reasoned answer
+LongText = Annotated[str, Field(max_length=16_384)]  # a scene description, a window's transcript
+Coord = Annotated[float, Field(ge=-MAX_COORD_M, le=MAX_COORD_M)]
+Pixel = Annotated[float, Field(ge=-MAX_PIXELS, le=MAX_PIXELS)]
+Side = Annotated[int, Field(gt=0, le=MAX_SIDE)]
+
+Vec2 = tuple[Pixel, Pixel]
+Vec3 = tuple[Coord, Coord, Coord]
+Box = tuple[Pixel, Pixel, Pixel, Pixel]  # x0, y0, x1, y1 in pixels
 Matrix4 = tuple[
-    tuple[float, float, float, float],
-    tuple[float, float, float, float],
-    tuple[float, float, float, float],
-    tuple[float, float, float, float],
+    tuple[Coord, Coord, Coord, Coord],
+    tuple[Coord, Coord, Coord, Coord],
+    tuple[Coord, Coord, Coord, Coord],
+    tuple[Coord, Coord, Coord, Coord],
 ]
 NonNegInt = Annotated[int, Field(ge=0)]
+
+
+def _check_size(data: bytes | None, limit: int, what: str) -> None:
+    if data is not None and len(data) > limit:
+        raise ValueError(f"{what}: {len(data)} bytes, more than the {limit} its size allows")
 
 
 def now_ns() -> int:
@@ -88,10 +114,16 @@ class ColorFrame(Message):
 
     kind: Literal["ColorFrame"] = "ColorFrame"
     index: NonNegInt
-    width: int = Field(gt=0)
-    height: int = Field(gt=0)
+    width: Side
+    height: Side
     encoding: Literal["jpeg", "png", "rgb8", "bgr8"]
     data: bytes
+
+    @model_validator(mode="after")
+    def _bounded_data(self) -> ColorFrame:
+        raw = self.width * self.height * 3
+        _check_size(self.data, raw if self.encoding in ("rgb8", "bgr8") else 2 * raw + COMPRESSED_SLACK, "data")
+        return self
 
 
 class DepthFrame(Message):
@@ -100,12 +132,18 @@ class DepthFrame(Message):
 
     kind: Literal["DepthFrame"] = "DepthFrame"
     index: NonNegInt
-    width: int = Field(gt=0)
-    height: int = Field(gt=0)
+    width: Side
+    height: Side
     depth_scale: float = Field(gt=0, allow_inf_nan=False)
     aligned_to_color: bool = True
     encoding: Literal["raw16", "png16"] = "raw16"
     data: bytes
+
+    @model_validator(mode="after")
+    def _bounded_data(self) -> DepthFrame:
+        raw = self.width * self.height * 2
+        _check_size(self.data, raw if self.encoding == "raw16" else 2 * raw + COMPRESSED_SLACK, "data")
+        return self
 
 
 class AudioChunk(Message):
@@ -113,26 +151,31 @@ class AudioChunk(Message):
 
     kind: Literal["AudioChunk"] = "AudioChunk"
     index: NonNegInt
-    sample_rate: int = Field(16000, gt=0)
+    sample_rate: int = Field(16000, gt=0, le=MAX_SAMPLE_RATE)
     channels: Literal[1] = 1
     data: bytes
+
+    @model_validator(mode="after")
+    def _bounded_data(self) -> AudioChunk:
+        _check_size(self.data, int(self.sample_rate * MAX_AUDIO_S) * 2, "data")
+        return self
 
 
 class CameraInfo(Message):
     """Pinhole intrinsics (pixels) and the camera's pose T_base_cam (optical frame → base)."""
 
     kind: Literal["CameraInfo"] = "CameraInfo"
-    width: int = Field(gt=0)
-    height: int = Field(gt=0)
-    fx: float = Field(gt=0, allow_inf_nan=False)
-    fy: float = Field(gt=0, allow_inf_nan=False)
-    cx: float
-    cy: float
-    distortion: list[float] = Field(default_factory=list)
-    depth_scale: float = Field(0.001, gt=0)
+    width: Side
+    height: Side
+    fx: float = Field(gt=0, le=MAX_PIXELS, allow_inf_nan=False)
+    fy: float = Field(gt=0, le=MAX_PIXELS, allow_inf_nan=False)
+    cx: Pixel
+    cy: Pixel
+    distortion: list[float] = Field(default_factory=list, max_length=16)
+    depth_scale: float = Field(0.001, gt=0, le=1.0)
     has_depth: bool = True
     T_base_cam: Matrix4
-    source: str = ""
+    source: Label = ""
 
 
 # --------------------------------------------------------------------------- perception
@@ -148,8 +191,8 @@ class Candidate(_Finite):
 
     mark: int = Field(ge=1)
     category: Literal["person", "object"]
-    track_id: str
-    label: str = ""
+    track_id: Name
+    label: Label = ""
     box: Box
     face_box: Box | None = None
     point_2d: Vec2
@@ -167,12 +210,12 @@ class SceneEvent(_Finite):
     """
 
     type: Literal["entered", "left", "waving", "pointing", "looking", "speaking"]
-    actor: str  # track id
+    actor: Name  # track id
     actor_mark: int | None = None
     target_mark: int | None = None
-    target_track: str | None = None
-    text: str | None = None
-    onset_s: float = 0.0
+    target_track: Name | None = None
+    text: Text | None = None
+    onset_s: float = Field(0.0, ge=-3600.0, le=3600.0)
     confidence: float = Field(1.0, ge=0.0, le=1.0)
 
 
@@ -184,16 +227,23 @@ class SceneObservation(Message):
     cycle: NonNegInt
     window_start_ns: NonNegInt = 0
     window_end_ns: NonNegInt = 0
-    description: str = ""
-    candidates: list[Candidate] = Field(default_factory=list)
-    events: list[SceneEvent] = Field(default_factory=list)
-    transcript: str = ""
+    description: LongText = ""
+    candidates: list[Candidate] = Field(default_factory=list, max_length=256)
+    events: list[SceneEvent] = Field(default_factory=list, max_length=1024)
+    transcript: LongText = ""
     image: bytes | None = None
-    image_width: int = 0
-    image_height: int = 0
-    source: str = ""
+    image_width: int = Field(0, ge=0, le=MAX_SIDE)
+    image_height: int = Field(0, ge=0, le=MAX_SIDE)
+    source: Label = ""
     frame_index: NonNegInt | None = None  # the colour frame the image and candidates are from (None: not said)
-    timings_ms: dict[str, float] = Field(default_factory=dict)
+    timings_ms: dict[Name, float] = Field(default_factory=dict, max_length=256)
+
+    @model_validator(mode="after")
+    def _bounded_image(self) -> SceneObservation:
+        sized = self.image_width > 0 and self.image_height > 0
+        limit = 2 * self.image_width * self.image_height * 3 + COMPRESSED_SLACK if sized else MAX_IMAGE_BYTES
+        _check_size(self.image, limit, "image")
+        return self
 
     def candidate(self, mark: int) -> Candidate | None:
         """The candidate with ``mark``, or None."""
@@ -215,15 +265,15 @@ class GazeTarget(Message):
     kind: Literal["GazeTarget"] = "GazeTarget"
     cycle: NonNegInt
     mark: int | None = None
-    track_id: str | None = None
+    track_id: Name | None = None
     category: Literal["person", "object"] | None = None
-    label: str = ""
+    label: Label = ""
     regularity: Regularity = "none"
     box: Box | None = None
     point_2d: Vec2 | None = None
     point_3d: Vec3 | None = None
     source: Source = "rules"
-    reason: str = ""
+    reason: Text = ""
     latency_s: float = Field(0.0, ge=0)
 
     @field_validator("point_3d")
@@ -234,17 +284,20 @@ class GazeTarget(Message):
         return value
 
 
+MAX_HISTORY = 1024  # cycles of interaction history (the paper keeps 10)
+
+
 class HistoryEntry(_Finite):
     """One past cycle in the interaction memory (text only)."""
 
     cycle: NonNegInt
     stamp_ns: NonNegInt = 0
-    description: str = ""
-    transcript: str = ""
-    events: list[SceneEvent] = Field(default_factory=list)
+    description: LongText = ""
+    transcript: LongText = ""
+    events: list[SceneEvent] = Field(default_factory=list, max_length=1024)
     target_mark: int | None = None
-    target_track: str | None = None
-    target_label: str = ""
+    target_track: Name | None = None
+    target_label: Label = ""
     target_regularity: Regularity = "none"
 
 
@@ -252,11 +305,11 @@ class InteractionHistory(Message):
     """H_{t-1} = {T_{t-1}^{i,*}, I_{t-1}^{m,*,f}, T_{t-1}^{g,full}, T_{t-k:t-1}^{hist}}."""
 
     kind: Literal["InteractionHistory"] = "InteractionHistory"
-    k: int = Field(10, ge=0)
+    k: int = Field(10, ge=0, le=MAX_HISTORY)
     last_cycle: int | None = None
     previous_scene: SceneObservation | None = None
     previous_target: GazeTarget | None = None
-    entries: list[HistoryEntry] = Field(default_factory=list)
+    entries: list[HistoryEntry] = Field(default_factory=list, max_length=MAX_HISTORY)
 
 
 # --------------------------------------------------------------------------- motion / actuation
@@ -275,11 +328,11 @@ class GazeShift(Message):
     eye_final: EyePose
     head_final: HeadPose
     code: int | None = None
-    code_probs: list[float] = Field(default_factory=list)
+    code_probs: list[float] = Field(default_factory=list, max_length=4096)
     refined: bool = False
-    clamped: list[str] = Field(default_factory=list)
+    clamped: list[Name] = Field(default_factory=list, max_length=64)
     rest_pose_assumed: bool = False
-    duration_s: float | None = Field(None, gt=0)
+    duration_s: float | None = Field(None, gt=0, le=MAX_SHIFT_S)
     latency_s: float = Field(0.0, ge=0)
 
 
@@ -292,9 +345,9 @@ class JointState(Message):
     torque_on: bool = False
     moving: bool = False
     mode: Literal["idle", "shift", "fixation", "hold", "rest", "estop", "fault"] = "idle"
-    clamped: list[str] = Field(default_factory=list)
-    faults: list[str] = Field(default_factory=list)
-    backend: str = ""
+    clamped: list[Name] = Field(default_factory=list, max_length=64)
+    faults: list[Label] = Field(default_factory=list, max_length=256)
+    backend: Name = ""
 
 
 class EmergencyStop(Message):
@@ -302,8 +355,48 @@ class EmergencyStop(Message):
 
     kind: Literal["EmergencyStop"] = "EmergencyStop"
     engage: bool = True
-    reason: str = ""
-    origin: str = ""
+    reason: Label = ""
+    origin: Name = ""
+
+
+# --------------------------------------------------------------------------- health
+
+
+class TopicHealth(_Finite):
+    """One topic of a service, counted since it started; times are the service's wall clock (ns)."""
+
+    received: NonNegInt = 0  # messages handed to the service
+    published: NonNegInt = 0  # messages put (or replies given, for a queryable)
+    bad: NonNegInt = 0  # payloads that did not decode or validate
+    stale: NonNegInt = 0  # dropped: stamped too long ago
+    future: NonNegInt = 0  # dropped: stamped ahead of the receiver's clock
+    failed: NonNegInt = 0  # the service's handler raised
+    last_in_ns: NonNegInt | None = None
+    last_out_ns: NonNegInt | None = None
+
+
+class Heartbeat(Message):
+    """A service's health, put every ``period_s`` on ``rgs/<robot>/health/<service>/beat``.
+
+    ``stalled`` holds the service's own findings (a handler running too long; an output it
+    expects missing while its inputs keep arriving); empty while it makes progress.
+    ``beat_age_s`` is 0 on a put; a reply to a GET says how long ago the last put was.
+    """
+
+    kind: Literal["Heartbeat"] = "Heartbeat"
+    service: Name
+    pid: NonNegInt
+    host: Label = ""
+    uptime_s: float = Field(ge=0)
+    period_s: float = Field(gt=0)
+    beat_age_s: float = Field(0.0, ge=0)
+    topics: dict[Name, TopicHealth] = Field(default_factory=dict, max_length=256)
+    notes: dict[Name, NonNegInt] = Field(default_factory=dict, max_length=256)
+    last_error: Text = ""
+    last_error_ns: NonNegInt | None = None
+    last_input_ns: NonNegInt | None = None
+    last_output_ns: NonNegInt | None = None
+    stalled: list[Label] = Field(default_factory=list, max_length=64)
 
 
 MESSAGE_TYPES: tuple[type[Message], ...] = (
@@ -317,6 +410,7 @@ MESSAGE_TYPES: tuple[type[Message], ...] = (
     GazeShift,
     JointState,
     EmergencyStop,
+    Heartbeat,
 )
 BY_KIND: dict[str, type[Message]] = {t.model_fields["kind"].default: t for t in MESSAGE_TYPES}
 

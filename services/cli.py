@@ -157,20 +157,46 @@ def cmd_echo(args: argparse.Namespace) -> int:
 
 
 def cmd_status(args: argparse.Namespace) -> int:
-    from common.bus import alive_services, open_session
+    from common.bus import open_session, service_health
     from common.keys import Keys
 
     bus = bus_config(args)
+    expected = PROFILES[args.profile] if args.profile else []
     session = open_session(bus)
     try:
-        names = alive_services(session, Keys(bus.robot), args.timeout)
+        health = service_health(session, Keys(bus.robot), args.timeout, expected=expected)
     finally:
         session.close()
+    states = {state: [n for n, h in health.items() if h.state == state] for state in ("alive", "stalled", "gone")}
     if args.json:
-        print(json.dumps({"robot": bus.robot, "alive": names}))
+        print(json.dumps({"robot": bus.robot, **states, "services": {n: h.to_dict() for n, h in health.items()}}))
     else:
-        print(f"robot {bus.robot!r}: {len(names)} alive" + "".join(f"\n  {n}" for n in names))
+        counts = ", ".join(f"{len(names)} {state}" for state, names in states.items())
+        print(f"robot {bus.robot!r}: {counts}" + "".join(f"\n  {status_line(h)}" for h in health.values()))
     return 0
+
+
+def status_line(health: Any) -> str:
+    """One line of ``rgs status``: name, state, process and uptime, per-topic counts, reasons, last error."""
+    parts = [f"{health.service:<12} {health.state:<8}"]
+    beat = health.beat
+    if beat is not None:
+        parts.append(f"pid {beat.pid} up {beat.uptime_s:.0f} s")
+        for topic, t in beat.topics.items():
+            flow = " ".join(f"{what} {n}" for what, n in (("in", t.received), ("out", t.published)) if n)
+            drops = ", ".join(
+                f"{n} {what}"
+                for what, n in (("bad", t.bad), ("stale", t.stale), ("future", t.future), ("failed", t.failed))
+                if n
+            )
+            parts.append(f"{topic}: {flow or 'none'}" + (f" (dropped {drops})" if drops else ""))
+        parts += [f"{name} {n}" for name, n in beat.notes.items()]
+    line = "  ".join(parts)
+    if health.reasons:
+        line += "  — " + "; ".join(health.reasons)
+    if beat is not None and beat.last_error:
+        line += f"\n  {'':<12} last warning: {beat.last_error}"
+    return line
 
 
 def cmd_schema(args: argparse.Namespace) -> int:
@@ -293,8 +319,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--profile", choices=sorted(PROFILES), default="local")
     p.add_argument("--zenoh-config", metavar="JSON5", help="Zenoh config file for the profile's router")
     p.add_argument("--no-restart", action="store_true", help="leave a service that exits stopped (default: restart it)")
-    p = cli.add("status", "list the services whose liveliness tokens are alive", cmd_status)
-    p.add_argument("--timeout", type=float, default=1.0)
+    p = cli.add("status", "list the services: alive, stalled or gone, with their message counts", cmd_status)
+    p.add_argument("--timeout", type=float, default=1.0, help="seconds to wait for liveliness and heartbeat replies")
+    p.add_argument("--profile", choices=sorted(PROFILES), help="also list the profile's services that are not running")
     p.add_argument("--json", action="store_true")
     p = cli.add("echo", "print one JSON line per sample on a key expression", cmd_echo)
     p.add_argument("keyexpr", help="key expression, e.g. rgs/head/gaze/** (relative keys get rgs/<robot>/)")

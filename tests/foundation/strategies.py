@@ -9,7 +9,7 @@ from typing import Any, Literal, Union, get_args, get_origin
 
 import annotated_types as at
 from hypothesis import strategies as st
-from pydantic import BaseModel
+from pydantic import BaseModel, ValidationError
 from pydantic.fields import FieldInfo
 
 TEXT = st.text(st.characters(codec="utf-8", exclude_categories=("Cs",)), max_size=20)
@@ -81,4 +81,13 @@ def for_model(model: type[BaseModel]) -> st.SearchStrategy:
         for name, f in model.model_fields.items()
         if name not in ("schema_version", "kind")
     }
-    return st.fixed_dictionaries(fields).map(lambda kw: model.model_validate(kw))
+    # field by field, then the model's own checks (a payload's size against its image size)
+    return st.fixed_dictionaries(fields).filter(lambda kw: _valid(model, kw)).map(lambda kw: model.model_validate(kw))
+
+
+def _valid(model: type[BaseModel], kw: dict[str, Any]) -> bool:
+    try:
+        model.model_validate(kw)
+    except ValidationError:
+        return False
+    return True
