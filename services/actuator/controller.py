@@ -13,10 +13,11 @@ The clock is the controller's own monotonic clock (seconds); tests may pass a fa
 from __future__ import annotations
 
 import logging
+import math
 import os
 import threading
 import time
-from collections import deque
+from collections import Counter, deque
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -44,6 +45,8 @@ class ControlSettings(BaseModel):
     reconnect_s: float = Field(0.5, gt=0)
     torque_on_start: bool = False
     realtime_priority: int = Field(0, ge=0, le=99)  # SCHED_FIFO priority of the loop thread; 0 = off
+    max_shift_s: float = Field(10.0, gt=0)  # a shift asking for a longer head movement is refused
+    max_target_m: float = Field(20.0, gt=0)  # a target point farther from the head is refused
     trajectory: TrajectorySettings = Field(default_factory=TrajectorySettings)
 
 
@@ -67,10 +70,36 @@ def set_realtime(priority: int) -> bool:
     return True
 
 
+MAX_ANGLE_RAD = math.pi  # a final pose beyond half a turn is not a pose clamping could make sense of
+MAX_TEXT = 160  # characters of an inbound text (e-stop reason, origin) kept in the state and the log
+MAX_FAULTS = 16  # fault lines in one JointState
+
+
+def bounded_text(text: str, limit: int = MAX_TEXT) -> str:
+    """``text`` on one line, printable, at most ``limit`` characters (a longer one says how long it was)."""
+    head = text[: limit * 4]
+    line = " ".join("".join(c if c.isprintable() else " " for c in head).split())
+    if len(text) <= limit and len(line) <= limit:
+        return line
+    return line[: limit - 24].rstrip() + f"… ({len(text)} characters)"
+
+
 def _pose(values: np.ndarray) -> tuple[EyePose, HeadPose]:
     return EyePose(yaw=float(values[0]), pitch=float(values[1])), HeadPose(
         yaw=float(values[2]), pitch=float(values[3]), roll=float(values[4])
     )
+
+
+def _check_plan(plan: ShiftPlan) -> None:
+    """RejectedInput when a plan has a non-finite duration or pose anywhere it will be sampled."""
+    with np.errstate(all="ignore"):
+        durations = (plan.eye_duration, plan.head_duration)
+        if not all(math.isfinite(d) and d >= 0 for d in durations):
+            raise RejectedInput(f"plan durations {durations} are not finite")
+        times = np.linspace(0.0, plan.duration, 9)
+        poses = np.array([plan.joints_at(float(t)) for t in times])
+        if not (np.all(np.isfinite(poses)) and np.all(np.isfinite(plan.head.coeffs))):
+            raise RejectedInput("the planned trajectory is not finite")
 
 
 class Controller:
@@ -98,6 +127,8 @@ class Controller:
         self.clamped: list[str] = []
         self._final_clamped: list[str] = []
         self.faults: list[str] = []
+        self.refused: Counter[str] = Counter()  # shifts refused, by why (invalid, estop, plan)
+        self.gates: dict[str, object] = {}  # the service's inbound checks, by what they check
         self.estopped = False
         self.estop_reason = ""
         self.connected = False
@@ -115,26 +146,48 @@ class Controller:
 
     # ----------------------------------------------------------------- inbound (any thread)
     def submit(self, shift: GazeShift) -> None:
-        """Queue a gaze shift; it pre-empts any motion on the next tick."""
-        self._validate(shift)
+        """Queue a gaze shift; it pre-empts any motion on the next tick. RejectedInput (counted in
+        ``refused``) when it cannot be executed: absurd values, or the emergency stop engaged."""
+        try:
+            self._validate(shift)
+        except RejectedInput:
+            self.refused["invalid"] += 1
+            raise
         with self._lock:
+            if self.estopped:
+                self.refused["estop"] += 1
+                raise RejectedInput(f"emergency stop engaged ({self.estop_reason})")
             self._pending = shift
 
     def _validate(self, shift: GazeShift) -> None:
-        values = [*shift.eye_final.as_tuple(), *shift.head_final.as_tuple(), *shift.target_point]
-        if not np.all(np.isfinite(values)):
+        """Refuse what no plan can be made of; within these bounds the limiter clamps the pose."""
+        pose = [*shift.eye_final.as_tuple(), *shift.head_final.as_tuple()]
+        target = np.asarray(shift.target_point, float)
+        if not np.all(np.isfinite([*pose, *target])):
             raise RejectedInput("gaze shift with a non-finite pose or target")
+        far = [f"{j} {math.degrees(v):.3g}°" for j, v in zip(JOINTS, pose) if abs(v) > MAX_ANGLE_RAD]
+        if far:
+            raise RejectedInput(f"final pose beyond ±180°: {', '.join(far)}")
+        distance = math.hypot(*target.tolist())
+        if not distance <= self.settings.max_target_m:
+            raise RejectedInput(f"target point {distance:.3g} m away (at most {self.settings.max_target_m:g} m)")
+        if shift.duration_s is not None and not (
+            math.isfinite(shift.duration_s) and 0 < shift.duration_s <= self.settings.max_shift_s
+        ):
+            raise RejectedInput(f"duration {shift.duration_s:.3g} s (at most {self.settings.max_shift_s:g} s)")
 
     def emergency_stop(self, message: EmergencyStop) -> None:
         """engage=True: release torque at once (from the caller's thread); False: clear."""
         with self._lock:
             if not message.engage:
                 if self.estopped:
-                    log.warning("emergency stop cleared (%s)", message.reason or message.origin or "no reason")
+                    log.warning(
+                        "emergency stop cleared (%s)", bounded_text(message.reason or message.origin or "no reason")
+                    )
                 self.estopped = False
                 return
             self.estopped = True
-            self.estop_reason = message.reason or message.origin or "emergency stop"
+            self.estop_reason = bounded_text(message.reason or message.origin or "emergency stop")
             self._pending = None
         try:
             self.backend.release()
@@ -256,15 +309,22 @@ class Controller:
             self.limiter.velocity[i] = 0.0
 
     def _begin_shift(self, shift: GazeShift, now: float) -> None:
+        final = np.array([*shift.eye_final.as_tuple(), *shift.head_final.as_tuple()])
+        final, clamped = self.limiter.clamp(final)
+        previous = self.motion
+        try:
+            self._plan(final, np.asarray(shift.target_point, float), now, "shift", shift.duration_s)
+        except (ArithmeticError, ValueError, RejectedInput) as exc:  # never raise inside the tick
+            self.motion = previous
+            self.refused["plan"] += 1
+            log.warning("shift %d refused: no plan can be made of it (%s)", shift.cycle, exc)
+            return
         if not self.torque_on:
             self._engage()
         self.rested = False
-        final = np.array([*shift.eye_final.as_tuple(), *shift.head_final.as_tuple()])
-        final, clamped = self.limiter.clamp(final)
         self._final_clamped = clamped
         if clamped:
             log.info("shift %d clamped to the joint limits: %s", shift.cycle, clamped)
-        self._plan(final, np.asarray(shift.target_point, float), now, "shift", shift.duration_s)
         self.watchdog.feed(now)
         log.debug(
             "shift %d planned: eyes %.0f ms, head %.0f ms",
@@ -290,6 +350,7 @@ class Controller:
             min_head_duration_s=min_head_s or 0.0,
             vor=purpose == "shift",
         )
+        _check_plan(plan)
         self.motion = _Motion(plan, now, final, purpose)
 
     def _begin_rest(self, now: float) -> None:
@@ -393,7 +454,9 @@ class Controller:
     # ----------------------------------------------------------------- state
     def _state(self) -> JointState:
         eye, head = _pose(self.measured)
-        faults = list(self.faults)
+        faults = [bounded_text(f) for f in self.faults[:MAX_FAULTS]]
+        if len(self.faults) > MAX_FAULTS:
+            faults[-1] = f"... and {len(self.faults) - MAX_FAULTS + 1} more faults"
         if self.estopped:
             faults.append(f"estop: {self.estop_reason}")
         moving = (

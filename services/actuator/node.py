@@ -34,6 +34,29 @@ class StateThrottle:
             self._publish(state)
 
 
+def estop_of(payload: bytes, key: str) -> EmergencyStop | None:
+    """The EmergencyStop in ``payload``; an unreadable one that still names the kind and does not
+    say engage=false becomes an engaging stop (fail safe); anything else is logged and None."""
+    from common.codec import decode, unpack
+    from common.errors import DecodeError
+    from services.actuator.controller import bounded_text
+
+    try:
+        return decode(payload, EmergencyStop, key)
+    except DecodeError as exc:
+        problem = bounded_text(str(exc))
+    try:
+        data = unpack(payload)
+    except DecodeError:
+        data = {}
+    if data.get("kind") != "EmergencyStop" or data.get("engage", True) is False:
+        log.warning("dropped a bad message on %s: %s", key, problem)
+        return None
+    reason = bounded_text(str(data.get("reason") or ""), 120) or "unreadable emergency stop"
+    log.warning("unreadable emergency stop on %s engages anyway: %s", key, problem)
+    return EmergencyStop(engage=True, reason=reason, origin=bounded_text(str(data.get("origin") or ""), 100))
+
+
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     from common.cli import add_settings_arguments
 
@@ -61,6 +84,8 @@ def build_controller(settings: Settings, on_state=None):
         rest_after_s=settings.rest_after_s,
         torque_on_start=settings.torque_on_start,
         realtime_priority=settings.realtime_priority,
+        max_shift_s=settings.max_shift_s,
+        max_target_m=settings.max_target_m,
     )
     return Controller(robot, backend, control, on_state=on_state)
 
@@ -68,14 +93,25 @@ def build_controller(settings: Settings, on_state=None):
 def serve(node, settings: Settings):
     """Wire a controller to an open Node and start it; returns the controller
     (``stop(rest=True)`` it when the node stops)."""
+    from services.actuator.inbound import InboundGate, InboundSettings
+
     state_pub = node.publisher("joint_state", JointState)
     controller = build_controller(settings, on_state=StateThrottle(state_pub.put, settings.state_rate_hz))
+    trust = InboundSettings(
+        max_stamp_ahead_s=settings.max_stamp_ahead_s,
+        max_stamp_age_s=settings.max_stamp_age_s,
+        max_cycle_jump=settings.max_cycle_jump,
+    )
+    shifts, releases = InboundGate("gaze shift", trust), InboundGate("emergency-stop release", trust)
+    controller.gates = {"shift": shifts, "estop_release": releases}
 
     def on_shift(shift: GazeShift, key: str) -> None:
+        if shifts.check(shift.stamp_ns, shift.cycle) is not None:
+            return  # logged (rate-limited) and counted by the gate
         try:
             controller.submit(shift)
         except RejectedInput as exc:
-            log.warning("dropped a gaze shift on %s: %s", key, exc)
+            log.warning("shift %d from %s refused: %s", shift.cycle, key, exc)
             return
         log.info(
             "shift %d from %s: eye (%.1f°, %.1f°) head (%.1f°, %.1f°, %.1f°)",
@@ -84,7 +120,20 @@ def serve(node, settings: Settings):
             *(v * 57.29578 for v in (*shift.eye_final.as_tuple(), *shift.head_final.as_tuple())),
         )
 
-    node.subscribe("estop", EmergencyStop, lambda msg, key: controller.emergency_stop(msg))
+    def on_estop(sample) -> None:
+        """Engaging is obeyed whatever its stamp, and even when the message is unreadable (its
+        kind says EmergencyStop and it does not say engage=false); a release must be believable."""
+        try:
+            message = estop_of(sample.payload.to_bytes(), str(sample.key_expr))
+            if message is None or (not message.engage and releases.check(message.stamp_ns) is not None):
+                return
+            controller.emergency_stop(message)
+        except Exception:  # a service never dies from a callback
+            log.exception("emergency-stop handler failed")
+
+    # the e-stop key is read here, not through node.subscribe: a stop must not be lost to a
+    # validation or stamp check on the way
+    node._entities.append(node.session.declare_subscriber(node.key("estop"), on_estop))
     node.subscribe("shift", GazeShift, on_shift)
     if settings.backend == "sim":
         log.warning("actuator backend 'sim': no servos are driven")

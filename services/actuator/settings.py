@@ -30,6 +30,17 @@ class Settings(BaseModel):
         10.0, gt=0, description="watchdog: go to rest and release torque after this long without shifts, in s"
     )
     torque_on_start: bool = Field(False, description="pin goals and enable torque at start (off: at the first shift)")
+    max_shift_s: float = Field(10.0, gt=0, description="a shift asking for a longer head movement is refused, in s")
+    max_target_m: float = Field(20.0, gt=0, description="a shift whose target point is farther is refused, in m")
+    max_stamp_ahead_s: float = Field(
+        2.0, gt=0, description="a shift or e-stop release stamped further ahead of this clock is refused, in s"
+    )
+    max_stamp_age_s: float = Field(
+        30.0, gt=0, description="a shift or e-stop release stamped longer ago is refused, in s"
+    )
+    max_cycle_jump: int = Field(
+        100, ge=1, description="a shift numbered more cycles away from the current cycle is refused"
+    )
     realtime_priority: int = Field(
         0,
         ge=0,

@@ -7,10 +7,12 @@ import math
 
 import numpy as np
 import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 
 from common.errors import RejectedInput
 from common.geometry import gaze_error
-from common.messages import EmergencyStop
+from common.messages import EmergencyStop, EyePose, GazeShift, HeadPose
 from common.robot import JOINTS
 from services.actuator.controller import Controller, ControlSettings
 from services.actuator.joints import KinematicBackend
@@ -155,7 +157,9 @@ def test_emergency_stop_releases_torque_at_once_and_blocks_until_cleared(rig, cl
     state = run(controller, clock, DT)[0][1]
     assert state.mode == "estop" and not state.torque_on and any("estop" in f for f in state.faults)
     frozen = dict(backend.positions)
-    controller.submit(shift_to((1.0, -0.8, 0.0), [-40.0, 0.0, 0.0]))
+    with pytest.raises(RejectedInput, match="emergency stop engaged"):
+        controller.submit(shift_to((1.0, -0.8, 0.0), [-40.0, 0.0, 0.0]))
+    assert controller.refused["estop"] == 1
     run(controller, clock, 0.5)
     assert backend.positions == frozen and not backend.torque
     controller.emergency_stop(EmergencyStop(engage=False))
@@ -186,3 +190,47 @@ def test_shutdown_goes_to_rest_then_releases_torque(robot, shift_to):
     last_write = [w for kind, w in backend.log if kind == "write"][-1]
     assert np.allclose(last_write, [*eye, *head], atol=1e-4)
     assert not backend.torque
+
+
+finite = st.floats(allow_nan=False, allow_infinity=False)
+angle = st.one_of(st.floats(-4.0, 4.0), finite)
+coord = st.one_of(st.floats(-30.0, 30.0), finite)
+
+
+@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(
+    pose=st.lists(angle, min_size=5, max_size=5),
+    target=st.lists(coord, min_size=3, max_size=3),
+    duration=st.one_of(st.none(), st.floats(min_value=1e-9, allow_nan=False)),
+    second=st.lists(st.floats(-4.0, 4.0), min_size=5, max_size=5),
+)
+def test_no_gaze_shift_drives_a_joint_past_its_limits(robot, clock, pose, target, duration, second):
+    """Whatever finite values a GazeShift carries, every goal written stays inside the limits and
+    the loop never raises: the shift is refused, or clamped and executed (also when pre-empted)."""
+    backend = Recorder(robot)
+    controller = Controller(robot, backend, ControlSettings(), clock=clock)
+    controller.connect()
+    lo, hi, _, _ = joint_limits(robot)
+    for values in (pose, second):
+        shift = GazeShift.model_construct(
+            cycle=1,
+            stamp_ns=0,
+            target_point=tuple(target),
+            eye_start=EyePose(),
+            head_start=HeadPose(),
+            d_eye=EyePose(),
+            d_head=HeadPose(),
+            eye_final=EyePose(yaw=values[0], pitch=values[1]),
+            head_final=HeadPose(yaw=values[2], pitch=values[3], roll=values[4]),
+            duration_s=duration,
+        )
+        try:
+            controller.submit(shift)
+        except RejectedInput:
+            pass
+        for _ in range(15):
+            clock.advance(DT)
+            controller.tick()
+    writes = np.array([w for kind, w in backend.log if kind == "write"]).reshape(-1, len(JOINTS))
+    assert np.all(np.isfinite(writes))
+    assert np.all(writes >= lo - 1e-9) and np.all(writes <= hi + 1e-9)
