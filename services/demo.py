@@ -7,7 +7,12 @@ speech; a recorder in this process subscribes to what the services say and write
 * ``timeline.jsonl``  one line per cycle: what perception saw, the target and why, the shift;
 * ``frames/cycle_NNN.jpg``  the Set-of-Mark image of each cycle, the chosen mark circled;
 * ``joints.csv`` / ``joints.png``  the simulated head's joint trajectories;
-* ``summary.md``  a table per cycle, the scenario's expectation and whether it was met.
+* ``summary.md``  a table per cycle, the scenario's expectation and whether it was met;
+* ``summary.json``  the same per cycle (target, code, joint increments, per-stage latency) for tools.
+
+While it runs it prints a line per cycle. It exits non-zero when a service dies (naming it and its
+last log line), when no scene or no shift arrives, or when the scenario's expectation is not met;
+a scenario with speech needs a speech engine, checked before anything starts.
 """
 
 from __future__ import annotations
@@ -62,6 +67,17 @@ class Recording:
                 self.joints.append(message)
 
 
+def last_log_line(path: Path) -> str:
+    """The last non-empty line of a log file ('' when there is none)."""
+    try:
+        with path.open("rb") as f:
+            f.seek(max(0, f.seek(0, 2) - 8192))
+            lines = [ln.strip() for ln in f.read().decode(errors="replace").splitlines() if ln.strip()]
+    except OSError:
+        return ""
+    return lines[-1][:300] if lines else ""
+
+
 def service_command(
     name: str, endpoint: str, robot: str, extra: list[str] | tuple[str, ...] = (), log_level: str | None = None
 ) -> list[str]:
@@ -73,15 +89,15 @@ def service_command(
 def _service_command(name: str, endpoint: str, args: argparse.Namespace, out: Path) -> list[str]:
     extra = {
         "memory": ["--log-path", str(out / "memory.log")],
-        "actuator": ["--backend", "sim"],
-        "reasoner": [],
+        "actuator": ["--backend", "sim", "--state-rate-hz", "100"],  # every control tick's state: goal times
+        "reasoner": ["--cycle-s", f"{args.cycle_s:g}"],
         "motion": ["--seed", str(args.seed)],
-        "perception": [],
+        "perception": ["--cycle-s", f"{args.cycle_s:g}"],
         "capture": [
             "--source",
             "scenario",
             "--scenario",
-            str(args.scenario),
+            str(getattr(args, "scenario_file", None) or args.scenario),
             "--seed",
             str(args.seed),
             "--realtime",
@@ -99,11 +115,15 @@ def start_logged(cmd: list[str], log_file: Path) -> subprocess.Popen:
 
 
 def check_running(procs: dict[str, subprocess.Popen], logs: Path, may_end: tuple[str, ...] = ()) -> None:
-    """RgsError naming the first child that has exited (``may_end``: those allowed to end with 0)."""
+    """RgsError naming the first child that has exited, with its last log line (``may_end``: those
+    allowed to end with 0)."""
     for name, proc in procs.items():
         code = proc.poll()
         if code is not None and not (name in may_end and code == 0):
-            raise RgsError(f"{name} exited with code {code} (see {logs / (name + '.log')})")
+            log_file = logs / (name + ".log")
+            last = last_log_line(log_file)
+            said = f"; its last log line: {last}" if last else ""
+            raise RgsError(f"{name} exited with code {code}{said} (see {log_file})")
 
 
 def wait_for_services(
@@ -121,23 +141,57 @@ def wait_for_services(
                 raise RgsError(f"{name} did not come up in {timeout_s} s (see {logs / (name + '.log')})")
 
 
+def with_cycles(scenario: Any, cycles: int | None) -> Any:
+    """The scenario run for ``cycles`` cycles (events past the last one dropped; the expectation
+    dropped when its t0 is past it)."""
+    if not cycles or cycles == scenario.cycles:
+        return scenario
+    events = [ev for ev in scenario.events if ev.cycle < cycles]
+    expect = scenario.expect if scenario.expect is not None and scenario.expect.t0 < cycles else None
+    return type(scenario).model_validate(
+        {**scenario.model_dump(), "cycles": cycles, "events": [e.model_dump() for e in events], "expect": expect}
+    )
+
+
+def check_speech_engine(scenario: Any) -> None:
+    """MissingDependency before anything starts when the scenario speaks and no engine can."""
+    if any(ev.action == "speak" for ev in scenario.events):
+        from simulation.render.voice import require_engine
+
+        require_engine()
+
+
 def run_demo(args: argparse.Namespace) -> int:
+    import yaml
+
     from common.bus import free_local_endpoint, open_node
     from common.process import start_child, stop_all
     from common.scenario import load_scenario
 
-    scenario = load_scenario(args.scenario)
+    if args.cycles is not None and args.cycles < 1:
+        raise RgsError(f"--cycles must be at least 1, got {args.cycles}")
+    full = load_scenario(args.scenario)
+    scenario = with_cycles(full, args.cycles)
+    check_speech_engine(scenario)
     out = Path(args.out)
-    (out / "logs").mkdir(parents=True, exist_ok=True)
+    logs = out / "logs"
+    logs.mkdir(parents=True, exist_ok=True)
+    scenario_file = out / "scenario.yaml"
+    scenario_file.write_text(yaml.safe_dump(scenario.model_dump(mode="json"), sort_keys=False))
+    args.scenario_file, args.cycle_s = scenario_file, scenario.cycle_s
     endpoint = args.listen[0] if args.listen else free_local_endpoint()
+    robot = args.robot or "head"
     procs: dict[str, subprocess.Popen] = {}
     record = Recording()
+    live = LiveLines(record)
+    died: str | None = None
     print(f"[demo] scenario {scenario.name!r}: {scenario.cycles} cycles of {scenario.cycle_s} s", flush=True)
     try:
         procs["router"] = start_child(
             [sys.executable, "-m", "services", "router", f"--listen={endpoint}"], "listening on"
         )
-        with open_node(BusConfig(robot=args.robot or "head", connect=[endpoint]), "demo-recorder") as node:
+        print(f"[demo] router on {endpoint}: rgs echo --connect {endpoint} 'rgs/{robot}/gaze/**'", flush=True)
+        with open_node(BusConfig(robot=robot, connect=[endpoint]), "demo-recorder") as node:
             for topic, kind in (
                 ("scene", SceneObservation),
                 ("target", GazeTarget),
@@ -146,23 +200,131 @@ def run_demo(args: argparse.Namespace) -> int:
             ):
                 node.subscribe(topic, kind, record.add)
             for name in ORDER:
-                procs[name] = start_logged(_service_command(name, endpoint, args, out), out / "logs" / f"{name}.log")
-            wait_for_services(node, procs, ORDER, args.start_timeout, out / "logs")
-            print("[demo] services up: " + ", ".join(ORDER), flush=True)
-            procs["capture"] = start_logged(
-                _service_command("capture", endpoint, args, out), out / "logs" / "capture.log"
-            )
-            wait_for_end(
-                procs["capture"],
-                record,
-                scenario.cycles,
-                scenario.cycles * scenario.cycle_s + args.grace,
-                quiet_s=scenario.cycle_s + 2.0,
-            )
+                procs[name] = start_logged(_service_command(name, endpoint, args, out), logs / f"{name}.log")
+            try:
+                wait_for_services(node, procs, ORDER, args.start_timeout, logs)
+                print("[demo] services up: " + ", ".join(ORDER), flush=True)
+                procs["capture"] = start_logged(_service_command("capture", endpoint, args, out), logs / "capture.log")
+
+                def check() -> None:
+                    live.poll()
+                    check_running(procs, logs, may_end=("capture",))
+
+                wait_for_end(
+                    procs["capture"],
+                    record,
+                    scenario.cycles,
+                    scenario.cycles * scenario.cycle_s + args.grace,
+                    quiet_s=scenario.cycle_s + 2.0,
+                    check=check,
+                )
+                time.sleep(0.3)  # the last shift's first joint states
+                check_running(procs, logs, may_end=("capture",))
+            except RgsError as exc:
+                died = str(exc)
+            live.poll(final=True)
     finally:
         stop_all(procs)
-    write_report(out, scenario, record)
-    return 0
+    met = write_report(out, scenario, record, full.expect)
+    failures = [died] if died else []
+    if not record.scenes:
+        failures.append("no scene arrived (see logs/capture.log and logs/perception.log)")
+    elif not record.shifts:
+        failures.append("no gaze shift arrived (see logs/reasoner.log and logs/motion.log)")
+    if met is False:
+        failures.append("the scenario's expectation is not met")
+    for failure in failures:
+        print(f"[demo] FAILED: {failure}", file=sys.stderr, flush=True)
+    return 1 if failures else 0
+
+
+class LiveLines:
+    """One printed line per cycle once its target has come (and its shift and first joint goal,
+    or a moment after the target)."""
+
+    def __init__(self, record: Recording, wait_s: float = 0.5) -> None:
+        self.record, self.wait_s = record, wait_s
+        self.printed: set[int] = set()
+
+    def poll(self, final: bool = False) -> None:
+        now = time.time_ns()
+        with self.record.lock:
+            cycles = sorted(set(self.record.targets) - self.printed)
+        for cycle in cycles:
+            row = cycle_row(cycle, self.record)
+            arrived = self.record.arrived_ns.get(("GazeTarget", cycle), now)
+            complete = row["latency_ms"]["actuator"] is not None or row["target"]["source"] == "hold"
+            if final or complete or now - arrived > self.wait_s * 1e9:
+                self.printed.add(cycle)
+                print("[demo] " + live_line(row), flush=True)
+
+
+def live_line(row: dict[str, Any]) -> str:
+    """``cycle 3: saw ... -> [2] red cup (object, rules) code 5 | perception 80 ms, ...``."""
+    t = row["target"]
+    lat = " ".join(f"{k} {v:.0f}" for k, v in row["latency_ms"].items() if v is not None)
+    seen = row.get("seen") or "nothing"
+    return (
+        f"cycle {row['cycle']}: saw {seen} -> [{t['mark']}] {t['label'] or '-'} ({t['category'] or '-'}, "
+        f"{t['source']}) code {row['code'] if row['code'] is not None else '-'} | ms: {lat or '-'}"
+    )
+
+
+def _ms(a_ns: int | None, b_ns: int | None) -> float | None:
+    return None if a_ns is None or b_ns is None or not a_ns or not b_ns else round((b_ns - a_ns) / 1e6, 1)
+
+
+def first_goal_ns(joints: list[JointState], after_ns: int) -> int | None:
+    """Stamp of the actuator's first joint state of a shift begun after ``after_ns``: the state it
+    publishes right after writing that tick's servo goals. None when no state came, or the head was
+    still moving from the shift before (then the new shift's first goal cannot be told apart)."""
+    before: JointState | None = None
+    for state in joints:
+        if state.stamp_ns < after_ns:
+            before = state
+            continue
+        if state.mode == "shift":
+            return None if before is not None and before.mode == "shift" else state.stamp_ns
+        before = state
+    return None
+
+
+def cycle_row(cycle: int, record: Recording) -> dict[str, Any]:
+    """One cycle of ``summary.json``: what was seen, the target, the shift and the stage latencies
+    (each from the stamp of the stage before; perception from the window's end)."""
+    with record.lock:
+        scene, target, shift = record.scenes.get(cycle), record.targets.get(cycle), record.shifts.get(cycle)
+        joints = sorted(record.joints, key=lambda j: j.stamp_ns)
+    goal = first_goal_ns(joints, shift.stamp_ns) if shift is not None else None
+    window_end = scene.window_end_ns if scene is not None else None
+    latency = {
+        "perception": _ms(window_end, scene.stamp_ns if scene else None),
+        "reasoner": _ms(scene.stamp_ns if scene else None, target.stamp_ns if target else None),
+        "motion": _ms(target.stamp_ns if target else None, shift.stamp_ns if shift else None),
+        "actuator": _ms(shift.stamp_ns if shift else None, goal),
+        "end_to_end": _ms(window_end, goal),
+    }
+    seen = None
+    if scene is not None:
+        things = ", ".join(f"[{c.mark}] {c.label or c.category}" for c in scene.candidates) or "nothing"
+        events = ", ".join(f"{e.type} {e.actor}" + (f" '{e.text}'" if e.text else "") for e in scene.events)
+        seen = things + (f"; {events}" if events else "")
+    return {
+        "cycle": cycle,
+        "seen": seen,
+        "target": {
+            "mark": target.mark if target else None,
+            "label": target.label if target else None,
+            "category": target.category if target else None,
+            "source": target.source if target else None,
+            "reason": target.reason if target else None,
+            "point_3d": list(target.point_3d) if target and target.point_3d is not None else None,
+        },
+        "code": shift.code if shift else None,
+        "d_eye": list(shift.d_eye.as_tuple()) if shift else None,
+        "d_head": list(shift.d_head.as_tuple()) if shift else None,
+        "latency_ms": latency,
+    }
 
 
 def wait_for_end(
@@ -278,17 +440,26 @@ def _plot_joints(out: Path, joints: list[JointState], cycle_s: float) -> None:
     plt.close(fig)
 
 
-def _expectation(scenario: Any, record: Recording, tolerance_m: float = 0.25) -> str:
-    """Whether the expected entity was chosen at t0+1 or t0+2 (the paper's scoring).
+def _expectation(
+    scenario: Any, record: Recording, expect: Any = None, tolerance_m: float = 0.25
+) -> tuple[bool | None, str]:
+    """Whether the expected entity was chosen at t0+1 or t0+2 (the paper's scoring), and the verdict
+    line; None when the scenario states none or the run has no cycle t0+1 (``expect``: the full
+    scenario's expectation, when the run was cut short).
 
     Perception's track ids are its own, so a chosen target counts when its 3-D point lies
     within ``tolerance_m`` of the expected entity's scenario position."""
-    if scenario.expect is None:
-        return "The scenario states no expectation."
-    t0, want = scenario.expect.t0, scenario.expect.target
+    expect = expect if expect is not None else scenario.expect
+    if expect is None:
+        return None, "The scenario states no expectation."
+    t0, want = expect.t0, expect.target
+    if scenario.cycles <= t0 + 1:
+        return None, f"Expectation not checked: `{want}` is expected at cycle {t0 + 1} or {t0 + 2}, past the run."
     where = np.asarray(scenario.position_of(want))
     parts, met = [], False
     for cycle in (t0 + 1, t0 + 2):
+        if cycle >= scenario.cycles:
+            continue
         target = record.targets.get(cycle)
         if target is None or target.point_3d is None:
             parts.append(f"cycle {cycle}: no 3-D target")
@@ -297,14 +468,15 @@ def _expectation(scenario: Any, record: Recording, tolerance_m: float = 0.25) ->
         met |= off <= tolerance_m
         parts.append(f"cycle {cycle}: [{target.mark}] {target.label or target.track_id}, {off:.2f} m from `{want}`")
     verdict = "MET" if met else "NOT MET"
-    return (
+    return met, (
         f"Expectation {verdict}: `{want}` at cycle {t0 + 1} or {t0 + 2} (within {tolerance_m} m); "
         + "; ".join(parts)
         + "."
     )
 
 
-def write_report(out: Path, scenario: Any, record: Recording) -> None:
+def write_report(out: Path, scenario: Any, record: Recording, expect: Any = None) -> bool | None:
+    """Every file of the report; whether the expectation was met (None: not stated or not checked)."""
     cycles = sorted(set(record.scenes) | set(record.targets))
     rows = [_timeline_row(c, record, out) for c in cycles]
     with (out / "timeline.jsonl").open("w") as f:
@@ -338,9 +510,19 @@ def write_report(out: Path, scenario: Any, record: Recording) -> None:
             f"| {row['cycle']} | {'<br>'.join(seen)} | [{tgt.get('mark')}] {tgt.get('label', '')} | "
             f"{tgt.get('source', '')} | {tgt.get('reason', '')} | {(row.get('shift') or {}).get('code', '')} |"
         )
-    verdict = _expectation(scenario, record)
+    met, verdict = _expectation(scenario, record, expect)
     lines += ["", verdict, ""]
     (out / "summary.md").write_text("\n".join(lines))
+    summary = {
+        "scenario": scenario.name,
+        "expectation_met": met,
+        "expectation": verdict,
+        "scenes": len(record.scenes),
+        "targets": len(record.targets),
+        "shifts": len(record.shifts),
+        "cycles": [cycle_row(c, record) for c in sorted(record.targets)],
+    }
+    (out / "summary.json").write_text(json.dumps(summary, indent=1) + "\n")
     print(
         f"[demo] {len(record.scenes)} scenes, {len(record.targets)} gaze targets, {len(record.shifts)} shifts, "
         f"{len(record.joints)} joint states",
@@ -348,9 +530,11 @@ def write_report(out: Path, scenario: Any, record: Recording) -> None:
     )
     print(f"[demo] {verdict}", flush=True)
     print(
-        f"[demo] output written to {out.resolve()}/ (summary.md, timeline.jsonl, frames/, joints.png, logs/)",
+        f"[demo] output written to {out.resolve()}/ (summary.md, summary.json, timeline.jsonl, frames/, joints.png, "
+        "logs/)",
         flush=True,
     )
+    return met
 
 
 def register(cli: Any) -> None:
@@ -360,3 +544,10 @@ def register(cli: Any) -> None:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--start-timeout", type=float, default=90.0, help="seconds to wait for each service")
     p.add_argument("--grace", type=float, default=20.0, help="seconds past the scenario's length before giving up")
+    p.add_argument(
+        "--cycles",
+        type=int,
+        default=None,
+        metavar="N",
+        help="run N cycles instead of the scenario's (default: its own)",
+    )

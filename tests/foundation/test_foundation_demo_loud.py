@@ -1,0 +1,170 @@
+"""``rgs demo`` fails loudly: the real demo processes, from outside.
+
+It exits 0 with ``summary.json`` when all goes well (while any Zenoh client on ``--listen`` hears
+the gaze keys), non-zero naming a service that dies, non-zero when the expectation is not met,
+and with one line saying what to install when no speech engine is there at all."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import socket
+import subprocess
+import sys
+import textwrap
+import threading
+import time
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[2]
+SCENE = textwrap.dedent(
+    """
+    name: demo-loud
+    cycles: 3
+    people:
+      - {id: alice, head: [1.25, 0.30, 0.12]}
+      - {id: ghost, head: [1.35, -0.36, 0.14], present_from: 50}
+    objects:
+      - {id: cup, label: red cup, position: [0.65, -0.12, -0.25]}
+    events:
+      - {cycle: 1, actor: alice, action: speak, text: "hello robot"}
+    """
+)
+NEVER_THERE = "expect: {t0: 0, target: ghost}\n"  # ghost enters after the run
+
+
+def _scenario(tmp_path: Path, extra: str = "") -> Path:
+    path = tmp_path / "scene.yaml"
+    path.write_text(SCENE + extra)
+    return path
+
+
+def _free_endpoint() -> str:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return f"tcp/127.0.0.1:{s.getsockname()[1]}"
+
+
+class Demo:
+    """``rgs demo`` as a child process whose output lines are collected as they come."""
+
+    def __init__(self, *args: str, env: dict[str, str] | None = None) -> None:
+        cmd = [sys.executable, "-m", "services", "demo", *args]
+        self.proc = subprocess.Popen(
+            cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env or dict(os.environ)
+        )
+        self.lines: list[str] = []
+        self.err: list[str] = []
+        self.changed = threading.Condition()
+        threading.Thread(target=self._read, args=(self.proc.stdout, self.lines), daemon=True).start()
+        threading.Thread(target=self._read, args=(self.proc.stderr, self.err), daemon=True).start()
+
+    def _read(self, stream, into: list[str]) -> None:
+        for line in stream:
+            with self.changed:
+                into.append(line)
+                self.changed.notify_all()
+
+    def wait_line(self, text: str, timeout_s: float = 180.0) -> str:
+        deadline = time.monotonic() + timeout_s
+        with self.changed:
+            while True:
+                found = next((ln for ln in self.lines if text in ln), None)
+                if found is not None:
+                    return found
+                left = deadline - time.monotonic()
+                if left <= 0 or self.proc.poll() is not None:
+                    raise AssertionError(
+                        f"no line with {text!r}: {''.join(self.lines)[-3000:]}{''.join(self.err)[-3000:]}"
+                    )
+                self.changed.wait(min(left, 0.5))
+
+    def finish(self, timeout_s: float = 240.0) -> tuple[int, str, str]:
+        code = self.proc.wait(timeout_s)
+        time.sleep(0.2)  # the readers' last lines
+        return code, "".join(self.lines), "".join(self.err)
+
+
+def _children(pid: int) -> dict[int, str]:
+    """Child pids of ``pid`` with their command lines (Linux /proc)."""
+    found = {}
+    for task in Path(f"/proc/{pid}/task").iterdir():
+        for child in (task / "children").read_text().split():
+            cmdline = Path(f"/proc/{child}/cmdline").read_bytes().replace(b"\0", b" ").decode()
+            found[int(child)] = cmdline
+    return found
+
+
+@pytest.mark.slow
+def test_demo_exits_0_with_its_summary_while_an_outside_client_hears_the_gaze_keys(tmp_path):
+    import zenoh
+
+    endpoint, out = _free_endpoint(), tmp_path / "demo"
+    demo = Demo("--scenario", str(_scenario(tmp_path)), "--out", str(out), "--listen", endpoint)
+    demo.wait_line("[demo] router on")
+    config = zenoh.Config()
+    config.insert_json5("mode", '"client"')
+    config.insert_json5("connect/endpoints", json.dumps([endpoint]))
+    config.insert_json5("scouting/multicast/enabled", "false")
+    heard: list[str] = []
+    session = zenoh.open(config)
+    try:
+        session.declare_subscriber("rgs/head/gaze/**", lambda sample: heard.append(str(sample.key_expr)))
+        code, stdout, stderr = demo.finish()
+    finally:
+        session.close()
+    assert code == 0, stdout[-3000:] + stderr[-3000:]
+    assert "rgs/head/gaze/target" in heard and "rgs/head/gaze/shift" in heard
+    assert [ln for ln in stdout.splitlines() if ln.startswith("[demo] cycle ")]  # a live line per cycle
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["scenario"] == "demo-loud" and summary["expectation_met"] is None
+    assert [c["cycle"] for c in summary["cycles"]] == [0, 1, 2]
+    for cycle in summary["cycles"]:
+        assert set(cycle["target"]) == {"mark", "label", "category", "source", "reason", "point_3d"}
+        assert set(cycle["latency_ms"]) == {"perception", "reasoner", "motion", "actuator", "end_to_end"}
+        assert {"code", "d_eye", "d_head"} <= set(cycle)
+    assert any(c["latency_ms"]["end_to_end"] is not None for c in summary["cycles"])
+    assert (out / "summary.md").exists() and (out / "timeline.jsonl").exists()
+
+
+@pytest.mark.slow
+def test_a_service_killed_mid_run_fails_the_demo_naming_it(tmp_path):
+    demo = Demo("--scenario", str(_scenario(tmp_path)), "--out", str(tmp_path / "demo"), "--cycles", "6")
+    demo.wait_line("[demo] cycle 0:")
+    (reasoner,) = [pid for pid, cmd in _children(demo.proc.pid).items() if " run reasoner " in cmd]
+    os.kill(reasoner, signal.SIGKILL)
+    code, stdout, stderr = demo.finish()
+    assert code != 0, stdout[-3000:]
+    assert "FAILED: reasoner exited with code -9" in stderr, stderr[-3000:]
+
+
+@pytest.mark.slow
+def test_an_expectation_not_met_fails_the_demo(tmp_path):
+    out = tmp_path / "demo"
+    demo = Demo("--scenario", str(_scenario(tmp_path, NEVER_THERE)), "--out", str(out))
+    code, stdout, stderr = demo.finish()
+    assert code != 0, stdout[-3000:]
+    assert "Expectation NOT MET" in stdout and "FAILED: the scenario's expectation is not met" in stderr
+    assert json.loads((out / "summary.json").read_text())["expectation_met"] is False
+
+
+def test_no_speech_engine_at_all_stops_the_demo_with_what_to_install(tmp_path):
+    """No espeak-ng program on PATH and an ``espeakng_loader`` that does not import: one line, exit 2."""
+    shadow = tmp_path / "shadow" / "espeakng_loader"
+    shadow.mkdir(parents=True)
+    (shadow / "__init__.py").write_text("raise ImportError('espeakng_loader is not installed')\n")
+    env = {**os.environ, "PATH": str(tmp_path / "empty"), "PYTHONPATH": str(shadow.parent)}
+    done = subprocess.run(
+        [sys.executable, "-m", "services", "demo", "--scenario", str(_scenario(tmp_path)), "--out", str(tmp_path)],
+        cwd=ROOT,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert done.returncode == 2, done.stdout + done.stderr
+    assert "no speech engine" in done.stderr and "espeakng-loader" in done.stderr
+    assert "Traceback" not in done.stderr and "router" not in done.stdout  # nothing was started
