@@ -45,6 +45,7 @@ PLUGINS = (
     "services.actuator.cli",
     "services.demo",
     "services.system_eval",
+    "services.system_bench",
 )
 SERVICES: dict[str, str] = {
     "capture": "services.capture.node",
