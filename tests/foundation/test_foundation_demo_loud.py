@@ -168,3 +168,16 @@ def test_no_speech_engine_at_all_stops_the_demo_with_what_to_install(tmp_path):
     assert done.returncode == 2, done.stdout + done.stderr
     assert "no speech engine" in done.stderr and "espeakng-loader" in done.stderr
     assert "Traceback" not in done.stderr and "router" not in done.stdout  # nothing was started
+
+
+def test_the_first_goal_of_a_shift_is_the_actuators_first_shift_state_after_it():
+    from common.messages import EyePose, HeadPose, JointState
+    from services.demo import first_goal_ns
+
+    def state(t: int, mode: str) -> JointState:
+        return JointState(stamp_ns=t, eye=EyePose(yaw=0, pitch=0), head=HeadPose(yaw=0, pitch=0, roll=0), mode=mode)
+
+    states = [state(10, "fixation"), state(20, "fixation"), state(30, "shift"), state(40, "shift")]
+    assert first_goal_ns(states, 15) == 30
+    assert first_goal_ns(states, 35) is None  # still moving from the shift before: not told apart
+    assert first_goal_ns(states, 45) is None  # no state after it
