@@ -22,10 +22,42 @@ def _ids(text: str) -> list[int]:
     return ids
 
 
+def _number(low: float | None = None, high: float | None = None, low_open: bool = False):
+    """A check of a numeric flag: finite, within [low, high] (``low_open``: above low)."""
+
+    def check(flag: str, value: float | None) -> None:
+        if value is None:
+            return
+        if not math.isfinite(value):
+            raise ConfigError(f"{flag} must be a finite number, got {value}")
+        if low is not None and (value <= low if low_open else value < low):
+            raise ConfigError(f"{flag} must be {'above' if low_open else 'at least'} {low:g}, got {value:g}")
+        if high is not None and value > high:
+            raise ConfigError(f"{flag} must be at most {high:g}, got {value:g}")
+
+    return check
+
+
+POSITIVE, NON_NEGATIVE, FRACTION, ANY = _number(0.0, low_open=True), _number(0.0), _number(0.0, 1.0), _number()
+COUNT, POSITIVE_COUNT = _number(0), _number(1)
+BUS_FLAGS = {"baudrate": POSITIVE_COUNT, "timeout_ms": POSITIVE, "retries": COUNT}
+
+
+def check_flags(args: argparse.Namespace, checks: dict) -> None:
+    """ConfigError (one line: the flag and why) for the first flag in ``checks`` that fails."""
+    for dest, check in checks.items():
+        check("--" + dest.replace("_", "-"), getattr(args, dest, None))
+
+
 # --------------------------------------------------------------------------- servo-sim
 
 
 def cmd_servo_sim(args: argparse.Namespace) -> int:
+    check_flags(
+        args,
+        {"model": POSITIVE_COUNT, "max_speed": POSITIVE, "max_accel": POSITIVE, "drop_rate": FRACTION}
+        | {"corrupt_rate": FRACTION, "late_rate": FRACTION, "late_ms": NON_NEGATIVE},
+    )
     from common.bus import stop_on_signals
     from services.actuator.servo_sim import FaultPlan, ServoParams, ServoSimulator
 
@@ -65,6 +97,8 @@ def _add_servo_sim(cli) -> None:
 
 def _open(args: argparse.Namespace):
     from common.robot import load_robot
+
+    check_flags(args, BUS_FLAGS)
     from services.actuator.families import open_bus
 
     robot = load_robot(args.robot_model)
@@ -123,37 +157,70 @@ def cmd_servo_read(args: argparse.Namespace) -> int:
     return 1 if failed else 0
 
 
-def cmd_servo_move(args: argparse.Namespace) -> int:
-    """Move one joint (degrees, clamped to its limits) or one servo (raw ticks) and wait."""
-    robot, bus = _open(args)
+def _move_goal(robot, args: argparse.Namespace) -> tuple[int, int]:
+    """(servo id, goal ticks) of a move, refused (ConfigError) outside the joint's limits unless
+    ``--clamp`` asks to clamp to them."""
+    by_id = {spec.servo.id: (name, spec) for name, spec in robot.joints.items()}
     if args.joint:
         if args.joint not in robot.joints:
             raise ConfigError(f"unknown joint {args.joint!r}; known: {sorted(robot.joints)}")
-        spec = robot.joints[args.joint]
-        servo_id, goal = spec.servo.id, spec.servo.to_ticks(spec.clamp(math.radians(args.deg)))
+        name, spec = args.joint, robot.joints[args.joint]
+        angle = math.radians(args.deg)
     elif args.id is not None and args.ticks is not None:
-        servo_id, goal = args.id, args.ticks
+        if args.id not in by_id:
+            raise ConfigError(f"servo {args.id} is not a joint of robot {robot.name!r} (ids {sorted(by_id)})")
+        name, spec = by_id[args.id]
+        angle = spec.servo.to_rad(args.ticks)
     else:
         raise ConfigError("give --joint NAME --deg X, or --id N --ticks T")
+    if not spec.min_deg <= math.degrees(angle) <= spec.max_deg:
+        asked = f"{math.degrees(angle):.1f}°" + (f" ({args.ticks} ticks)" if not args.joint else "")
+        if not args.clamp:
+            raise ConfigError(
+                f"{name}: {asked} is outside its limits [{spec.min_deg:g}°, {spec.max_deg:g}°] (--clamp to clamp)"
+            )
+        angle = spec.clamp(angle)
+    return spec.servo.id, spec.servo.to_ticks(angle)
+
+
+def cmd_servo_move(args: argparse.Namespace) -> int:
+    """Move one joint (degrees) or one servo (raw ticks) within its limits and wait."""
+    from common.robot import load_robot
+
+    check_flags(args, {"deg": ANY, "speed_deg_s": POSITIVE, "wait_s": NON_NEGATIVE, "tolerance": COUNT} | BUS_FLAGS)
+    servo_id, goal = _move_goal(load_robot(args.robot_model), args)  # refused before the bus is opened
+    speed = args.speed_deg_s
+    robot, bus = _open(args)
     with bus:
-        present = bus.read_register(servo_id, "Present_Position")
-        bus.write_register(servo_id, "Goal_Position", present)  # pin before torque on
-        steps_s = args.speed_deg_s / 360.0 * 4096
-        bus.write_register(servo_id, bus.table.velocity_limit, max(1, round(steps_s / bus.table.velocity_unit_steps_s)))
-        bus.write_register(servo_id, "Torque_Enable", 1)
-        bus.write_register(servo_id, "Goal_Position", goal)
-        deadline = time.monotonic() + args.wait_s
-        while time.monotonic() < deadline:
+        try:
             present = bus.read_register(servo_id, "Present_Position")
-            if abs(present - goal) <= args.tolerance:
-                break
-            time.sleep(0.02)
-        if args.release:
-            bus.write_register(servo_id, "Torque_Enable", 0)
+            bus.write_register(servo_id, "Goal_Position", present)  # pin before torque on
+            steps_s = speed / 360.0 * 4096
+            units = max(1, round(steps_s / bus.table.velocity_unit_steps_s))
+            bus.write_register(servo_id, bus.table.velocity_limit, units)
+            bus.write_register(servo_id, "Torque_Enable", 1)
+            bus.write_register(servo_id, "Goal_Position", goal)
+            deadline = time.monotonic() + args.wait_s
+            while time.monotonic() < deadline:
+                present = bus.read_register(servo_id, "Present_Position")
+                if abs(present - goal) <= args.tolerance:
+                    break
+                time.sleep(0.02)
+        finally:
+            if args.release:
+                _release(bus, servo_id)
     print(
         json.dumps({"id": servo_id, "goal": goal, "present": present, "reached": abs(present - goal) <= args.tolerance})
     )
     return 0 if abs(present - goal) <= args.tolerance else 1
+
+
+def _release(bus, servo_id: int) -> None:
+    """Torque off (also after an error, which then still reaches the caller); a failing release is said."""
+    try:
+        bus.write_register(servo_id, "Torque_Enable", 0)
+    except (DeviceTimeout, ProtocolError, DeviceError) as exc:
+        print(f"rgs servo move: torque of servo {servo_id} may still be on: {exc}", file=sys.stderr)
 
 
 def cmd_servo_torque(args: argparse.Namespace) -> int:
@@ -184,13 +251,16 @@ def _add_servo(cli) -> None:
     sp.set_defaults(func=cmd_servo_read)
     sp = sub.add_parser("move", help="move one joint (degrees) or one servo (ticks) and wait", parents=[common])
     sp.add_argument("--joint", help="joint name, e.g. head_yaw")
-    sp.add_argument("--deg", type=float, default=0.0, help="joint angle in degrees (clamped to the limits)")
+    sp.add_argument("--deg", type=float, default=0.0, help="joint angle in degrees (refused outside the limits)")
     sp.add_argument("--id", type=int, help="servo id (with --ticks)")
     sp.add_argument("--ticks", type=int, help="raw goal position")
     sp.add_argument("--speed-deg-s", dest="speed_deg_s", type=float, default=60.0, help="servo speed cap")
     sp.add_argument("--wait-s", dest="wait_s", type=float, default=3.0)
     sp.add_argument("--tolerance", type=int, default=3, help="ticks")
-    sp.add_argument("--release", action="store_true", help="release torque after the move")
+    sp.add_argument("--release", action="store_true", help="release torque after the move (also after an error)")
+    sp.add_argument(
+        "--clamp", action="store_true", help="clamp a goal outside the joint's limits instead of refusing it"
+    )
     sp.set_defaults(func=cmd_servo_move)
     sp = sub.add_parser("torque", help="enable or release torque", parents=[common])
     sp.add_argument("state", choices=["on", "off"])
@@ -202,6 +272,8 @@ def _add_servo(cli) -> None:
 
 def cmd_bench(args: argparse.Namespace) -> int:
     from services.actuator.bench import run_bench
+
+    check_flags(args, {"seconds": POSITIVE, "round_trips": POSITIVE_COUNT})
 
     run_bench(args.out, args.seconds, args.round_trips)
     return 0
@@ -216,6 +288,7 @@ def cmd_estop(args: argparse.Namespace) -> int:
     from common.cli import bus_config
     from common.messages import EmergencyStop
 
+    check_flags(args, {"timeout": POSITIVE})
     with open_node(bus_config(args), "estop-cli") as node:
         pub = node.publisher("estop", EmergencyStop)
         if not pub.wait_for_subscribers(args.timeout):
