@@ -5,12 +5,20 @@ ignored when identical), late and out-of-order cycles slot into place, and anyth
 the window of ``k`` cycles behind the newest is dropped. A scene whose cycle lies far behind the
 window but whose stamp is newer than everything held means perception restarted its count: the
 buffer starts a new epoch (clears itself) instead of dropping the new interaction.
+
+Implausible cycles and stamps are rejected (counted in ``stats.rejected``, one rate-limited
+WARNING), never stored: a cycle more than ``max_cycle_jump`` ahead of the newest held (beyond what
+the time between the stamps allows at ``min_cycle_s`` per cycle), a cycle more than
+``max_cycle_jump`` behind that does not start a new epoch, a stamp more than ``max_ahead_s``
+ahead of this machine's clock, or more than ``max_behind_s`` behind the newest stamp held. One
+forged message (cycle 2**62) therefore cannot push every later scene out of the window.
 """
 
 from __future__ import annotations
 
 import logging
-from collections.abc import Iterator
+import time
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 
 from common.messages import GazeTarget, HistoryEntry, InteractionHistory, Message, SceneObservation
@@ -25,18 +33,49 @@ class BufferStats:
     duplicates: int = 0
     late_dropped: int = 0
     epochs: int = 0
+    rejected: int = 0
+
+
+class RateLimitedWarning:
+    """A WARNING at most every ``every_s`` seconds; the lines held back are counted in the next."""
+
+    def __init__(self, logger: logging.Logger, every_s: float = 10.0):
+        self.logger, self.every_s = logger, every_s
+        self._last = -float("inf")
+        self._held = 0
+
+    def __call__(self, msg: str, *args: object) -> None:
+        now = time.monotonic()
+        if now - self._last < self.every_s:
+            self._held += 1
+            return
+        held, self._held, self._last = self._held, 0, now
+        self.logger.warning(msg + (" (%d more like it not shown)" if held else ""), *args, *((held,) if held else ()))
 
 
 class MemoryBuffer:
     """The last ``k`` cycles (plus the newest) of scenes and targets."""
 
-    def __init__(self, k: int = 10):
+    def __init__(
+        self,
+        k: int = 10,
+        *,
+        max_cycle_jump: int = 50,
+        min_cycle_s: float = 0.05,
+        max_ahead_s: float | None = 10.0,
+        max_behind_s: float | None = 3600.0,
+        clock_ns: Callable[[], int] = time.time_ns,
+    ):
         if k < 0:
             raise ValueError("k must be >= 0")
         self.k = k
+        self.max_cycle_jump, self.min_cycle_s = max(max_cycle_jump, k), min_cycle_s
+        self.max_ahead_s, self.max_behind_s = max_ahead_s, max_behind_s
+        self.clock_ns = clock_ns
         self._scenes: dict[int, SceneObservation] = {}
         self._targets: dict[int, GazeTarget] = {}
         self.stats = BufferStats()
+        self._warn = RateLimitedWarning(log)
 
     # ------------------------------------------------------------------ updates
     @property
@@ -48,7 +87,30 @@ class MemoryBuffer:
         stamps = [m.stamp_ns for m in (*self._scenes.values(), *self._targets.values())]
         return max(stamps, default=0)
 
+    def implausible(self, cycle: int, stamp_ns: int, what: str) -> str | None:
+        """Why a message of ``cycle`` and ``stamp_ns`` cannot be genuine here (None: plausible)."""
+        if self.max_ahead_s is not None and stamp_ns > self.clock_ns() + self.max_ahead_s * 1e9:
+            return f"stamp {(stamp_ns - self.clock_ns()) / 1e9:.0f} s ahead of this clock"
+        newest = self.newest
+        if newest is None:
+            return None
+        newest_stamp = self._newest_stamp()
+        if self.max_behind_s is not None and stamp_ns < newest_stamp - self.max_behind_s * 1e9:
+            return f"stamp {(newest_stamp - stamp_ns) / 1e9:.0f} s behind the newest held"
+        if cycle > newest + self.max_cycle_jump:
+            allowed = self.max_cycle_jump + max(0, stamp_ns - newest_stamp) / 1e9 / self.min_cycle_s
+            if cycle - newest > allowed:
+                return f"cycle {cycle} is {cycle - newest} ahead of the newest held ({newest})"
+        if cycle < newest - self.max_cycle_jump and not (what == "scene" and stamp_ns > newest_stamp):
+            return f"cycle {cycle} is {newest - cycle} behind the newest held ({newest})"
+        return None
+
     def _admit(self, cycle: int, stamp_ns: int, what: str) -> bool:
+        why = self.implausible(cycle, stamp_ns, what)
+        if why is not None:
+            self.stats.rejected += 1
+            self._warn("rejected a %s: %s (%d rejected so far)", what, why, self.stats.rejected)
+            return False
         newest = self.newest
         if newest is None or cycle >= newest - self.k:
             return True

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 
 
 def register(cli) -> None:
@@ -20,9 +21,12 @@ def cmd_memory(args: argparse.Namespace) -> int:
     from common.messages import to_plain
 
     if args.action == "dump":
-        messages = _dump(args)
-        for message in messages:
+        replay = _dump(args)
+        for message in replay.messages:
             print(json.dumps(to_plain(message), default=lambda v: json_default(v, False)))
+        if replay.skipped:
+            ranges = [{"offset": o, "bytes": n} for o, n in replay.skipped]
+            print(json.dumps({"skipped": len(ranges), "ranges": ranges}), file=sys.stderr)
         return 0
     history = _get(args)
     if history is None:

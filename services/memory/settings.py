@@ -17,3 +17,16 @@ class Settings(BaseModel):
     )
     log_images: bool = Field(True, description="keep the marked images in the log")
     compact_every: int = Field(200, ge=1, description="rewrite the log after this many appends")
+    max_cycle_jump: int = Field(
+        50,
+        ge=1,
+        description="reject a cycle this far ahead of the newest held (beyond what the time between their stamps "
+        "allows at min_cycle_s per cycle) or this far behind it (unless it starts a new epoch); at least k",
+    )
+    min_cycle_s: float = Field(0.05, gt=0, description="the shortest cycle perception can run (bounds a cycle jump)")
+    max_stamp_ahead_s: float | None = Field(
+        10.0, ge=0, description="reject a stamp this far ahead of this machine's clock; null: no check"
+    )
+    max_stamp_behind_s: float | None = Field(
+        3600.0, ge=0, description="reject a stamp this far behind the newest stamp held; null: no check"
+    )

@@ -32,26 +32,25 @@ def test_restart_resumes_the_history(tmp_path):
     second.close()
 
 
-def test_a_torn_tail_is_cut_and_the_rest_kept(tmp_path):
+def test_a_torn_tail_is_skipped_and_the_rest_kept(tmp_path):
     log = tmp_path / "history.log"
     s = store(log, k=5)
     for c in range(3):
         s.add(H.scene(c))
     s.close()
-    good_size = log.stat().st_size
     with open(log, "ab") as f:
-        f.write(b"\x00\x00\x01\x00garbage")  # a frame header promising more than is there
-    messages, good = read_frames(log)
-    assert good == good_size and [m.cycle for m in messages] == [0, 1, 2]
+        f.write(b"\xf5RG\x1e\x00\x00\x01\x00garbage")  # a record header promising more than is there
+    messages, skipped = read_frames(log)
+    assert skipped == 1 and [m.cycle for m in messages] == [0, 1, 2]
     resumed = store(log, k=5)
     assert resumed.history().last_cycle == 2
-    assert log.stat().st_size == good_size  # the corrupt tail was cut before appending
+    assert (tmp_path / "history.log.damaged").exists()  # the damaged file is kept, the log rewritten
     resumed.add(H.scene(3))
     resumed.close()
-    assert [m.cycle for m in read_frames(log)[0]] == [0, 1, 2, 3]
+    assert read_frames(log) == (read_frames(log)[0], 0) and [m.cycle for m in read_frames(log)[0]] == [0, 1, 2, 3]
 
 
-def test_a_corrupt_frame_stops_the_read_there(tmp_path):
+def test_a_corrupt_record_is_skipped_and_the_later_ones_kept(tmp_path):
     log = tmp_path / "history.log"
     s = store(log, k=5)
     for c in range(3):
