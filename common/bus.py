@@ -48,9 +48,11 @@ M = TypeVar("M", bound=Message)
 COMMAND_TOPICS = frozenset({"scene", "target", "shift", "estop"})
 SENSOR_TOPICS = frozenset({"color", "depth", "audio"})
 # Topics whose senders stamp each message when they send it and where an old message would
-# act on the robot: they are dropped once older than bus.stamp_age_s. Sensor streams and
-# scenes may carry a recording's or a simulated suite's time and are checked for the future only.
-STAMP_AGE_TOPICS = frozenset({"target", "shift", "estop", "joint_state"})
+# move the servos (or the state a shift starts from): dropped once older than bus.stamp_age_s.
+# Everything else is checked for the future only: sensor streams and scenes may carry a
+# recording's or a simulated suite's time, and the memory keeps old targets as history. A
+# subscriber that acts on a decision asks for the age check itself (StampLimits.command).
+STAMP_AGE_TOPICS = frozenset({"shift", "estop", "joint_state"})
 WARN_EVERY_S = 5.0  # at most one warning line per key and cause in this time (with the count)
 HEARTBEAT_MISSING_S = 3.0  # a live token without a heartbeat for this long is a stalled service
 
@@ -192,6 +194,11 @@ class StampLimits:
     def for_topic(cls, bus: BusConfig, topic: str) -> StampLimits:
         """The defaults of a topic: the future check everywhere, the age check on STAMP_AGE_TOPICS."""
         return cls(bus.stamp_ahead_s, bus.stamp_age_s if topic in STAMP_AGE_TOPICS else 0.0)
+
+    @classmethod
+    def command(cls, bus: BusConfig) -> StampLimits:
+        """Both checks: for a subscriber that acts on what it gets (motion on targets)."""
+        return cls(bus.stamp_ahead_s, bus.stamp_age_s)
 
     @classmethod
     def off(cls) -> StampLimits:

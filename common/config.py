@@ -58,7 +58,7 @@ class BusConfig(BaseModel):
     retry_ms: tuple[int, int] = (100, 1000)  # reconnect period: initial, max
     # message time is never trusted blindly (common/bus.py: safe_callback); 0 turns a check off
     stamp_ahead_s: float = Field(2.0, ge=0, allow_inf_nan=False)  # drop messages stamped further ahead of our clock
-    stamp_age_s: float = Field(30.0, ge=0, allow_inf_nan=False)  # drop commands older than this (STAMP_AGE_TOPICS)
+    stamp_age_s: float = Field(30.0, ge=0, allow_inf_nan=False)  # drop commands older (STAMP_AGE_TOPICS)
     # health beyond liveliness (common/bus.py: Health)
     heartbeat_s: float = Field(1.0, ge=0, allow_inf_nan=False)  # heartbeat period; 0: no heartbeat
     handler_stall_s: float = Field(5.0, gt=0, allow_inf_nan=False)  # a callback running longer is a stall
