@@ -86,3 +86,20 @@ def test_no_log_path_keeps_nothing_on_disk(tmp_path):
     s = MemoryStore(Settings(log_path=None))
     s.add(H.scene(0))
     assert s.journal is None and s.history().last_cycle == 0
+
+
+def test_a_log_of_the_earlier_format_is_read_and_rewritten(tmp_path):
+    import struct
+    import zlib
+
+    from common.codec import encode
+
+    log = tmp_path / "history.log"
+    with open(log, "wb") as f:  # the earlier format: length | crc32(payload) | payload, no header
+        for c in range(3):
+            payload = encode(H.scene(c))
+            f.write(struct.pack(">II", len(payload), zlib.crc32(payload)) + payload)
+    resumed = store(log, k=5)
+    assert resumed.history().last_cycle == 2
+    resumed.close()
+    assert log.read_bytes().startswith(b"RGSJRNL1") and [m.cycle for m in read_frames(log)[0]] == [0, 1, 2]
