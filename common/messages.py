@@ -14,7 +14,7 @@ import math
 import time
 from typing import Annotated, Any, ClassVar, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
+from pydantic import BaseModel, ConfigDict, Field, ValidationInfo, field_validator
 
 # Bounds for hostile but valid messages: generous for real use (the largest of what the
 # simulator, perception and the tests produce is far below each), small enough that no field
@@ -49,9 +49,16 @@ Matrix4 = tuple[
 NonNegInt = Annotated[int, Field(ge=0)]
 
 
-def _check_size(data: bytes | None, limit: int, what: str) -> None:
+def _check_size(data: bytes | None, limit: int) -> bytes | None:
     if data is not None and len(data) > limit:
-        raise ValueError(f"{what}: {len(data)} bytes, more than the {limit} its size allows")
+        raise ValueError(f"{len(data)} bytes, more than the {limit} its size allows")
+    return data
+
+
+def _side(info: ValidationInfo, name: str) -> int:
+    """A width or height validated before the payload (0 when it failed: its own error says so)."""
+    value = info.data.get(name)
+    return value if isinstance(value, int) else 0
 
 
 def now_ns() -> int:
@@ -119,11 +126,12 @@ class ColorFrame(Message):
     encoding: Literal["jpeg", "png", "rgb8", "bgr8"]
     data: bytes
 
-    @model_validator(mode="after")
-    def _bounded_data(self) -> ColorFrame:
-        raw = self.width * self.height * 3
-        _check_size(self.data, raw if self.encoding in ("rgb8", "bgr8") else 2 * raw + COMPRESSED_SLACK, "data")
-        return self
+    @field_validator("data")
+    @classmethod
+    def _bounded_data(cls, data: bytes, info: ValidationInfo) -> bytes:
+        raw = _side(info, "width") * _side(info, "height") * 3
+        _check_size(data, raw if info.data.get("encoding") in ("rgb8", "bgr8") else 2 * raw + COMPRESSED_SLACK)
+        return data
 
 
 class DepthFrame(Message):
@@ -139,11 +147,12 @@ class DepthFrame(Message):
     encoding: Literal["raw16", "png16"] = "raw16"
     data: bytes
 
-    @model_validator(mode="after")
-    def _bounded_data(self) -> DepthFrame:
-        raw = self.width * self.height * 2
-        _check_size(self.data, raw if self.encoding == "raw16" else 2 * raw + COMPRESSED_SLACK, "data")
-        return self
+    @field_validator("data")
+    @classmethod
+    def _bounded_data(cls, data: bytes, info: ValidationInfo) -> bytes:
+        raw = _side(info, "width") * _side(info, "height") * 2
+        _check_size(data, raw if info.data.get("encoding", "raw16") == "raw16" else 2 * raw + COMPRESSED_SLACK)
+        return data
 
 
 class AudioChunk(Message):
@@ -155,10 +164,12 @@ class AudioChunk(Message):
     channels: Literal[1] = 1
     data: bytes
 
-    @model_validator(mode="after")
-    def _bounded_data(self) -> AudioChunk:
-        _check_size(self.data, int(self.sample_rate * MAX_AUDIO_S) * 2, "data")
-        return self
+    @field_validator("data")
+    @classmethod
+    def _bounded_data(cls, data: bytes, info: ValidationInfo) -> bytes:
+        rate = info.data.get("sample_rate")
+        _check_size(data, int((rate if isinstance(rate, int) else MAX_SAMPLE_RATE) * MAX_AUDIO_S) * 2)
+        return data
 
 
 class CameraInfo(Message):
@@ -231,19 +242,18 @@ class SceneObservation(Message):
     candidates: list[Candidate] = Field(default_factory=list, max_length=256)
     events: list[SceneEvent] = Field(default_factory=list, max_length=1024)
     transcript: LongText = ""
-    image: bytes | None = None
     image_width: int = Field(0, ge=0, le=MAX_SIDE)
     image_height: int = Field(0, ge=0, le=MAX_SIDE)
+    image: bytes | None = None  # after its width and height, which bound its size
     source: Label = ""
     frame_index: NonNegInt | None = None  # the colour frame the image and candidates are from (None: not said)
     timings_ms: dict[Name, float] = Field(default_factory=dict, max_length=256)
 
-    @model_validator(mode="after")
-    def _bounded_image(self) -> SceneObservation:
-        sized = self.image_width > 0 and self.image_height > 0
-        limit = 2 * self.image_width * self.image_height * 3 + COMPRESSED_SLACK if sized else MAX_IMAGE_BYTES
-        _check_size(self.image, limit, "image")
-        return self
+    @field_validator("image")
+    @classmethod
+    def _bounded_image(cls, image: bytes | None, info: ValidationInfo) -> bytes | None:
+        w, h = _side(info, "image_width"), _side(info, "image_height")
+        return _check_size(image, 2 * w * h * 3 + COMPRESSED_SLACK if w and h else MAX_IMAGE_BYTES)
 
     def candidate(self, mark: int) -> Candidate | None:
         """The candidate with ``mark``, or None."""
