@@ -43,6 +43,7 @@ PLUGINS = (
     "services.reasoner.cli",
     "services.motion.cli",
     "services.actuator.cli",
+    "services.recorder.cli",
     "services.demo",
     "services.system_eval",
     "services.system_bench",

@@ -54,8 +54,27 @@ def cmd_render(args: argparse.Namespace) -> int:
     return 0
 
 
+def record_mcap(args: argparse.Namespace) -> int:
+    """``rgs record --out FILE.mcap``: this process becomes the recorder service (``python -m
+    services.recorder``) for ``--duration`` seconds: every sample under rgs/<robot>/** into the file.
+    SIGINT/SIGTERM stop it with the file complete."""
+    import os
+    import sys
+
+    from common.cli import forward_bus_flags
+
+    cmd = [sys.executable, "-m", "services.recorder", *forward_bus_flags(args), "--out", str(args.out)]
+    cmd += ["--duration-s", str(args.duration), "--info-timeout-s", str(args.timeout)]
+    cmd += ["--overwrite"] if args.overwrite else []
+    sys.stdout.flush()
+    os.execv(sys.executable, cmd)
+
+
 def cmd_record(args: argparse.Namespace) -> int:
-    """Record sensor/color, sensor/depth and sensor/audio from the bus into a recording folder."""
+    """Record the bus: ``--out FILE.mcap`` every sample into an MCAP file (see ``record_mcap``); any
+    other ``--out`` sensor/color, sensor/depth and sensor/audio into a recording folder."""
+    if str(args.out).lower().endswith(".mcap"):
+        return record_mcap(args)
     import numpy as np
 
     from common.bus import open_node
@@ -150,8 +169,11 @@ def register(cli: Any) -> None:
     p.add_argument("--frames", type=int, default=0, help="render only the first N frames")
     p.add_argument("--color-ext", dest="color_ext", choices=["png", "jpg"], default="png")
 
-    p = cli.add("record", "record sensor/* from the bus into an RGS recording folder", cmd_record)
-    p.add_argument("--out", required=True, help="output recording folder")
+    p = cli.add(
+        "record", "record the bus: everything into FILE.mcap, or sensor/* into an RGS recording folder", cmd_record
+    )
+    p.add_argument("--out", required=True, help="FILE.mcap (every sample, Foxglove channels) or a recording folder")
+    p.add_argument("--overwrite", action="store_true", help="replace an existing MCAP file")
     p.add_argument("--duration", type=float, default=10.0, help="seconds to record")
     p.add_argument("--fps", type=float, default=15.0, help="nominal frame rate written to the metadata")
     p.add_argument("--timeout", type=float, default=10.0, help="seconds to wait for the capture node")

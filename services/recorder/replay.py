@@ -1,0 +1,177 @@
+"""``rgs replay FILE.mcap``: a recording's raw RGS samples back on the bus, with their timing.
+
+Samples go out in the order and at the spacing the recorder received them (``rate`` scales the
+pacing), on the publishers of the topics they came from, so a service cannot tell a replay from
+the robot. Every absolute stamp (``stamp_ns``, ``window_start_ns``, ... any ``*_ns`` field) is
+shifted by one constant offset — the replay's start minus the recording's — so the stamps keep
+their spacing and read as now to a receiver that checks them against its clock. The recorded
+camera calibration is served on sensor/info while the replay runs. A recording of one robot can
+be replayed onto another (``--robot``): keys are mapped by their path below ``rgs/<robot>/``.
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+import time
+from collections.abc import Iterable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from common.codec import decode, from_plain
+from common.errors import ConfigError, DecodeError
+from common.keys import TOPICS
+from common.messages import CameraInfo, Message, to_plain
+from services.recorder import mcap_file
+from services.recorder.channels import TOPIC_OF_PATH
+
+log = logging.getLogger(__name__)
+SENSOR = ("color", "depth", "audio")
+REPLAYABLE = ("color", "depth", "audio", "scene", "target", "shift", "joint_state", "estop")
+
+
+def topic_of_key(key: str) -> str | None:
+    """The RGS topic name of a recorded key of any robot (``rgs/<robot>/sensor/color`` -> ``color``)."""
+    parts = key.split("/", 2)
+    return TOPIC_OF_PATH.get(parts[2]) if len(parts) == 3 and parts[0] == "rgs" else None
+
+
+def parse_topics(text: str | Iterable[str] | None) -> tuple[str, ...]:
+    """Topic names from ``color,depth`` (``sensor`` stands for colour, depth and audio)."""
+    if text is None:
+        return SENSOR
+    items = [t.strip() for t in (text.split(",") if isinstance(text, str) else text) if t.strip()]
+    names: list[str] = []
+    for item in items:
+        for name in SENSOR if item == "sensor" else (item,):
+            if name not in REPLAYABLE:
+                raise ConfigError(f"cannot replay topic {name!r}; replayable: sensor, {', '.join(REPLAYABLE)}")
+            if name not in names:
+                names.append(name)
+    if not names:
+        raise ConfigError("no topic to replay")
+    return tuple(names)
+
+
+def shift_stamps(data: Any, offset_ns: int) -> Any:
+    """``data`` (a plain message) with every positive integer ``*_ns`` field moved by ``offset_ns``."""
+    if isinstance(data, dict):
+        return {
+            k: (v + offset_ns if k.endswith("_ns") and isinstance(v, int) and v > 0 else shift_stamps(v, offset_ns))
+            for k, v in data.items()
+        }
+    if isinstance(data, list):
+        return [shift_stamps(v, offset_ns) for v in data]
+    return data
+
+
+def restamp(message: Message, offset_ns: int) -> Message:
+    """A copy of ``message`` with its stamps shifted (see ``shift_stamps``)."""
+    return from_plain(shift_stamps(to_plain(message), offset_ns))
+
+
+def recorded_info(path: str | Path) -> CameraInfo | None:
+    """The first camera calibration of a recording, if it has one."""
+    keys = {c["topic"] for c in mcap_file.channels(path) if topic_of_key(c["topic"]) == "info"}
+    for sample in mcap_file.raw_samples(path, keys):
+        try:
+            return decode(sample.payload, CameraInfo, sample.key)
+        except DecodeError as exc:
+            log.warning("recorded calibration unreadable: %s", exc)
+    return None
+
+
+@dataclass
+class ReplayResult:
+    published: dict[str, int] = field(default_factory=dict)
+    skipped: int = 0
+    seconds: float = 0.0
+    recorded_seconds: float = 0.0
+    offset_ns: int = 0
+
+    def summary(self) -> dict[str, Any]:
+        return {
+            "published": sum(self.published.values()),
+            "per_topic": dict(sorted(self.published.items())),
+            "skipped": self.skipped,
+            "seconds": round(self.seconds, 3),
+            "recorded_seconds": round(self.recorded_seconds, 3),
+            "offset_ns": self.offset_ns,
+        }
+
+
+class Replayer:
+    """Replays ``topics`` of ``path`` on an open Node (``run`` blocks until done or ``stop``)."""
+
+    def __init__(self, node: Any, path: str | Path, topics: Iterable[str] = SENSOR, rate: float = 1.0):
+        if rate <= 0:
+            raise ConfigError(f"--rate must be positive, got {rate}")
+        self.node, self.path, self.rate = node, Path(path), rate
+        self.topics = tuple(topics)
+        channels = mcap_file.channels(self.path)  # ConfigError for a missing or broken file
+        self.keys = {c["topic"] for c in channels if topic_of_key(c["topic"]) in self.topics}
+        if not self.keys:
+            have = sorted({t for c in channels if (t := topic_of_key(c["topic"]))})
+            raise ConfigError(
+                f"{self.path} holds none of {', '.join(self.topics)} (it has: {', '.join(have) or 'none'})"
+            )
+        self.info = recorded_info(self.path)
+        self._info_now: CameraInfo | None = None
+        self._pubs: dict[str, Any] = {}
+        if self.info is not None:
+            node.queryable("info", lambda _query: self._info_now or self.info)
+
+    def _publisher(self, topic: str, message: Message) -> Any:
+        pub = self._pubs.get(topic)
+        if pub is None:
+            pub = self._pubs[topic] = self.node.publisher(topic, type(message))
+        return pub
+
+    def wait_for_subscribers(self, topics: Iterable[str], timeout_s: float) -> bool:
+        """Until each of ``topics`` has a subscriber (declares their publishers now)."""
+        from common.messages import BY_KIND
+
+        kinds = {"color": "ColorFrame", "depth": "DepthFrame", "audio": "AudioChunk", "scene": "SceneObservation"}
+        ok = True
+        for topic in topics:
+            if topic not in self._pubs and topic in kinds:
+                self._pubs[topic] = self.node.publisher(topic, BY_KIND[kinds[topic]])
+            if topic in self._pubs:
+                ok &= self._pubs[topic].wait_for_subscribers(timeout_s)
+        return ok
+
+    def run(self, stop: threading.Event | None = None, lead_s: float = 0.2) -> ReplayResult:
+        result = ReplayResult()
+        start_mono = time.monotonic() + lead_s
+        start_ns = time.time_ns() + int(lead_s * 1e9)
+        first: int | None = None
+        last = 0
+        for sample in mcap_file.raw_samples(self.path, self.keys):
+            if stop is not None and stop.is_set():
+                break
+            if first is None:
+                first = sample.log_time_ns
+                result.offset_ns = start_ns - first
+                if self.info is not None:
+                    self._info_now = restamp(self.info, result.offset_ns)  # type: ignore[assignment]
+            last = sample.log_time_ns
+            try:
+                message = decode(sample.payload, None, sample.key)
+            except DecodeError as exc:
+                result.skipped += 1
+                log.warning("not replayed: %s", exc)
+                continue
+            topic = topic_of_key(sample.key)
+            if topic is None or topic not in TOPICS:
+                result.skipped += 1
+                continue
+            due = start_mono + (sample.log_time_ns - first) / 1e9 / self.rate
+            wait = due - time.monotonic()
+            if wait > 0 and (stop.wait(wait) if stop is not None else time.sleep(wait)):
+                break
+            self._publisher(topic, message).put(restamp(message, result.offset_ns))
+            result.published[topic] = result.published.get(topic, 0) + 1
+        result.seconds = max(0.0, time.monotonic() - start_mono)
+        result.recorded_seconds = 0.0 if first is None else (last - first) / 1e9
+        return result
