@@ -6,7 +6,7 @@
   a scene, a target and a shift per cycle), then stops the recorder and reads the file back with
   the ``mcap`` reader: samples published vs recorded, per key.
 * **view**: the recorder as a view only (``--port``), a Foxglove WebSocket client subscribed to
-  every channel, ``--view-seconds`` of 15 fps traffic: the view process's CPU time (user +
+  every view channel (images, depth, 3-D scene, transforms, plots; not the raw RGS channels), ``--view-seconds`` of 15 fps traffic: the view process's CPU time (user +
   system, from /proc) over the wall time, in percent of one core, and what the client received.
 """
 
@@ -107,10 +107,11 @@ def bench_view(endpoint: str, seconds: float, frames_per_cycle: int) -> dict[str
             traffic.publish(1)  # every channel exists and is advertised
             client = FoxgloveClient("127.0.0.1", port).start()
             deadline = time.monotonic() + 10
-            while time.monotonic() < deadline and len(client.subscribe_all()) == 0:
+            # what a Foxglove user watches: the view channels (the raw RGS ones are for replay)
+            while time.monotonic() < deadline and len(client.subscribe_all(skip=("rgs/",))) == 0:
                 time.sleep(0.2)
             time.sleep(1.0)
-            client.subscribe_all()
+            client.subscribe_all(skip=("rgs/",))
             cycles = max(1, round(seconds * traffic.fps / frames_per_cycle))
             cpu0, t0 = cpu_seconds(proc.pid), time.monotonic()
             published = traffic.publish(cycles)
