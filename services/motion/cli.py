@@ -26,6 +26,23 @@ def _checkpoint(args: argparse.Namespace):
     return load_checkpoint(args.checkpoint) if args.checkpoint else load_default()
 
 
+def _at_least(args: argparse.Namespace, low: float, *names: str, above: bool = False) -> None:
+    """ConfigError naming the first flag of ``names`` that is not a finite number >= (or >) ``low``."""
+    import math
+
+    from common.errors import ConfigError
+
+    for name in names:
+        value = getattr(args, name, None)
+        if value is None:
+            continue
+        if not math.isfinite(value) or value < low or (above and value == low):
+            flag = "--" + name.replace("_", "-")
+            raise ConfigError(
+                f"{flag} must be a finite number {'above' if above else 'of at least'} {low:g}, got {value}"
+            )
+
+
 def _json(data: Any) -> str:
     return json.dumps(data, indent=2, sort_keys=True)
 
@@ -38,6 +55,8 @@ def cmd_dataset(args: argparse.Namespace) -> int:
     from services.motion.importer import ImportConfig, import_recording
     from services.motion.synthetic import generate
 
+    _at_least(args, 1, "samples")
+    _at_least(args, 0, "assumed_distance", above=True)
     robot = _robot(args)
     if args.import_file:
         cfg = ImportConfig(
@@ -79,6 +98,7 @@ def cmd_train(args: argparse.Namespace) -> int:
     from services.motion.synthetic import generate
     from services.motion.train import TrainConfig, train_all
 
+    _at_least(args, 1, "samples", "epochs", "prior_epochs", "threads")
     robot = _robot(args)
     data = read_csv(args.data) if args.data else generate(robot, args.samples, args.seed)
     cfg = TrainConfig(epochs=args.epochs, prior_epochs=args.prior_epochs, seed=args.seed, threads=args.threads)
@@ -148,6 +168,8 @@ def cmd_sample(args: argparse.Namespace) -> int:
 
     from services.motion.shift import MotionGenerator, ShiftSettings
 
+    _at_least(args, 1, "n")
+    _at_least(args, 0, "temperature", above=True)
     robot = _robot(args)
     gen = MotionGenerator.from_checkpoint(
         _checkpoint(args),
@@ -194,6 +216,7 @@ def cmd_plot(args: argparse.Namespace) -> int:
     from services.motion.plots import plot_curves, plot_diversity
     from services.motion.shift import MotionGenerator
 
+    _at_least(args, 0, "min_prob")
     if args.curves:
         curves = json.loads(Path(args.curves).read_text())
         print(f"wrote {plot_curves(curves['stage1'], curves['stage2'], curves.get('baseline', []), args.out)}")
@@ -206,6 +229,7 @@ def cmd_plot(args: argparse.Namespace) -> int:
 def cmd_bench(args: argparse.Namespace) -> int:
     from services.motion.bench import run_bench
 
+    _at_least(args, 1, "shifts", "epochs", "prior_epochs", "samples")
     report = run_bench(
         _robot(args), args.shifts, args.epochs, args.prior_epochs, args.samples, args.seed, _checkpoint(args)
     )

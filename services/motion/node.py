@@ -29,6 +29,7 @@ class MotionService:
         self._rest = rest_pose
         self._lock = threading.Lock()
         self._joint: JointState | None = None
+        self.gates: dict[str, object] = {}  # the service's inbound checks, by what they check
 
     def on_joint_state(self, msg: JointState, key: str = "") -> None:
         with self._lock:
@@ -87,6 +88,7 @@ def build_service(settings: Settings, robot_name: str = "head") -> MotionService
         refine_eyes=settings.refine_eyes,
         seed=settings.seed,
         min_distance_m=settings.min_distance_m,
+        max_distance_m=settings.max_distance_m,
     )
     return MotionService(MotionGenerator.from_checkpoint(checkpoint, robot, shift_settings), robot.rest_pose())
 
@@ -94,16 +96,31 @@ def build_service(settings: Settings, robot_name: str = "head") -> MotionService
 def serve(node, settings: Settings, *, service: MotionService | None = None):
     """Wire the service (``service``, or one built from ``settings`` for the node's robot) to a
     Node: subscribe target and joint state; returns the shift publisher."""
+    from services.motion.inbound import InboundGate, InboundSettings
+
     if service is None:
         service = build_service(settings, node.keys.robot)
     publisher = node.publisher("shift", GazeShift)
+    trust = InboundSettings(
+        max_stamp_ahead_s=settings.max_stamp_ahead_s,
+        max_stamp_age_s=settings.max_stamp_age_s,
+        max_cycle_jump=settings.max_cycle_jump,
+    )
+    targets, states = InboundGate("gaze target", trust), InboundGate("joint state", trust)
+    service.gates = {"target": targets, "joint_state": states}
 
     def on_target(msg: GazeTarget, key: str) -> None:
+        if targets.check(msg.stamp_ns, msg.cycle) is not None:
+            return  # logged (rate-limited) and counted by the gate
         shift = service.on_target(msg, key)
         if shift is not None:
             publisher.put(shift)
 
-    node.subscribe("joint_state", JointState, service.on_joint_state)
+    def on_joint_state(msg: JointState, key: str) -> None:
+        if states.check(msg.stamp_ns) is None:
+            service.on_joint_state(msg, key)
+
+    node.subscribe("joint_state", JointState, on_joint_state)
     node.subscribe("target", GazeTarget, on_target)
     return publisher
 

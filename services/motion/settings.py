@@ -24,4 +24,14 @@ class Settings(BaseModel):
     refine_eyes: bool = Field(True, description="re-aim the eyes so the gaze lands exactly on the target")
     seed: int | None = Field(None, description="seed of the code sampler (unset: a fresh one)")
     min_distance_m: float = Field(0.15, gt=0.0, description="targets closer than this are inside the head, in m")
+    max_distance_m: float = Field(
+        20.0, gt=0.0, description="targets farther than this from the head are refused (beyond its reach), in m"
+    )
+    max_stamp_ahead_s: float = Field(
+        2.0, gt=0, description="a target or joint state stamped further ahead of this clock is refused, in s"
+    )
+    max_stamp_age_s: float = Field(
+        30.0, gt=0, description="a target or joint state stamped longer ago is refused, in s"
+    )
+    max_cycle_jump: int = Field(100, ge=1, description="a target numbered more cycles from the current one is refused")
     threads: int = Field(1, ge=1, description="torch threads")

@@ -44,6 +44,7 @@ class ShiftSettings(BaseModel):
     refine_eyes: bool = True  # re-aim the eyes so the gaze lands exactly on the target
     seed: int | None = None  # seed of the code sampler (None: from the OS)
     min_distance_m: float = Field(0.15, gt=0.0)  # closer to the head's rotation centre = inside the head
+    max_distance_m: float = Field(20.0, gt=0.0)  # farther targets are no gaze targets of a robot head
 
 
 class NumpyMLP:
@@ -190,7 +191,11 @@ class MotionGenerator:
     def check_target(self, target: Sequence[float]) -> np.ndarray:
         """The target as an array, or RejectedInput when it is NaN, inside the head or out of reach."""
         t = _finite("target", target, 3)
-        distance = float(np.linalg.norm(t))
+        distance = math.hypot(*t.tolist())
+        if not distance <= self.settings.max_distance_m:
+            raise RejectedInput(
+                f"target {distance:.3g} m from the head is beyond its reach (at most {self.settings.max_distance_m} m)"
+            )
         if distance < self.settings.min_distance_m:
             raise RejectedInput(
                 f"target {t.round(3).tolist()} m is inside the head: {distance:.3f} m from its rotation centre "
@@ -244,7 +249,10 @@ class MotionGenerator:
         start = time.perf_counter()
         eye_a, head_a = _finite("eye pose", eye, 2), _finite("head pose", head, 3)
         target_a = self.check_target(target)
-        d = self.decode(eye_a, head_a, target_a)
+        with np.errstate(all="ignore"):
+            d = self.decode(eye_a, head_a, target_a)
+        if not (np.all(np.isfinite(d.eye_final)) and np.all(np.isfinite(d.head_final))):
+            raise RejectedInput(f"target {target_a.round(3).tolist()} m gives no finite joint angles")
         d_eye, d_head = d.eye_final - eye_a, d.head_final - head_a
         return GazeShift(
             cycle=cycle,

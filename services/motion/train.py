@@ -350,6 +350,27 @@ def timed(fn: Callable[[], None]) -> float:
     return time.perf_counter() - start
 
 
+def check_trainable(rows: int, cfg: TrainConfig, model_cfg: ModelConfig) -> None:
+    """ConfigError unless ``rows`` gaze shifts and ``cfg`` can train: every code needs a training
+    sample to start from (k-means), validation at least one, each stage at least one epoch."""
+    for name, value in (("epochs", cfg.epochs), ("prior_epochs", cfg.prior_epochs), ("threads", cfg.threads)):
+        if value < 1:
+            raise ConfigError(f"{name} must be at least 1, got {value}")
+    if not 0.0 < cfg.val_fraction < 1.0:
+        raise ConfigError(f"val_fraction must lie between 0 and 1, got {cfg.val_fraction}")
+    n_train = rows - max(1, int(round(rows * cfg.val_fraction)))
+    if n_train < model_cfg.codes:
+        need = next(
+            n
+            for n in range(model_cfg.codes + 1, 100 * model_cfg.codes)
+            if n - max(1, round(n * cfg.val_fraction)) >= model_cfg.codes
+        )
+        raise ConfigError(
+            f"training needs at least {need} gaze shifts ({model_cfg.codes} codes, each started from a training "
+            f"sample, and a {cfg.val_fraction:.0%} validation split); the data has {rows}"
+        )
+
+
 def train_all(
     data: GazeShiftData,
     robot: RobotInfo,
@@ -362,6 +383,7 @@ def train_all(
     cfg, model_cfg = cfg or TrainConfig(), model_cfg or ModelConfig()
     if cfg.mc_gradient not in MC_GRADIENTS:
         raise ConfigError(f"mc_gradient {cfg.mc_gradient!r} is unknown; known: {sorted(MC_GRADIENTS)}")
+    check_trainable(len(data), cfg, model_cfg)
     torch.set_num_threads(cfg.threads)
     torch.manual_seed(cfg.seed)
     np.random.seed(cfg.seed)
