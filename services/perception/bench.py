@@ -10,28 +10,27 @@ boxes, ray-cast depth). Each model runs on consecutive frames as it would in a s
 
 from __future__ import annotations
 
+import itertools
 import os
 import platform
-import time
 from collections.abc import Callable
 
 import numpy as np
 
+from common.benchmark import timed
+
 
 def _stats(ms: list[float]) -> dict[str, float]:
+    """Median and p99 of times recorded by the models themselves (per model, per window close)."""
     a = np.asarray(ms)
     return {"median_ms": round(float(np.median(a)), 3), "p99_ms": round(float(np.percentile(a, 99)), 3), "n": len(ms)}
 
 
-def _time(fn: Callable[[], object], frames: int, warmup: int = 3) -> list[float]:
+def _warm_timed(fn: Callable[[], object], frames: int, warmup: int = 3) -> dict[str, float]:
+    """``common.benchmark.timed`` after ``warmup`` calls that are not counted."""
     for _ in range(warmup):
         fn()
-    out = []
-    for _ in range(frames):
-        t = time.perf_counter()
-        fn()
-        out.append((time.perf_counter() - t) * 1e3)
-    return out
+    return timed(fn, frames)
 
 
 def _baselines(jpeg: bytes, rgb: np.ndarray, frames: int) -> dict[str, dict[str, float]]:
@@ -42,8 +41,8 @@ def _baselines(jpeg: bytes, rgb: np.ndarray, frames: int) -> dict[str, dict[str,
     haar = HaarFaceDetector()
     buf = np.frombuffer(jpeg, np.uint8)
     return {
-        "jpeg_decode": _stats(_time(lambda: cv2.imdecode(buf, cv2.IMREAD_COLOR), frames)),
-        "haar_faces": _stats(_time(lambda: haar.detect(rgb), frames)),
+        "jpeg_decode": _warm_timed(lambda: cv2.imdecode(buf, cv2.IMREAD_COLOR), frames),
+        "haar_faces": _warm_timed(lambda: haar.detect(rgb), frames),
     }
 
 
@@ -56,19 +55,19 @@ def _models(sample, frames: int) -> tuple[dict[str, dict[str, float]], dict[str,
     pipeline.warm_up()
     depth_m = depth_to_metres(sample.depth_raw, sample.depth_scale)
     per_model: dict[str, list[float]] = {}
-    totals: list[float] = []
-    for i in range(frames + 3):
-        t = time.perf_counter()
+    frame_no = itertools.count()
+
+    def one_frame() -> None:
+        i = next(frame_no)
         analysis = pipeline.people(sample.rgb, 1_000_000_000 + i * 100_000_000, i)
         analysis = pipeline.finish(analysis, sample.rgb, depth_m, sample.camera)
-        total = (time.perf_counter() - t) * 1e3
-        if i < 3:
-            continue
-        totals.append(total)
-        for name, ms in analysis.timings.ms.items():
-            per_model.setdefault(name, []).append(ms)
+        if i >= 3:  # the warm-up frames are not counted
+            for name, ms in analysis.timings.ms.items():
+                per_model.setdefault(name, []).append(ms)
+
+    totals = _warm_timed(one_frame, frames)
     pipeline.close()
-    return {k: _stats(v) for k, v in per_model.items()}, _stats(totals)
+    return {k: _stats(v) for k, v in per_model.items()}, totals
 
 
 def _cycle_close(sample, cycles: int) -> dict[str, float]:
@@ -76,7 +75,8 @@ def _cycle_close(sample, cycles: int) -> dict[str, float]:
     import cv2
 
     from common.messages import ColorFrame, DepthFrame
-    from services.perception.cycle import CycleBuilder, PerceptionSettings
+    from services.perception.cycle import CycleBuilder
+    from services.perception.settings import Settings as PerceptionSettings
 
     settings = PerceptionSettings()
     settings.speech.enabled = False

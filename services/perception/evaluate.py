@@ -104,7 +104,8 @@ def run_scenario(scenario: Scenario, fps: float = 10.0, seed: int = 0, perceptio
     """Render ``scenario`` and run the real perception pipeline on it, offline."""
     import cv2
 
-    from services.perception.cycle import CycleBuilder, PerceptionSettings
+    from services.perception.cycle import CycleBuilder
+    from services.perception.settings import Settings as PerceptionSettings
     from simulation.render import RenderSettings, ScenarioRenderer
 
     started = time.perf_counter()

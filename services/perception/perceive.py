@@ -52,7 +52,7 @@ def read_depth(path: str, depth_scale: float) -> tuple[np.ndarray, float]:
 def camera_for(
     args: argparse.Namespace, width: int, height: int, default: PinholeCamera | None = None
 ) -> PinholeCamera:
-    from services.perception.cycle import robot_camera
+    from services.perception.camera import robot_camera
 
     cam = default or robot_camera()
     cam = cam.scaled(width, height)
@@ -75,7 +75,8 @@ def scene_of_frame(builder: Any, color: ColorFrame, depth: DepthFrame | None) ->
 
 
 def perceive_image(args: argparse.Namespace) -> dict[str, Any]:
-    from services.perception.cycle import CycleBuilder, PerceptionSettings
+    from services.perception.cycle import CycleBuilder
+    from services.perception.settings import Settings as PerceptionSettings
 
     settings = PerceptionSettings()
     settings.speech.enabled = False

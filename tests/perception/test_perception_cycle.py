@@ -12,10 +12,11 @@ import pytest
 
 from common.codec import decode, encode
 from common.messages import AudioChunk, ColorFrame, SceneObservation
-from services.perception.cycle import CycleBuilder, PerceptionSettings
+from services.perception.cycle import CycleBuilder
 from services.perception.events import EventSettings, Target, find_events
 from services.perception.models.base import Arm, BodyPose, FaceDetection, FaceLandmarks
 from services.perception.models.pipeline import FrameAnalysis, PersonObs
+from services.perception.settings import Settings as PerceptionSettings
 
 from .frames import color_frame, depth_frame
 

@@ -323,7 +323,7 @@ def test_rgs_perceive_with_an_onnx_detector_anchors_objects_in_3d(models, tmp_pa
 
     from common.geometry import transform_points
     from services.cli import main
-    from services.perception.cycle import robot_camera
+    from services.perception.camera import robot_camera
 
     box_a, _ = yolo_expected(0, RED)
     box_b, _ = yolo_expected(2, RED)

@@ -185,7 +185,8 @@ def test_every_mark_digit_lies_on_its_own_person(pipeline):
     inside that person's own mask, on the same person as their face point (the candidate the
     reasoner is told about is the one the digit marks)."""
     from common.messages import ColorFrame
-    from services.perception.cycle import CycleBuilder, PerceptionSettings
+    from services.perception.cycle import CycleBuilder
+    from services.perception.settings import Settings as PerceptionSettings
 
     rgb, scale, x0, y0 = letterbox(cv2.imread(str(PHOTOS / "group.jpg")))
     ok, jpeg = cv2.imencode(".jpg", cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR))
@@ -220,7 +221,7 @@ def test_colour_labels_come_from_the_torso_and_hold_over_the_track(seen):
     in the dark shirt is grey, the woman in the black top on the right is black; a person whose
     neck is skin over a blue shirt is blue. A label is the majority of the track's recent
     readings, so a stray reading does not flip it."""
-    from services.perception.cycle import LabelBook, person_label
+    from services.perception.labels import LabelBook, person_label
     from services.perception.models.base import FaceDetection
     from services.perception.models.pipeline import PersonObs
 

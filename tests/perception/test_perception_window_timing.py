@@ -5,7 +5,8 @@ from __future__ import annotations
 
 import pytest
 
-from services.perception.cycle import CycleBuilder, PerceptionSettings
+from services.perception.cycle import CycleBuilder
+from services.perception.settings import Settings as PerceptionSettings
 
 from .frames import color_frame, depth_frame
 
