@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import math
 import wave
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any, cast
 
@@ -36,29 +37,67 @@ def _pcm_to_float(raw: bytes, width: int) -> NDArray[np.float64]:
     raise ConfigError(f"unsupported WAV sample width {width} bytes")
 
 
-def read_wav(path: str | Path) -> tuple[Pcm, int]:
-    """Read a PCM WAV file as (mono int16 samples, sample rate).
+BLOCK_FRAMES = 1 << 16  # WAV frames read and converted at a time (a second or so: memory stays small)
 
-    Raises ConfigError naming the file when it is missing, empty, not a WAV or truncated.
-    """
-    path = Path(path)
+
+def wav_info(path: str | Path) -> tuple[int, int]:
+    """(sample rate, frames) of a PCM WAV file, from its header; ConfigError as ``read_wav``."""
+    with _open_wav(Path(path)) as w:
+        return w.getframerate(), w.getnframes()
+
+
+def _open_wav(path: Path) -> wave.Wave_read:
     if not path.is_file():
         raise ConfigError(f"WAV file {path} does not exist")
     try:
-        with wave.open(str(path), "rb") as w:
-            channels, width, rate, n = w.getnchannels(), w.getsampwidth(), w.getframerate(), w.getnframes()
-            raw = w.readframes(n)
+        w = wave.open(str(path), "rb")
     except (wave.Error, EOFError) as exc:
         raise ConfigError(f"{path} is not a readable PCM WAV file: {exc}") from None
-    if rate <= 0 or channels <= 0:
-        raise ConfigError(f"{path}: invalid WAV header (rate {rate}, channels {channels})")
-    usable = len(raw) - len(raw) % (width * channels)
-    if usable == 0:
-        raise ConfigError(f"{path}: WAV file has no audio samples")
-    if usable < n * width * channels:
-        raise ConfigError(f"{path}: WAV file is truncated ({usable // (width * channels)} of {n} frames)")
-    mono = _pcm_to_float(raw[:usable], width).reshape(-1, channels).mean(axis=1)
-    return float_to_int16(mono), rate
+    if w.getframerate() <= 0 or w.getnchannels() <= 0:
+        w.close()
+        raise ConfigError(f"{path}: invalid WAV header (rate {w.getframerate()}, channels {w.getnchannels()})")
+    return w
+
+
+def wav_blocks(path: str | Path, block_frames: int = BLOCK_FRAMES) -> Iterator[Pcm]:
+    """A PCM WAV file as consecutive blocks of mono int16 samples at its own rate, read and
+    converted ``block_frames`` at a time (an hour-long file never sits in memory as floats).
+    ConfigError naming the file when it is missing, not a WAV, empty or truncated."""
+    path = Path(path)
+    with _open_wav(path) as w:
+        channels, width, n = w.getnchannels(), w.getsampwidth(), w.getnframes()
+        if width not in (1, 2, 3, 4):
+            raise ConfigError(f"unsupported WAV sample width {width} bytes")
+        frame_bytes, got = width * channels, 0
+        while got < n:
+            try:
+                raw = w.readframes(min(block_frames, n - got))
+            except (wave.Error, EOFError) as exc:
+                raise ConfigError(f"{path} is not a readable PCM WAV file: {exc}") from None
+            usable = len(raw) - len(raw) % frame_bytes
+            if usable == 0:
+                break
+            got += usable // frame_bytes
+            yield float_to_int16(_pcm_to_float(raw[:usable], width).reshape(-1, channels).mean(axis=1))
+        if got == 0:
+            raise ConfigError(f"{path}: WAV file has no audio samples")
+        if got < n:
+            raise ConfigError(f"{path}: WAV file is truncated ({got} of {n} frames)")
+
+
+def read_wav(path: str | Path) -> tuple[Pcm, int]:
+    """Read a PCM WAV file as (mono int16 samples, sample rate), converted in blocks
+    (``wav_blocks``): the memory it takes is about that of the samples it returns.
+
+    Raises ConfigError naming the file when it is missing, empty, not a WAV or truncated.
+    """
+    rate, n = wav_info(path)
+    out = np.empty(n, dtype=np.int16)
+    at = 0
+    for block in wav_blocks(path):
+        out[at : at + len(block)] = block
+        at += len(block)
+    return out[:at], rate
 
 
 def write_wav(path: str | Path, pcm: NDArray[Any], sample_rate: int = BUS_RATE) -> None:
