@@ -251,19 +251,22 @@ def observe(args: argparse.Namespace) -> int:
         with lock:
             print(json.dumps(event), flush=True)
 
-    frames: deque[tuple[int, int]] = deque(maxlen=600)  # (stamp, arrival) of the colour frames, 40 s at 15 fps
+    # (stamp, arrival) of the sensor messages, colour and audio: perception's clock advances with both
+    frames: deque[tuple[int, int]] = deque(maxlen=3000)
 
-    def on_color(sample: Any) -> None:
+    def on_sensor(sample: Any) -> None:
         try:  # only the stamp is read: no image is decoded
             frames.append((int(unpack(sample.payload.to_bytes())["stamp_ns"]), time.time_ns()))
         except Exception as exc:  # a callback never raises
-            log.warning("colour frame without a stamp: %s", exc)
+            log.warning("sensor message without a stamp on %s: %s", sample.key_expr, exc)
 
     def on_scene(m: SceneObservation, _key: str) -> None:
         w2s = m.timings_ms.get("window_to_scene")
-        # the window closed on the wall clock when the first frame stamped past its end left the board
+        # the window closed on the wall clock when the first sensor message stamped past its end left the board
         closed = next((t for stamp, t in list(frames) if stamp >= m.window_end_ns), None)
-        emit(e="scene", cycle=m.cycle, t=time.time_ns(), end=m.window_end_ns, closed=closed, w2s=w2s)
+        emit(
+            e="scene", cycle=m.cycle, t=time.time_ns(), end=m.window_end_ns, closed=closed, w2s=w2s, frames=len(frames)
+        )
 
     def on_target(m: GazeTarget, _key: str) -> None:
         emit(e="target", cycle=m.cycle, t=time.time_ns(), point=m.point_3d is not None)
@@ -298,7 +301,8 @@ def observe(args: argparse.Namespace) -> int:
             ("joint_state", JointState, on_joint),
         ):
             session.declare_subscriber(keys.topic(topic), safe_callback(topic, kind, handler))
-        session.declare_subscriber(keys.topic("color"), on_color)
+        for topic in ("color", "audio"):
+            session.declare_subscriber(keys.topic(topic), on_sensor)
         print("observing", flush=True)
         with stop_on_signals(stop.set):
             stop.wait()
@@ -395,7 +399,7 @@ def cycle_figures(events: list[dict[str, Any]], first: int, count: int) -> dict[
         "lost": lost,
         "holds": holds,
         "end_to_end_ms": percentiles(e2e),
-        # the same from the moment the window's first later frame left the capture (wall clock):
+        # the same from the moment the window's first later sensor message left the capture (wall clock):
         # what the loop adds when the rendered camera runs behind its own stamps
         "closed_to_exec_ms": percentiles(e2e_wall),
         "sensor_lag_ms": percentiles(lag),
@@ -654,7 +658,7 @@ def format_result(result: dict[str, Any]) -> str:
         f"two hosts over a {result['link_mbit_s']:g} Mbit/s link: {result['cycles']} cycles, "
         f"{result['lost_cycles']} lost, {len(result['holds'])} held",
         f"  window end -> shift's first servo goal: p50 {e2e['p50']} ms, p95 {e2e['p95']} ms, max {e2e['max']} ms",
-        "  window's next frame sent -> first servo goal: p50 {p50} ms, p95 {p95} ms".format(
+        "  window's next sensor message sent -> first servo goal: p50 {p50} ms, p95 {p95} ms".format(
             **result["closed_to_exec_ms"]
         ),
         "  rendered camera behind its stamps: p50 {p50} ms, p95 {p95} ms".format(**result["sensor_lag_ms"]),
