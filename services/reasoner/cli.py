@@ -147,8 +147,17 @@ def _sweep(args: argparse.Namespace, scenarios, settings) -> int:
     return 0
 
 
+def _at_least_one(flag: str, value: int) -> None:
+    from common.errors import ConfigError
+
+    if value < 1:
+        raise ConfigError(f"{flag} must be at least 1, got {value}")
+
+
 def cmd_bench(args: argparse.Namespace) -> int:
     from services.reasoner.bench import format_bench, run_bench
+
+    _at_least_one("--per", args.per)
 
     result = run_bench(Path(args.suite), Path(args.out), args.per, args.seed)
     print(format_bench(result))
@@ -158,6 +167,8 @@ def cmd_bench(args: argparse.Namespace) -> int:
 
 def cmd_suite(args: argparse.Namespace) -> int:
     from simulation.suite_gen import write_suite
+
+    _at_least_one("--per", args.per)
 
     paths = write_suite(args.out, args.seed, args.per)
     print(f"wrote {len(paths)} scenarios to {args.out}")

@@ -52,6 +52,7 @@ def serve(node, settings: Settings, *, reasoner=None) -> threading.Thread:
     to a Node; returns the worker thread (it ends when the node stops)."""
     from common.messages import GazeTarget, InteractionHistory, SceneObservation
     from services.reasoner.core import Reasoner
+    from services.reasoner.inbound import InboundGate, InboundSettings
 
     own = reasoner is None
     if reasoner is None:
@@ -59,7 +60,22 @@ def serve(node, settings: Settings, *, reasoner=None) -> threading.Thread:
     history_timeout_s = settings.history_timeout_s
     box = Mailbox()
     pub = node.publisher("target", GazeTarget)
-    node.subscribe("scene", SceneObservation, lambda scene, key: box.put((scene, time.monotonic())))
+    scenes = InboundGate(
+        "scene",
+        InboundSettings(
+            max_stamp_ahead_s=settings.max_stamp_ahead_s,
+            max_stamp_age_s=settings.max_stamp_age_s,
+            max_cycle_jump=settings.max_cycle_jump,
+        ),
+    )
+
+    def on_scene(scene: SceneObservation, key: str) -> None:
+        if scenes.check(scene.stamp_ns, scene.cycle) is None:  # refusals are logged (rate-limited) and counted
+            box.put((scene, time.monotonic()))
+        else:
+            reasoner.stats["refused_scenes"] += 1
+
+    node.subscribe("scene", SceneObservation, on_scene)
 
     def cycle(scene: SceneObservation, arrived: float) -> None:
         history = node.get(

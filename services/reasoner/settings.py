@@ -46,6 +46,11 @@ class Settings(BaseModel):
     cycle_s: float = Field(1.5, gt=0, description="cycle length the prompt tells the VLM, in s")
     history_timeout_s: float = Field(0.15, gt=0, description="GET memory/history timeout, in s")
     max_depth_age: int = Field(3, ge=0, description="cycles a track's last 3-D point may stand in for missing depth")
+    max_stamp_ahead_s: float = Field(
+        2.0, gt=0, description="a scene stamped further ahead of this clock is refused, in s"
+    )
+    max_stamp_age_s: float = Field(30.0, gt=0, description="a scene stamped longer ago is refused, in s")
+    max_cycle_jump: int = Field(100, ge=1, description="a scene numbered more cycles from the current one is refused")
     workers: int = Field(2, ge=1, description="concurrent VLM requests (a late one finishes in the background)")
     rules: RuleSettings = Field(
         default_factory=RuleSettings,

@@ -9,7 +9,8 @@ answer), ``bad_answer`` (fields missing or of the wrong type, category not the m
 Structured output: ``response_format`` ``json_schema`` (marks as an enum), ``json_object`` or
 ``none``; ``auto`` starts with json_schema and steps down when the server rejects it (HTTP 400
 naming the field), remembering what worked. The API key travels only in the Authorization
-header; it is a SecretStr and never logged.
+header; it is a SecretStr and never logged: every fault's text (which may quote the server's
+answer, and a server may echo the request) has the key and any bearer token redacted.
 """
 
 from __future__ import annotations
@@ -30,6 +31,16 @@ from services.reasoner.prompt import Prompt
 log = logging.getLogger(__name__)
 FORMATS = ("json_schema", "json_object", "none")
 _OBJECT = re.compile(r"\{.*\}", re.S)
+_BEARER = re.compile(r"(?i)(bearer|authorization|api[-_]?key)([\"']?\s*[:=]?\s*[\"']?\s*(?:bearer\s+)?)([^\s\"',;}]+)")
+REDACTED = "[redacted]"
+
+
+def redact(text: str, secrets: list[str]) -> str:
+    """``text`` without any of ``secrets`` and without the value of any bearer token or key field."""
+    for secret in secrets:
+        if secret:
+            text = text.replace(secret, REDACTED)
+    return _BEARER.sub(lambda m: m.group(1) + m.group(2) + REDACTED, text)
 
 
 class VlmFault(RgsError):
@@ -37,6 +48,7 @@ class VlmFault(RgsError):
 
     def __init__(self, kind: str, message: str):
         self.kind = kind
+        self.detail = message
         super().__init__(f"{kind}: {message}")
 
 
@@ -119,8 +131,11 @@ class VlmClient:
         self.auto = response_format == "auto"
         self.temperature, self.max_tokens, self.image_detail = temperature, max_tokens, image_detail
         headers = {"Content-Type": "application/json"}
+        self._secrets: list[str] = []
         if api_key is not None and api_key.get_secret_value():
             headers["Authorization"] = f"Bearer {api_key.get_secret_value()}"
+            key = api_key.get_secret_value()
+            self._secrets = [key, json.dumps(key)[1:-1]]  # as sent, and as a JSON echo would escape it
         self._http = httpx.Client(base_url=base_url.rstrip("/") + "/", headers=headers)
         logging.getLogger("httpx").setLevel(logging.WARNING)  # one log line per cycle is ours, not one per request
         self._httpx = httpx
@@ -141,7 +156,13 @@ class VlmClient:
         return body
 
     def choose(self, prompt: Prompt, candidates: list[Candidate], deadline: float) -> VlmAnswer:
-        """Ask for a mark; ``deadline`` is a time.monotonic() instant. Raises VlmFault."""
+        """Ask for a mark; ``deadline`` is a time.monotonic() instant. Raises VlmFault (its text redacted)."""
+        try:
+            return self._choose(prompt, candidates, deadline)
+        except VlmFault as fault:
+            raise VlmFault(fault.kind, redact(fault.detail, self._secrets)) from None
+
+    def _choose(self, prompt: Prompt, candidates: list[Candidate], deadline: float) -> VlmAnswer:
         start = time.monotonic()
         while True:
             try:
@@ -153,7 +174,7 @@ class VlmClient:
                 self.mode = FORMATS[FORMATS.index(self.mode) + 1]
                 log.warning("server rejected the response format; stepping down to %s", self.mode)
         mark, category, reason = parse_answer(content, candidates)
-        return VlmAnswer(mark, category, reason, time.monotonic() - start, self.mode)
+        return VlmAnswer(mark, category, redact(reason, self._secrets), time.monotonic() - start, self.mode)
 
     def _exchange(self, body: dict[str, Any], deadline: float) -> str:
         """POST chat/completions and return the message content, within the deadline."""

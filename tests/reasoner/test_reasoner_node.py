@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import queue
 
-from common.messages import GazeTarget, InteractionHistory, SceneObservation
+from common.messages import GazeTarget, InteractionHistory, SceneObservation, now_ns
 from common.scenario import load_suite
 from services.memory.node import serve as serve_memory
 from services.memory.settings import Settings as MemorySettings
@@ -34,7 +34,7 @@ def run_loop(make_node, with_memory: bool):
         assert tester.wait_for_queryable("history", 5)
     targets = []
     for sim in cycles:  # one scene per cycle, the next once its target arrived
-        scenes.put(sim.scene)
+        scenes.put(sim.scene.model_copy(update={"stamp_ns": now_ns()}))  # published now, as perception does
         targets.append(got.get(timeout=10))
     return scenario, cycles, targets, reasoner, tester
 
