@@ -75,8 +75,14 @@ def test_script_refuses_bad_input_in_one_line(namespaces_allowed):
 @pytest.fixture(scope="module")
 def across(namespaces_allowed, tmp_path_factory):
     """One short run: a few cycles over a 20 Mbit/s link, the cable out 10 s, the router killed."""
+    # full-size depth: perception drops the half-size depth of deploy/config/board.yaml for now
     return two_hosts_bench(
-        cycles=5, link_mbit_s=20.0, cut_s=10.0, router_restart=True, out_dir=tmp_path_factory.mktemp("two-hosts")
+        cycles=5,
+        link_mbit_s=20.0,
+        cut_s=10.0,
+        router_restart=True,
+        out_dir=tmp_path_factory.mktemp("two-hosts"),
+        depth_decimation=1,
     )
 
 
