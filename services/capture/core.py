@@ -321,6 +321,7 @@ class BusSink:
     ):
         self._own: list[ShmPublisher] = []
         self.pubs: dict[str, Any] = {}
+        self._health = getattr(node, "health", None)
         for topic in topics:
             if shared_memory and topic in ("color", "depth"):
                 pub = ShmPublisher(node.session, node.key(topic), self.TYPES[topic], pool_mb * 1024 * 1024)
@@ -330,7 +331,10 @@ class BusSink:
             self.pubs[topic] = pub
 
     def put(self, topic: str, message: Message) -> None:
-        self.pubs[topic].put(message)
+        pub = self.pubs[topic]
+        pub.put(message)
+        if isinstance(pub, ShmPublisher) and self._health is not None:
+            self._health.sent(topic)  # a Publisher counts its own puts
 
     def wait_for_subscribers(self, timeout_s: float) -> None:
         if timeout_s <= 0:

@@ -78,6 +78,8 @@ def serve(node, settings: Settings, *, sources: tuple[Any, Any] | None = None, s
     topics = ("color",) + (("depth",) if info.has_depth else ()) + (("audio",) if audio is not None else ())
     sink = BusSink(node, shared_memory, settings.shm_pool_mb, topics)
     capture.sink = sink
+    if settings.realtime and hasattr(node, "health"):  # frames are owed once per frame period
+        node.health.expect_output("color", within_s=max(2.0, 10.0 / settings.fps), inputs=())
     log.info(
         "capture: %s %dx%d (depth %s), audio %s, %s",
         info.source,

@@ -14,7 +14,15 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[2]
 SERVICES = sorted(p.name for p in (ROOT / "services").iterdir() if (p / "__init__.py").exists())
-LAUNCHER = {"services.cli", "services.demo", "services.system_eval", "services.system_live", "services.__main__"}
+LAUNCHER = {
+    "services.cli",
+    "services.demo",
+    "services.system_eval",
+    "services.system_live",
+    "services.system_bench",
+    "services.two_hosts",
+    "services.__main__",
+}
 
 
 def imported_modules(path: Path) -> set[str]:
