@@ -13,6 +13,7 @@ own Zenoh session; ``handle.stop()`` closes the file and returns the counts.
 from __future__ import annotations
 
 import logging
+import queue
 import threading
 import time
 from contextlib import ExitStack
@@ -86,8 +87,11 @@ class Recorder:
         self._closed = threading.Event()
         self._sub: Any = None
         self._info_thread: threading.Thread | None = None
+        self._queue: queue.SimpleQueue[tuple[str, bytes, int] | None] = queue.SimpleQueue()
+        self._writer = threading.Thread(target=self._write, name="recorder-writer", daemon=True)
 
     def start(self) -> Recorder:
+        self._writer.start()
         self._sub = self.node.session.declare_subscriber(self.node.keys.everything, self._on_sample)
         self._info_thread = threading.Thread(target=self._fetch_info, name="recorder-info", daemon=True)
         self._info_thread.start()
@@ -114,29 +118,43 @@ class Recorder:
             )
 
     def _on_sample(self, sample: Any) -> None:
-        key = str(sample.key_expr)
+        """Zenoh's callback: only hands the bytes to the writer thread (a slow write never holds the
+        transport, where sensor streams would be dropped)."""
         try:
-            payload = sample.payload.to_bytes()
-            with self._lock:
-                self.counts.received[key] = self.counts.received.get(key, 0) + 1
-            try:
-                message = decode(payload, None, key)
-            except DecodeError as exc:
-                with self._lock:
-                    self.counts.dropped[key] = self.counts.dropped.get(key, 0) + 1
-                log.warning("not recorded: %s", exc)
-                return
-            self._log(key, message, payload)
-            if isinstance(message, SceneObservation) and self._info is not None:
-                info, info_payload = self._info
-                self._log(self.node.key("info"), info, info_payload, count=False)
+            self._queue.put((str(sample.key_expr), sample.payload.to_bytes(), time.time_ns()))
         except Exception:  # a recorder never dies from a callback
-            log.exception("recording a sample of %s failed", key)
+            log.exception("taking a sample failed")
 
-    def _log(self, key: str, message: Any, payload: bytes, count: bool = True) -> None:
+    def _write(self) -> None:
+        while True:
+            item = self._queue.get()
+            if item is None:
+                return
+            key, payload, arrived = item
+            try:
+                self._record(key, payload, arrived)
+            except Exception:
+                log.exception("recording a sample of %s failed", key)
+
+    def _record(self, key: str, payload: bytes, arrived: int) -> None:
+        with self._lock:
+            self.counts.received[key] = self.counts.received.get(key, 0) + 1
+        try:
+            message = decode(payload, None, key)
+        except DecodeError as exc:
+            with self._lock:
+                self.counts.dropped[key] = self.counts.dropped.get(key, 0) + 1
+            log.warning("not recorded: %s", exc)
+            return
+        self._log(key, message, payload, arrived)
+        if isinstance(message, SceneObservation) and self._info is not None:
+            info, info_payload = self._info
+            self._log(self.node.key("info"), info, info_payload, arrived, count=False)
+
+    def _log(self, key: str, message: Any, payload: bytes, arrived: int | None = None, count: bool = True) -> None:
         if self._closed.is_set():
             return
-        self.channels.add(key, message, payload, time.time_ns())
+        self.channels.add(key, message, payload, arrived or time.time_ns())
         if count:
             with self._lock:
                 self.counts.recorded[key] = self.counts.recorded.get(key, 0) + 1
@@ -148,9 +166,9 @@ class Recorder:
             except Exception:
                 log.debug("undeclare failed", exc_info=True)
             self._sub = None
+        self._queue.put(None)  # what arrived before the undeclare is written first
+        self._writer.join(timeout=30)
         self._closed.set()
-        with self.channels._lock:  # a callback that was inside ``add`` has finished
-            pass
 
 
 class Session:

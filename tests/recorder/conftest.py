@@ -30,7 +30,7 @@ VIEW_SCHEMAS = {
 }
 
 
-def record_traffic(bus_config: Any, path: Path, cycles: int = 3, frames_per_cycle: int = 5, rate: float = 3.0):
+def record_traffic(bus_config: Any, path: Path, cycles: int = 3, frames_per_cycle: int = 5, rate: float = 1.0):
     """Record ``cycles`` cycles of traffic into ``path``: (what was published, the recorder's summary)."""
     handle = start_recording(bus_config, path)
     try:

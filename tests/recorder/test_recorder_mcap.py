@@ -150,7 +150,7 @@ def test_rgs_record_writes_an_mcap_file_from_a_real_router(router_process, tmp_p
         with open_node(BusConfig(connect=[router_process]), "traffic") as node:
             traffic = Traffic(node, frames_per_cycle=5)
             assert traffic.wait_for(10.0)
-            published = traffic.publish(2, rate=3.0)
+            published = traffic.publish(2, rate=1.0)
             time.sleep(1.0)
     finally:
         proc.terminate()

@@ -1,0 +1,98 @@
+"""A real session: ``rgs demo`` (router, capture rendering a scenario, perception, memory, the rule
+reasoner, motion, the simulated actuator) recorded by ``rgs record``, read back, replayed through the
+PC services by ``rgs eval replay``, and turned into the demo video."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+import textwrap
+
+import cv2
+import numpy as np
+import pytest
+from mcap.reader import make_reader
+
+from common.bus import free_local_endpoint
+from services.recorder import mcap_file
+from services.recorder.video import write_demo_video
+
+SCENE = textwrap.dedent(
+    """
+    name: record-smoke
+    regularity: H2
+    cycles: 4
+    people:
+      - {id: alice, head: [1.25, 0.30, 0.12]}
+      - {id: bob, head: [1.35, -0.36, 0.14], present_from: 2}
+    objects:
+      - {id: cup, label: red cup, position: [0.65, -0.12, -0.25]}
+    events:
+      - {cycle: 1, actor: alice, action: speak, text: "hello robot"}
+    expect: {t0: 2, target: bob}
+    """
+)
+
+
+@pytest.mark.slow
+def test_a_recorded_demo_opens_in_foxglove_and_replays_to_the_same_decisions(tmp_path, view_schemas, pb_class):
+    scenario = tmp_path / "scene.yaml"
+    scenario.write_text(SCENE)
+    endpoint = free_local_endpoint()
+    path = tmp_path / "demo.mcap"
+    demo = subprocess.Popen(
+        [sys.executable, "-m", "services", "demo", "--scenario", str(scenario), "--out", str(tmp_path / "demo")]
+        + ["--listen", endpoint],
+        stdout=subprocess.PIPE,
+        text=True,
+    )
+    try:
+        assert "listening on" in demo.stdout.readline()
+        rec = subprocess.Popen(
+            [
+                sys.executable,
+                "-m",
+                "services",
+                "record",
+                "--out",
+                str(path),
+                "--duration",
+                "600",
+                "--connect",
+                endpoint,
+            ],
+            stdout=subprocess.PIPE,
+            text=True,
+        )
+        assert '"recording"' in rec.stdout.readline()
+        demo.communicate(timeout=280)
+    finally:
+        rec.terminate()
+        rec.communicate(timeout=30)
+        demo.kill()
+    assert demo.returncode == 0 and rec.returncode == 0
+    counts = {c["topic"]: c for c in mcap_file.channels(path)}
+    cycles = counts["rgs/head/gaze/target"]["messages"]
+    assert cycles >= 4
+    for topic, schema in view_schemas.items():
+        if topic == "/head/audio" and topic not in counts:
+            continue
+        assert counts[topic]["schema"] == schema and counts[topic]["messages"] >= cycles, topic
+    with path.open("rb") as f:
+        for schema, _ch, message in make_reader(f).iter_messages(topics=["/head/marked"]):
+            image = pb_class(schema).FromString(message.data)
+            assert cv2.imdecode(np.frombuffer(image.data, np.uint8), cv2.IMREAD_COLOR) is not None
+    video = write_demo_video(path, tmp_path / "demo.mp4")
+    assert video["frames"] > 10
+
+    result = subprocess.run(
+        [sys.executable, "-m", "services", "eval", "replay", str(path), "--out", str(tmp_path / "eval")],
+        capture_output=True,
+        text=True,
+        timeout=280,
+    )
+    assert result.returncode == 0, result.stderr[-2000:]
+    report = json.loads((tmp_path / "eval" / "replay_eval.json").read_text())
+    assert report["cycles"] == cycles
+    assert report["agreement"] >= 0.95, report["rows"]
