@@ -93,7 +93,7 @@ def build_controller(settings: Settings, on_state=None):
 def serve(node, settings: Settings):
     """Wire a controller to an open Node and start it; returns the controller
     (``stop(rest=True)`` it when the node stops)."""
-    from services.actuator.inbound import InboundGate, InboundSettings
+    from common.trust import InboundGate, InboundSettings
 
     state_pub = node.publisher("joint_state", JointState)
     controller = build_controller(settings, on_state=StateThrottle(state_pub.put, settings.state_rate_hz))

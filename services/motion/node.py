@@ -96,7 +96,7 @@ def build_service(settings: Settings, robot_name: str = "head") -> MotionService
 def serve(node, settings: Settings, *, service: MotionService | None = None):
     """Wire the service (``service``, or one built from ``settings`` for the node's robot) to a
     Node: subscribe target and joint state; returns the shift publisher."""
-    from services.motion.inbound import InboundGate, InboundSettings
+    from common.trust import InboundGate, InboundSettings
 
     if service is None:
         service = build_service(settings, node.keys.robot)

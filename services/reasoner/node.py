@@ -51,8 +51,8 @@ def serve(node, settings: Settings, *, reasoner=None) -> threading.Thread:
     """Wire a Reasoner (``reasoner``, or one made from ``settings`` and closed when the node stops)
     to a Node; returns the worker thread (it ends when the node stops)."""
     from common.messages import GazeTarget, InteractionHistory, SceneObservation
+    from common.trust import InboundGate, InboundSettings
     from services.reasoner.core import Reasoner
-    from services.reasoner.inbound import InboundGate, InboundSettings
 
     own = reasoner is None
     if reasoner is None:

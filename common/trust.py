@@ -8,8 +8,10 @@ every ``warn_every_s`` with the number refused since the last line.
 
 The current cycle is the newest accepted one. A cycle more than ``max_cycle_jump`` away from it
 is refused and does not move it, so one forged huge cycle never makes the real ones look
-stale (the first cycle seen counts as current only once a second one near it agrees); when ``resync_after`` refused messages in a row count up consistently from each other
-(the sender really restarted its numbering), the gate follows them.
+stale (the first cycle seen counts as current only once a second one near it agrees); when
+``resync_after`` refused messages in a row count up consistently from each other (the sender
+really restarted its numbering), the gate follows them. Used by motion, actuator and reasoner;
+the bus's own stamp check (common.bus) runs before, this one also guards the cycle numbers.
 """
 
 from __future__ import annotations
