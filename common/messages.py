@@ -14,7 +14,7 @@ import math
 import time
 from typing import Annotated, Any, ClassVar, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationInfo, field_validator
+from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, ValidationInfo, field_validator
 
 # Bounds for hostile but valid messages: generous for real use (the largest of what the
 # simulator, perception and the tests produce is far below each), small enough that no field
@@ -33,6 +33,16 @@ Name = Annotated[str, Field(max_length=128)]  # ids, sources, origins, joint and
 Label = Annotated[str, Field(max_length=256)]  # labels and short reasons
 Text = Annotated[str, Field(max_length=4096)]  # one utterance, one reasoned answer
 LongText = Annotated[str, Field(max_length=16_384)]  # a scene description, a window's transcript
+
+
+def _cut(limit: int) -> BeforeValidator:
+    """Cut an over-long string to ``limit`` characters instead of refusing the message."""
+    return BeforeValidator(lambda v: v[:limit] if isinstance(v, str) else v)
+
+
+# an e-stop is obeyed whatever its text: its reason and origin are cut, never a cause to drop it
+StopReason = Annotated[str, _cut(256), Field(max_length=256)]
+StopOrigin = Annotated[str, _cut(128), Field(max_length=128)]
 Coord = Annotated[float, Field(ge=-MAX_COORD_M, le=MAX_COORD_M)]
 Pixel = Annotated[float, Field(ge=-MAX_PIXELS, le=MAX_PIXELS)]
 Side = Annotated[int, Field(gt=0, le=MAX_SIDE)]
@@ -365,8 +375,8 @@ class EmergencyStop(Message):
 
     kind: Literal["EmergencyStop"] = "EmergencyStop"
     engage: bool = True
-    reason: Label = ""
-    origin: Name = ""
+    reason: StopReason = ""
+    origin: StopOrigin = ""
 
 
 # --------------------------------------------------------------------------- health

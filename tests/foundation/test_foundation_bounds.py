@@ -61,8 +61,6 @@ def _scene(**fields) -> dict:
 
 
 HOSTILE = {
-    "estop reason": (to_plain(EmergencyStop()) | {"reason": "x" * 10_000}, "reason"),
-    "estop origin": (to_plain(EmergencyStop()) | {"origin": "x" * 1000}, "origin"),
     "shift duration": (_shift(duration_s=MAX_SHIFT_S * 100), "duration_s"),
     "shift point": (_shift(target_point=(FAR, 0.0, 0.0)), "target_point"),
     "target point": (to_plain(GazeTarget(cycle=1)) | {"point_3d": (0.0, -FAR, 0.0)}, "point_3d"),
@@ -105,24 +103,30 @@ def test_an_out_of_bounds_message_is_rejected_naming_the_field(case):
     assert "rgs/head/x" in str(err.value)
 
 
+def test_an_emergency_stop_with_a_huge_text_is_kept_with_its_text_cut():
+    data = to_plain(EmergencyStop()) | {"reason": "x" * 1_000_000, "origin": "o" * 10_000}
+    stop = decode(msgpack.packb(data, use_bin_type=True), EmergencyStop, key="rgs/head/actuator/estop")
+    assert stop.engage and len(stop.reason) == 256 and len(stop.origin) == 128
+
+
 def test_a_subscriber_drops_a_hostile_message_with_one_line_and_keeps_going(make_node, caplog):
     receiver, sender = make_node("receiver"), make_node("sender")
-    got: list[EmergencyStop] = []
+    got: list[GazeTarget] = []
     done = threading.Event()
-    receiver.subscribe("estop", EmergencyStop, lambda m, k: (got.append(m), done.set()))
-    pub = sender.publisher("estop", EmergencyStop)
+    receiver.subscribe("target", GazeTarget, lambda m, k: (got.append(m), done.set()))
+    pub = sender.publisher("target", GazeTarget)
     assert pub.wait_for_subscribers(5)
     import zenoh
 
     qos = {"priority": zenoh.Priority.INTERACTIVE_HIGH, "congestion_control": zenoh.CongestionControl.BLOCK}
-    hostile = msgpack.packb(HOSTILE["estop reason"][0], use_bin_type=True)
-    sender.session.put(sender.key("estop"), hostile, **qos)
-    pub.put(EmergencyStop(reason="hand in the way"))
+    hostile = msgpack.packb(HOSTILE["target reason"][0], use_bin_type=True)
+    sender.session.put(sender.key("target"), hostile, **qos)
+    pub.put(GazeTarget(cycle=2, reason="the speaker"))
     assert done.wait(10)
-    assert [m.reason for m in got] == ["hand in the way"]
+    assert [m.reason for m in got] == ["the speaker"]
     lines = [r.getMessage() for r in caplog.records if "dropped a bad message" in r.getMessage()]
     assert len(lines) == 1 and "field 'reason'" in lines[0]
-    assert receiver.health.beat(1.0).topics["estop"].bad == 1
+    assert receiver.health.beat(1.0).topics["target"].bad == 1
 
 
 def test_every_simulated_scene_of_the_suite_is_within_bounds():
