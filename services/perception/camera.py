@@ -85,3 +85,40 @@ def depth_near(
     except RejectedInput as exc:
         log.warning("depth ignored: %s", exc)
         return None
+
+
+MAX_PIXELS = 4096 * 4096  # a colour frame's largest size while no CameraInfo says the camera's
+SIZE_SLACK = 4  # a frame may have up to this many times the pixels CameraInfo gives (a camera switched mode)
+
+
+def encoded_size(data: bytes, encoding: str) -> tuple[int, int] | None:
+    """(width, height) from a PNG's or JPEG's header, without decoding the image (None: not found)."""
+    if encoding == "png":
+        if len(data) >= 24 and data[:8] == b"\x89PNG\r\n\x1a\n" and data[12:16] == b"IHDR":
+            return int.from_bytes(data[16:20], "big"), int.from_bytes(data[20:24], "big")
+        return None
+    if encoding == "jpeg":
+        i = 2
+        while i + 9 < len(data) and data[i] == 0xFF:
+            marker, length = data[i + 1], int.from_bytes(data[i + 2 : i + 4], "big")
+            if 0xC0 <= marker <= 0xCF and marker not in (0xC4, 0xC8, 0xCC):  # start of frame
+                return int.from_bytes(data[i + 7 : i + 9], "big"), int.from_bytes(data[i + 5 : i + 7], "big")
+            i += 2 + length
+        return None
+    return None
+
+
+def check_frame_size(frame: ColorFrame, camera: PinholeCamera | None) -> None:
+    """RejectedInput, before anything is decoded, for a colour frame whose declared or encoded
+    size is absurd: the image in the bytes is not the size the frame declares, or it has more
+    than ``SIZE_SLACK`` times the pixels of the camera (``MAX_PIXELS`` without CameraInfo)."""
+    limit = SIZE_SLACK * camera.width * camera.height if camera is not None else MAX_PIXELS
+    if frame.width * frame.height > limit:
+        raise RejectedInput(
+            f"colour frame {frame.index} is {frame.width}x{frame.height}, over {limit} pixels for this camera"
+        )
+    size = encoded_size(frame.data, frame.encoding)
+    if size is not None and size != (frame.width, frame.height):
+        raise RejectedInput(
+            f"colour frame {frame.index} declares {frame.width}x{frame.height} but holds a {size[0]}x{size[1]} image"
+        )

@@ -30,7 +30,13 @@ from common.frames import decode_color
 from common.geometry import PinholeCamera
 from common.messages import AudioChunk, CameraInfo, ColorFrame, DepthFrame, SceneEvent, SceneObservation
 from common.scene import describe
-from services.perception.camera import depth_for_color, depth_near, fit_camera, intrinsics_from_info
+from services.perception.camera import (
+    check_frame_size,
+    depth_for_color,
+    depth_near,
+    fit_camera,
+    intrinsics_from_info,
+)
 from services.perception.compose import SceneComposer
 from services.perception.events import lift_arms
 from services.perception.marks import MarkInstance, PlacedMark, draw_marks
@@ -83,10 +89,18 @@ class CycleBuilder:
         """The people models on one frame (a sample period until measured; see ``add_color``)."""
         return self.clock.sample_cost
 
+    @sample_cost.setter
+    def sample_cost(self, cost: CostEstimate) -> None:
+        self.clock.sample_cost = cost
+
     @property
     def prepare_cost(self) -> CostEstimate:
         """The image side of a scene (``window.PREPARE_PRIOR_S`` until measured)."""
         return self.clock.prepare_cost
+
+    @prepare_cost.setter
+    def prepare_cost(self, cost: CostEstimate) -> None:
+        self.clock.prepare_cost = cost
 
     # ------------------------------------------------------------------ inputs
     def set_camera(self, info: CameraInfo) -> None:
@@ -161,9 +175,21 @@ class CycleBuilder:
         """Sensor time at which ``tick`` will close a window (None: no window open)."""
         return self.clock.deadline_ns()
 
+    def reanchor(self) -> list[SceneObservation]:
+        """Sensor time was wrong (``stamps.StampGuard``): the scene of an ended window is built,
+        the open window is dropped, and the next colour frame opens a window at its own stamp."""
+        scenes = self.clock.finish()
+        dropped = self.clock.window
+        self.clock.reanchor()
+        self._last_sample_ns = None
+        if dropped is not None:
+            log.warning("cycle %d dropped (%d frames): the window clock restarts", dropped.cycle, dropped.frames)
+        return scenes
+
     # ------------------------------------------------------------------ sampling
     def _sample(self, frame: ColorFrame, window: Window) -> Sampled | None:
         try:
+            check_frame_size(frame, self.camera if self.camera_from_info else None)
             rgb = decode_color(frame)
         except RejectedInput as exc:
             log.warning("skipped a colour frame: %s", exc)

@@ -9,8 +9,12 @@ from two threads; whenever it is free it takes everything pending — CameraInfo
 order, the newest depth, then the newest colour frame — so the people models run (at most at
 ``sample_hz``) on the newest frame and a window closes on sensor time, never behind a backlog.
 The worker converts its monotonic clock to sensor time from the stamps of arriving frames
-(their least delayed arrivals of the last second), and closes a window on time even when
-frames stop. Each scene's ``timings_ms`` gets ``window_to_scene`` (window end to publication,
+(their least delayed arrivals of the last ``SensorClock.keep_s``), and closes a window on time
+even when frames stop. No single message moves that clock (``stamps.StampGuard``): a colour
+frame, depth frame or audio chunk stamped more than 2 s ahead of sensor time, or far behind it
+(the stale backlog a stall leaves), is dropped, counted (``rejected_<stream>_<why>`` in the next
+scene's ``timings_ms``) and logged once per stream and reason every few seconds; when every
+colour frame has been off for a few seconds the clock restarts on them. Each scene's ``timings_ms`` gets ``window_to_scene`` (window end to publication,
 in sensor time) and the inputs skipped or dropped since the previous scene (``skipped_color``,
 ``skipped_depth``, ``dropped_audio``). sensor/info (CameraInfo) is fetched with retries on its
 own thread; until it answers, the robot model's camera is used.
@@ -29,6 +33,7 @@ from typing import Any
 from common.bus import Node, open_node
 from common.messages import AudioChunk, CameraInfo, ColorFrame, DepthFrame, SceneObservation
 from services.perception.settings import Settings
+from services.perception.stamps import StampGuard
 
 log = logging.getLogger(__name__)
 SERVICE = "perception"
@@ -119,9 +124,10 @@ class SamplingInbox:
 
 class SensorClock:
     """Sensor time from the local monotonic clock: the offset (stamp minus arrival) of the least
-    delayed frame among those of the last ``keep_s`` (a frame delivered late never pulls it back)."""
+    delayed frame among those of the last ``keep_s`` (a frame delivered late never pulls it back,
+    nor does a backlog delivered after a stall of less than ``keep_s``)."""
 
-    def __init__(self, keep_s: float = 1.0):
+    def __init__(self, keep_s: float = 10.0):
         self.keep_ns = int(keep_s * 1e9)
         self._offsets: deque[tuple[int, int]] = deque()  # (arrival, offset)
 
@@ -135,8 +141,15 @@ class SensorClock:
         return max(o for _, o in self._offsets) if self._offsets else None
 
     def now_ns(self) -> int | None:
+        return self.at(time.monotonic_ns())
+
+    def at(self, local_ns: int) -> int | None:
+        """Sensor time at local monotonic ``local_ns`` (None until a frame came)."""
         offset = self.offset_ns
-        return None if offset is None else time.monotonic_ns() + offset
+        return None if offset is None else local_ns + offset
+
+    def reset(self) -> None:
+        self._offsets.clear()
 
 
 class PerceptionService:
@@ -148,6 +161,8 @@ class PerceptionService:
         self.settings = settings
         self.inbox = SamplingInbox(audio_keep)
         self.clock = SensorClock()
+        self.stamps = StampGuard(behind_s=max(3.0, 2 * settings.cycle_s))
+        self._rejected_reported: dict[str, int] = {}
         self.publisher = node.publisher("scene", SceneObservation)
         self._threads: list[threading.Thread] = []
         self._reported = dict.fromkeys(STREAMS, 0)  # skipped counts up to the last scene
@@ -220,6 +235,14 @@ class PerceptionService:
         return min(0.1, max(0.0, (deadline - now) / 1e9))
 
     def _handle(self, message: Any, arrived_ns: int) -> None:
+        stream = self.inbox.stream_of(message)
+        if stream in ("color", "depth", "audio"):
+            verdict = self.stamps.check(stream, message.stamp_ns, self.clock.at(arrived_ns), arrived_ns)
+            if verdict == "reanchor":
+                self.clock.reset()
+                self._publish(self.builder.reanchor())
+            elif verdict is not None:
+                return
         if isinstance(message, ColorFrame):
             self.clock.observe(message.stamp_ns, arrived_ns)
             self._publish(self.builder.advance(message.stamp_ns))  # before the frame is analysed
@@ -237,6 +260,10 @@ class PerceptionService:
             for stream, name in (("color", "skipped_color"), ("depth", "skipped_depth"), ("audio", "dropped_audio")):
                 scene.timings_ms[name] = float(skipped[stream] - self._reported[stream])
             self._reported = skipped
+            rejected = dict(self.stamps.rejected)
+            for name, n in rejected.items():
+                scene.timings_ms[f"rejected_{name}"] = float(n - self._rejected_reported.get(name, 0))
+            self._rejected_reported = rejected
             now = self.clock.now_ns()
             if now is not None:
                 scene.timings_ms["window_to_scene"] = round((now - scene.window_end_ns) / 1e6, 3)

@@ -20,7 +20,7 @@ def read_image(path: str) -> tuple[np.ndarray, bytes, str]:
     """(RGB array, bytes to send, encoding): JPEG/PNG files travel as they are."""
     import cv2
 
-    data = Path(path).read_bytes() if Path(path).exists() else b""
+    data = Path(path).read_bytes() if Path(path).is_file() else b""
     bgr = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_COLOR) if data else None
     if bgr is None:
         raise ConfigError(f"--image {path}: not a readable image")
@@ -35,8 +35,8 @@ def read_depth(path: str, depth_scale: float) -> tuple[np.ndarray, float]:
     """(uint16 depth, metres per unit) from a 16-bit PNG or a .npy file (uint16, or float metres)."""
     import cv2
 
-    if not Path(path).exists():
-        raise ConfigError(f"--depth {path} does not exist")
+    if not Path(path).is_file():
+        raise ConfigError(f"--depth {path} is not a file")
     if path.endswith(".npy"):
         arr = np.load(path)
         if np.issubdtype(arr.dtype, np.floating):
@@ -125,8 +125,8 @@ def perceive_audio(args: argparse.Namespace) -> dict[str, Any]:
     from common.audio import read_wav
     from services.perception.speech import SpeechSettings, transcribe_recording
 
-    if not Path(args.audio).exists():
-        raise ConfigError(f"--audio {args.audio} does not exist")
+    if not Path(args.audio).is_file():
+        raise ConfigError(f"--audio {args.audio} is not a file")
     pcm, sr = read_wav(args.audio)
     vocabulary = [w.strip() for w in (args.vocabulary or "").split(",") if w.strip()]
     options: dict[str, Any] = {"asr_wait_s": 30.0}

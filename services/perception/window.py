@@ -194,6 +194,12 @@ class WindowClock:
         self.next_cycle = w.cycle + 1
         self.window = Window(self.next_cycle, w.end_ns, w.end_ns + int(self.cycle_s * 1e9))
 
+    def reanchor(self) -> None:
+        """Drop the open window and forget the frame steps: the next frame opens a window at its stamp."""
+        self.window = None
+        self._stamps.clear()
+        self._steps.clear()
+
     def try_finish(self) -> list[SceneObservation]:
         if self.closing is not None and self._depth_ready(self.closing):
             return self.finish()

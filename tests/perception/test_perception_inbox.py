@@ -8,6 +8,7 @@ import tracemalloc
 from common.messages import AudioChunk, CameraInfo, ColorFrame, DepthFrame, SceneObservation
 from services.perception.node import PerceptionService, SamplingInbox, SensorClock
 from services.perception.settings import Settings
+from services.perception.stamps import StampGuard
 
 S = 1_000_000_000
 T0 = 100 * S
@@ -135,6 +136,7 @@ def test_a_busy_worker_takes_the_newest_frame_and_the_scene_counts_what_it_skipp
     node = make_node("perception")
     settings = Settings(info_timeout_s=0.05, info_retry_s=5.0)
     service = PerceptionService(node, builder, settings)
+    service.stamps = StampGuard(ahead_s=60.0)  # 20 s of stamps come in an instant here: what is tested is the inbox
     listener = make_node("listener")
     scenes: list[SceneObservation] = []
     got = threading.Event()

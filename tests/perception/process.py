@@ -1,0 +1,134 @@
+"""A real perception process on a real ``rgs router``, fed by a separate client session, for
+the perception hardening tests: frames and audio put on sensor/* as any capture would, the
+scenes it publishes collected, its log lines read back."""
+
+from __future__ import annotations
+
+import os
+import queue
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import zenoh
+
+from common.bus import open_node, wait_for_service
+from common.codec import encode, encoding_of
+from common.config import BusConfig
+from common.messages import AudioChunk, ColorFrame, SceneObservation
+
+S = 1_000_000_000
+# cheap models: the tests are about timing and input, not about what is seen
+LIGHT = ["--faces", "haar", "--models-landmarks", "none", "--pose", "none", "--models-hands", "none"]
+LIGHT += ["--masks", "none", "--objects", "none"]
+
+
+def frame_rgb(width: int = 320, height: int = 240, seed: int = 0) -> np.ndarray:
+    rng = np.random.default_rng(seed)
+    return rng.integers(0, 255, (height, width, 3), dtype=np.uint8)
+
+
+class Perception:
+    """``rgs run perception`` with ``flags``; the bus's own stamp check is off (``RGS_BUS_STAMP_AHEAD_S=0``)
+    so that what is tested is perception's own handling of the stamps."""
+
+    def __init__(self, endpoint: str, log_path: Path, flags: list[str], speech: bool = False):
+        self.log_path = log_path
+        self._log = log_path.open("w")
+        env = dict(os.environ, RGS_BUS_STAMP_AHEAD_S="0", RGS_BUS_STAMP_AGE_S="0")
+        if not speech:
+            env["RGS_PERCEPTION_SPEECH"] = '{"enabled": false}'
+        self.proc = subprocess.Popen(
+            [sys.executable, "-m", "services", "run", "perception", "--connect", endpoint, "--log-level", "INFO"]
+            + flags,
+            stdout=self._log,
+            stderr=subprocess.STDOUT,
+            text=True,
+            env=env,
+        )
+        self.scenes: queue.Queue[SceneObservation] = queue.Queue()
+        self._stack = open_node(BusConfig(connect=[endpoint]), "tester")
+        self.node = self._stack.__enter__()
+        self.node.subscribe("scene", SceneObservation, lambda msg, key: self.scenes.put(msg))
+        assert wait_for_service(self.node.session, self.node.keys, "perception", timeout_s=60.0), self.log()
+        self._keys = {t: self.node.key(t) for t in ("color", "depth", "audio")}
+
+    def put(self, topic: str, message, drop: bool = False) -> None:
+        """One message on sensor/<topic> (the wire bytes as capture sends them), waiting instead of
+        dropping unless ``drop`` (a camera's QoS: dropped under congestion)."""
+        self.node.session.put(
+            self._keys[topic],
+            encode(message),
+            encoding=zenoh.Encoding(encoding_of(message)),
+            congestion_control=zenoh.CongestionControl.DROP if drop else zenoh.CongestionControl.BLOCK,
+            priority=zenoh.Priority.DATA_LOW if drop else zenoh.Priority.DATA,
+        )
+
+    def next_scene(self, timeout_s: float = 20.0) -> SceneObservation:
+        try:
+            return self.scenes.get(timeout=timeout_s)
+        except queue.Empty:
+            raise AssertionError(f"no scene in {timeout_s} s; log:\n{self.log()[-4000:]}") from None
+
+    def log(self) -> str:
+        self._log.flush()
+        return self.log_path.read_text()
+
+    def close(self) -> None:
+        self._stack.__exit__(None, None, None)
+        self.proc.terminate()
+        try:
+            self.proc.wait(timeout=15)
+        except subprocess.TimeoutExpired:
+            self.proc.kill()
+            self.proc.wait()
+        self._log.close()
+
+
+class FrameFeeder:
+    """Colour frames at ``fps``, stamped with the sender's clock as they are sent (a live camera)."""
+
+    def __init__(self, perception: Perception, fps: float = 10.0, rgb: np.ndarray | None = None):
+        self.perception, self.period = perception, 1.0 / fps
+        self.rgb = frame_rgb() if rgb is None else rgb
+        self.index = 0
+        self.sent: list[int] = []  # stamps
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, daemon=True)
+
+    def frame(self, stamp_ns: int) -> ColorFrame:
+        h, w = self.rgb.shape[:2]
+        return ColorFrame(
+            index=self.index, stamp_ns=stamp_ns, width=w, height=h, encoding="rgb8", data=self.rgb.tobytes()
+        )
+
+    def start(self) -> FrameFeeder:
+        self._thread.start()
+        return self
+
+    def _run(self) -> None:
+        next_t = time.monotonic()
+        while not self._stop.is_set():
+            stamp = time.time_ns()
+            self.perception.put("color", self.frame(stamp), drop=True)
+            self.sent.append(stamp)
+            self.index += 1
+            next_t += self.period
+            self._stop.wait(max(0.0, next_t - time.monotonic()))
+
+    def stop(self) -> None:
+        self._stop.set()
+        self._thread.join(5)
+
+
+def audio_chunks(pcm: np.ndarray, start_ns: int, rate: int = 16000, chunk: int = 640, first_index: int = 0):
+    """``pcm`` as the bus's 40 ms chunks from ``start_ns``: [(chunk, stamp)]."""
+    out = []
+    for n, k in enumerate(range(0, len(pcm) - chunk + 1, chunk)):
+        stamp = start_ns + k * S // rate
+        data = pcm[k : k + chunk].astype("<i2").tobytes()
+        out.append(AudioChunk(index=first_index + n, stamp_ns=stamp, sample_rate=rate, data=data))
+    return out
