@@ -246,13 +246,20 @@ def safe_callback(
     handler: Callable[[M, str], None],
     health: Health | None = None,
     stamps: StampLimits | None = None,
+    exact_key: str | None = None,
 ) -> Callable[[zenoh.Sample], None]:
     """Wrap ``handler(message, key)`` for Zenoh: decode, validate, check the stamp, count, and never raise.
 
-    ``key_hint`` names the topic in counts and logs; ``stamps`` None checks no stamp."""
+    ``key_hint`` names the topic in counts and logs; ``stamps`` None checks no stamp; with
+    ``exact_key``, a sample put on any other key expression (a wildcard put that covers it) is dropped."""
 
     def callback(sample: zenoh.Sample) -> None:
         key = str(sample.key_expr)
+        if exact_key is not None and key != exact_key:
+            _stamp_warnings.warning(key, "wildcard", "dropped a command put on %s, not on %s", key, exact_key)
+            if health is not None:
+                health.dropped(key_hint, "bad")
+            return
         try:
             message = decode(sample.payload.to_bytes(), expected, key)
         except DecodeError as exc:
@@ -536,10 +543,13 @@ class Node:
         for this subscription (``StampLimits.off()`` for a replay at a recording's own time)."""
         limits = StampLimits.for_topic(self.bus, topic) if stamps is None else stamps
         self.health.subscribed(topic)
+        key = self.key(topic)
+        # a command counts only on its own key: a put on a wildcard that covers it is no command
+        exact = key if topic in COMMAND_TOPICS and "*" not in key else None
         callback = safe_callback(
-            topic, message_type, handler, self.health, limits if limits.ahead_s or limits.age_s else None
+            topic, message_type, handler, self.health, limits if limits.ahead_s or limits.age_s else None, exact
         )
-        sub = self.session.declare_subscriber(self.key(topic), callback)
+        sub = self.session.declare_subscriber(key, callback)
         self._entities.append(sub)
         return sub
 
