@@ -10,7 +10,7 @@ from collections.abc import Iterable
 import numpy as np
 
 from common.errors import RejectedInput
-from common.frames import decode_depth, depth_to_metres
+from common.frames import decode_depth, depth_at_color_size, depth_to_metres
 from common.geometry import PinholeCamera
 from common.messages import CameraInfo, ColorFrame, DepthFrame
 
@@ -18,12 +18,15 @@ log = logging.getLogger(__name__)
 
 
 def depth_for_color(frame: DepthFrame, width: int, height: int) -> np.ndarray:
-    """Depth in metres (NaN invalid) for a colour frame of ``width``×``height``; RejectedInput if it does not fit."""
+    """Depth in metres (NaN invalid) for a colour frame of ``width``×``height`` (depth decimated by
+    an integer factor is brought back to that size); RejectedInput if it does not fit."""
     if not frame.aligned_to_color:
         raise RejectedInput(f"depth frame {frame.index} is not aligned to colour")
-    if (frame.width, frame.height) != (width, height):
-        raise RejectedInput(f"depth frame {frame.index} is {frame.width}x{frame.height}, colour is {width}x{height}")
-    return depth_to_metres(decode_depth(frame), frame.depth_scale)
+    try:
+        raw = depth_at_color_size(decode_depth(frame), width, height)
+    except RejectedInput as exc:
+        raise RejectedInput(f"depth frame {frame.index}: {exc}") from None
+    return depth_to_metres(raw, frame.depth_scale)
 
 
 def intrinsics_from_info(info: CameraInfo) -> PinholeCamera:

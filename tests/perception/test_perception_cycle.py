@@ -110,9 +110,23 @@ def _garbage_frames(rgb, i, stamp):
     return kinds[i % len(kinds)]
 
 
+def test_depth_decimated_for_a_narrow_link_gives_the_same_anchors(sample):
+    from common.frames import decimate_depth
+
+    scenes = {}
+    for factor in (1, 2):
+        builder = CycleBuilder(_settings(), camera=sample.camera)
+        scenes[factor] = feed(builder, sample.rgb, decimate_depth(sample.depth_raw, factor), 0, 16)
+        builder.close()
+    full, half = (sorted(scenes[f][0].candidates, key=lambda c: c.mark) for f in (1, 2))
+    assert [c.category for c in half] == [c.category for c in full]
+    for a, b in zip(full, half, strict=True):
+        assert b.depth_valid and np.linalg.norm(np.subtract(a.point_3d, b.point_3d)) < 0.03
+
+
 def test_corrupt_frames_and_mismatched_depth_do_not_stop_the_cycle(sample, caplog):
     builder = CycleBuilder(_settings(), camera=sample.camera)
-    small_depth = cv2.resize(sample.depth_raw, (320, 240), interpolation=cv2.INTER_NEAREST)
+    small_depth = cv2.resize(sample.depth_raw, (300, 240), interpolation=cv2.INTER_NEAREST)  # no integer factor
     with caplog.at_level(logging.WARNING):
         scenes = feed(builder, sample.rgb, small_depth, 0, 10, frame=_garbage_frames)  # every frame is bad
         scenes += feed(builder, sample.rgb, small_depth, 10, 11)  # good colour, depth of the wrong size
@@ -120,8 +134,8 @@ def test_corrupt_frames_and_mismatched_depth_do_not_stop_the_cycle(sample, caplo
     builder.close()
     messages = " ".join(r.getMessage() for r in caplog.records)
     assert "does not decode" in messages and "needs 921600" in messages and "is empty" in messages
-    assert "decodes to 320x240" in messages
-    assert "depth frame" in messages and "320x240" in messages
+    assert "holds a 320x240 image" in messages  # refused before it is decoded
+    assert "depth frame" in messages and "300x240" in messages
     assert [s.cycle for s in scenes] == [0, 1]
     assert scenes[0].timings_ms["frames_bad"] >= 10
     person = next(c for c in scenes[0].candidates if c.category == "person")
