@@ -96,6 +96,8 @@ def serve(node, settings: Settings):
     from common.trust import InboundGate, InboundSettings
 
     state_pub = node.publisher("joint_state", JointState)
+    # joint/state is owed at its rate whatever comes in: a silent actuator is a stalled one
+    node.health.expect_output("joint_state", within_s=max(2.0, 5.0 / settings.state_rate_hz), inputs=())
     controller = build_controller(settings, on_state=StateThrottle(state_pub.put, settings.state_rate_hz))
     trust = InboundSettings(
         max_stamp_ahead_s=settings.max_stamp_ahead_s,

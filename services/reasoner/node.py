@@ -60,6 +60,8 @@ def serve(node, settings: Settings, *, reasoner=None) -> threading.Thread:
     history_timeout_s = settings.history_timeout_s
     box = Mailbox()
     pub = node.publisher("target", GazeTarget)
+    # a target is owed for every scene: within the VLM's budget, a cycle and a margin
+    node.health.expect_output("target", within_s=settings.budget_s + 1.5 + 2.0, inputs=("scene",))
     scenes = InboundGate(
         "scene",
         InboundSettings(
