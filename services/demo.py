@@ -89,7 +89,8 @@ def service_command(
 def _service_command(name: str, endpoint: str, args: argparse.Namespace, out: Path) -> list[str]:
     extra = {
         "memory": ["--log-path", str(out / "memory.log")],
-        "actuator": ["--backend", "sim", "--state-rate-hz", "100"],  # every control tick's state: goal times
+        # a state per control tick (the throttle never holds one back): the first goal of a shift is timed
+        "actuator": ["--backend", "sim", "--state-rate-hz", "1000"],
         "reasoner": ["--cycle-s", f"{args.cycle_s:g}"],
         "motion": ["--seed", str(args.seed)],
         "perception": ["--cycle-s", f"{args.cycle_s:g}"],

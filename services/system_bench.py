@@ -111,7 +111,7 @@ def run_pipeline(args: argparse.Namespace, out: Path) -> dict[str, Any]:
         "memory": ["--no-log"],
         "reasoner": ["--backend", "rules", *cycle],
         "motion": ["--seed", str(args.seed)],
-        "actuator": ["--backend", "sim", "--rate-hz", "100", "--state-rate-hz", "100"],
+        "actuator": ["--backend", "sim", "--rate-hz", "100", "--state-rate-hz", "1000"],
         "perception": cycle,
         "capture": [
             *("--source", "scenario", "--scenario", str(scenario_file), "--seed", str(args.seed)),
