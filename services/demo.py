@@ -234,6 +234,15 @@ def run_demo(args: argparse.Namespace) -> int:
         failures.append("no gaze shift arrived (see logs/reasoner.log and logs/motion.log)")
     if met is False:
         failures.append("the scenario's expectation is not met")
+    if record.scenes and len(record.targets) < scenario.cycles:
+        last = record.scenes[max(record.scenes)]
+        lag_s = (last.stamp_ns - last.window_end_ns) / 1e9 if last.window_end_ns else float("nan")
+        print(
+            f"[demo] note: {len(record.targets)} of {scenario.cycles} cycles came in time; perception published its "
+            f"last scene {lag_s:.1f} s after that window closed (a loaded machine; --grace S waits longer)",
+            file=sys.stderr,
+            flush=True,
+        )
     for failure in failures:
         print(f"[demo] FAILED: {failure}", file=sys.stderr, flush=True)
     return 1 if failures else 0
