@@ -46,6 +46,7 @@ PLUGINS = (
     "services.recorder.cli",
     "services.demo",
     "services.system_eval",
+    "services.behaviour_eval",
     "services.system_bench",
 )
 SERVICES: dict[str, str] = {

@@ -3,8 +3,11 @@
 Times are seconds from the start of the shift, angles radians, joint order ``common.robot.JOINTS``
 (eye yaw, eye pitch, head yaw, head pitch, head roll).
 
-* Eyes: a saccade of amplitude A (degrees) lasts D = 2.2·A + 21 ms (the main sequence),
-  stretched when the eye joints' velocity or acceleration limits require it. It lands on the
+* Eyes: a saccade of amplitude A (degrees) lasts D = 2.2·A + 21 ms (the main sequence: the
+  time its velocity is above 30°/s, the criterion such durations are measured with), stretched
+  when the eye joints' velocity or acceleration limits require it. Its velocity profile
+  (``SaccadeShape``) rises faster than it falls and peaks at Vp = η·(1 − e^(−A/c)), η = 500°/s
+  (saturating), held as a plateau where the duration asks for more than that. It lands on the
   gaze target as seen from where the head will be at landing time.
 * Head: a quintic from the current pose, velocity and acceleration to the final pose at rest
   (minimum jerk when starting at rest); its duration grows with amplitude
@@ -21,6 +24,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import Literal
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
@@ -38,6 +42,15 @@ class TrajectorySettings(BaseModel):
     model_config = ConfigDict(extra="forbid")
     saccade_slope_s_per_deg: float = Field(0.0022, ge=0)
     saccade_intercept_s: float = Field(0.021, gt=0)
+    # main_sequence: skewed profile with a saturating peak velocity; min_jerk: the symmetric
+    # minimum-jerk profile lasting the main sequence's duration exactly (earlier versions)
+    saccade_profile: Literal["main_sequence", "min_jerk"] = "main_sequence"
+    saccade_peak_velocity_deg_s: float = Field(500.0, gt=0)  # η: the peak velocity large saccades saturate at
+    saccade_velocity_scale_deg: float = Field(6.0, gt=0)  # c in Vp = η·(1 − e^(−A/c))
+    saccade_accel_share: float = Field(0.4, gt=0.05, le=0.5)  # acceleration's share of the non-plateau time
+    # the main sequence's durations count the time the eye moves faster than this (deg/s); a
+    # main_sequence saccade lasts longer by its slower start and end (0: exactly D)
+    saccade_threshold_deg_s: float = Field(30.0, ge=0)
     head_base_s: float = Field(0.2, gt=0)
     head_slope_s_per_deg: float = Field(0.005, ge=0)
     limit_margin: float = Field(0.95, gt=0, le=1.0)  # plan within this fraction of the joint limits
@@ -60,6 +73,116 @@ def head_duration(amplitude_deg: float, settings: TrajectorySettings | None = No
     """Nominal head-movement duration (s) for an amplitude in degrees."""
     s = settings or TrajectorySettings()
     return s.head_base_s + s.head_slope_s_per_deg * abs(amplitude_deg)
+
+
+@dataclass(frozen=True)
+class SaccadeShape:
+    """Normalised saccade position s(τ) on τ ∈ [0, 1] (s(0) = 0, s(1) = 1).
+
+    Velocity: a raised-cosine rise on [0, rise], a plateau at ``peak`` up to 1 − fall, then a
+    raised-cosine fall; zero velocity and acceleration at both ends. rise = fall is symmetric;
+    rise < fall accelerates faster than it decelerates, as human saccades do.
+    """
+
+    rise: float
+    fall: float
+
+    @property
+    def peak(self) -> float:
+        """Peak of ds/dτ: 1 / (plateau + (rise + fall)/2)."""
+        return 1.0 / (1.0 - 0.5 * (self.rise + self.fall))
+
+    @property
+    def peak_accel(self) -> float:
+        """Peak of d²s/dτ² (during the rise)."""
+        return self.peak * math.pi / (2.0 * self.rise)
+
+    @property
+    def peak_decel(self) -> float:
+        """Peak of −d²s/dτ² (during the fall)."""
+        return self.peak * math.pi / (2.0 * self.fall)
+
+    def __call__(self, tau: float) -> float:
+        t = min(max(tau, 0.0), 1.0)
+        vp, a, f = self.peak, self.rise, self.fall
+        b = 1.0 - f
+        if t < a:
+            return vp * (0.5 * t - a / (2.0 * math.pi) * math.sin(math.pi * t / a))
+        if t <= b:
+            return vp * (0.5 * a + (t - a))
+        u = t - b
+        return min(1.0, vp * (0.5 * a + (b - a) + 0.5 * u + f / (2.0 * math.pi) * math.sin(math.pi * u / f)))
+
+    def above(self, level: float) -> float:
+        """Fraction of the duration with ds/dτ above ``level``."""
+        if level <= 0:
+            return 1.0
+        if level >= self.peak:
+            return 0.0
+        return 1.0 - (self.rise + self.fall) / math.pi * math.acos(1.0 - 2.0 * level / self.peak)
+
+    def limited_duration(self, delta: np.ndarray, vmax: np.ndarray, amax: np.ndarray) -> float:
+        """Shortest duration of this shape keeping each joint within its velocity/accel limit."""
+        d = np.abs(delta)
+        by_vel = self.peak * d / vmax
+        by_acc = np.sqrt(max(self.peak_accel, self.peak_decel) * d / amax)
+        return float(max(by_vel.max(initial=0.0), by_acc.max(initial=0.0)))
+
+
+class MinJerkShape:
+    """The symmetric minimum-jerk profile 10τ³ − 15τ⁴ + 6τ⁵ as a saccade shape."""
+
+    peak = MIN_JERK_PEAK_VEL
+    peak_accel = MIN_JERK_PEAK_ACC
+    peak_decel = MIN_JERK_PEAK_ACC
+
+    def __call__(self, tau: float) -> float:
+        return min_jerk(tau)
+
+    def limited_duration(self, delta: np.ndarray, vmax: np.ndarray, amax: np.ndarray) -> float:
+        return limited_duration(delta, vmax, amax)
+
+
+Shape = SaccadeShape | MinJerkShape
+
+
+def saccade_peak_velocity(amplitude_deg: float, settings: TrajectorySettings | None = None) -> float:
+    """Main-sequence peak velocity (deg/s): η·(1 − e^(−A/c)), saturating at η."""
+    s = settings or TrajectorySettings()
+    return s.saccade_peak_velocity_deg_s * -math.expm1(-abs(amplitude_deg) / s.saccade_velocity_scale_deg)
+
+
+def saccade_shape(amplitude_deg: float, duration_s: float, settings: TrajectorySettings | None = None) -> Shape:
+    """The velocity profile of a saccade of ``amplitude_deg`` lasting ``duration_s`` in all.
+
+    A plateau holds the peak velocity at the main sequence's Vp where the duration asks for more
+    than the profile without one gives (peak 2·A/D); the rest is split ``saccade_accel_share`` :
+    1 − share between acceleration and deceleration.
+    """
+    s = settings or TrajectorySettings()
+    if s.saccade_profile == "min_jerk":
+        return MinJerkShape()
+    amplitude = max(abs(amplitude_deg), 1e-9)
+    ratio = saccade_peak_velocity(amplitude, s) * duration_s / amplitude  # Vp / mean velocity
+    plateau = min(max(2.0 / ratio - 1.0, 0.0), 0.8) if ratio > 0 else 0.0
+    ramps = 1.0 - plateau
+    return SaccadeShape(rise=ramps * s.saccade_accel_share, fall=ramps * (1.0 - s.saccade_accel_share))
+
+
+def planned_saccade(amplitude_deg: float, settings: TrajectorySettings | None = None) -> tuple[float, Shape]:
+    """(total duration s, shape) of a saccade whose velocity stays above ``saccade_threshold_deg_s``
+    for the main sequence's ``saccade_duration`` (min_jerk: lasting that duration in all)."""
+    s = settings or TrajectorySettings()
+    amplitude = abs(amplitude_deg)
+    measured = saccade_duration(amplitude, s)
+    duration, shape = measured, saccade_shape(amplitude, measured, s)
+    if not isinstance(shape, SaccadeShape) or amplitude <= 0 or s.saccade_threshold_deg_s <= 0:
+        return duration, shape
+    for _ in range(8):  # the tails depend on the shape, the shape on the duration
+        fraction = shape.above(s.saccade_threshold_deg_s * duration / amplitude)
+        duration = min(measured / max(fraction, 1e-9), 2.0 * measured)
+        shape = saccade_shape(amplitude, duration, s)
+    return duration, shape
 
 
 def limited_duration(delta: np.ndarray, vmax: np.ndarray, amax: np.ndarray) -> float:
@@ -114,6 +237,7 @@ class ShiftPlan:
     aim_correction: np.ndarray
     eye_lower: np.ndarray = field(default_factory=lambda: np.full(2, -np.inf))
     eye_upper: np.ndarray = field(default_factory=lambda: np.full(2, np.inf))
+    eye_shape: Shape = field(default_factory=MinJerkShape)
 
     @property
     def head_duration(self) -> float:
@@ -161,7 +285,7 @@ class ShiftPlan:
         landing = self.stabilised_eye(t)
         if t >= self.eye_duration:
             return landing
-        return self.eye_start + min_jerk(t / self.eye_duration) * (landing - self.eye_start)
+        return self.eye_start + self.eye_shape(t / self.eye_duration) * (landing - self.eye_start)
 
     def pose_at(self, t: float) -> tuple[np.ndarray, np.ndarray]:
         return self.eye_at(t), self.head_at(t)
@@ -229,15 +353,17 @@ def plan_shift(
     plan = ShiftPlan(
         eye_start, eye_final, head, 0.0, target_arr if usable else None, offset, vor, correction, lower[:2], upper[:2]
     )
-    plan.eye_duration = _eye_duration(plan, vmax[:2], amax[:2], s)
+    plan.eye_duration, plan.eye_shape = _eye_duration(plan, vmax[:2], amax[:2], s)
     return plan
 
 
-def _eye_duration(plan: ShiftPlan, vmax: np.ndarray, amax: np.ndarray, s: TrajectorySettings) -> float:
-    """Main-sequence duration for the saccade to where the gaze lands (fixed point, 3 rounds)."""
+def _eye_duration(plan: ShiftPlan, vmax: np.ndarray, amax: np.ndarray, s: TrajectorySettings) -> tuple[float, Shape]:
+    """Main-sequence duration and shape of the saccade to where the gaze lands (fixed point, 3 rounds)."""
     duration = s.saccade_intercept_s
+    shape: Shape = MinJerkShape()
     for _ in range(3):
         delta = plan.stabilised_eye(duration) - plan.eye_start
         amplitude = math.degrees(float(np.linalg.norm(delta)))
-        duration = max(saccade_duration(amplitude, s), limited_duration(delta, vmax, amax))
-    return duration
+        nominal, shape = planned_saccade(amplitude, s)
+        duration = max(nominal, shape.limited_duration(delta, vmax, amax))
+    return duration, shape

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import argparse
 import logging
+import math
 import threading
 from pathlib import Path
 
@@ -24,11 +25,19 @@ log = logging.getLogger(__name__)
 class MotionService:
     """The service's logic without Zenoh: state (last joint state) and one handler per topic."""
 
-    def __init__(self, generator, rest_pose: tuple[tuple[float, float], tuple[float, float, float]]):
+    def __init__(
+        self,
+        generator,
+        rest_pose: tuple[tuple[float, float], tuple[float, float, float]],
+        fixation_tolerance_deg: float = 0.0,
+    ):
         self.generator = generator
         self._rest = rest_pose
         self._lock = threading.Lock()
         self._joint: JointState | None = None
+        self._commanded: GazeShift | None = None  # the last shift published
+        self.fixation_tolerance = math.radians(fixation_tolerance_deg)
+        self.fixations = 0  # targets served as a fixation (no new head movement)
         self.gates: dict[str, object] = {}  # the service's inbound checks, by what they check
 
     def on_joint_state(self, msg: JointState, key: str = "") -> None:
@@ -43,6 +52,45 @@ class MotionService:
             return self._rest[0], self._rest[1], True
         return joint.eye.as_tuple(), joint.head.as_tuple(), False
 
+    def gaze_pose(self) -> tuple[tuple[float, ...], tuple[float, ...]]:
+        """(eye, head) of the gaze the head holds or is on its way to: the last commanded final
+        pose while the actuator follows the commands (or before any joint state); the measured
+        pose when it does not (idle, rest, e-stop, fault) or nothing was commanded yet."""
+        eye, head, _ = self.current_pose()
+        with self._lock:
+            joint, commanded = self._joint, self._commanded
+        if commanded is None or (joint is not None and joint.mode not in FOLLOWING):
+            return eye, head
+        return commanded.eye_final.as_tuple(), commanded.head_final.as_tuple()
+
+    def _fixation(self, msg: GazeTarget, eye, head, rest: bool) -> GazeShift | None:
+        """The fixation shift for a target already looked at (or on its way to be), else None."""
+        if self.fixation_tolerance <= 0 or msg.point_3d is None:
+            return None
+        gaze_eye, gaze_head = self.gaze_pose()
+        shift = self.generator.fixate(
+            eye,
+            head,
+            gaze_eye,
+            gaze_head,
+            msg.point_3d,
+            self.fixation_tolerance,
+            cycle=msg.cycle,
+            rest_pose_assumed=rest,
+        )
+        if shift is None:
+            return None
+        with self._lock:
+            self._commanded = shift
+            self.fixations += 1
+        log.info(
+            "cycle %d: fixation: the head stays, the eyes correct by (%.2f, %.2f) deg%s",
+            msg.cycle,
+            *_deg(tuple(f - g for f, g in zip(shift.eye_final.as_tuple(), gaze_eye))),
+            " (rest pose assumed)" if rest else "",
+        )
+        return shift
+
     def on_target(self, msg: GazeTarget, key: str = "") -> GazeShift | None:
         """The shift for one target, or None (hold, or rejected with a logged reason)."""
         if msg.point_3d is None:
@@ -50,10 +98,15 @@ class MotionService:
             return None
         eye, head, rest = self.current_pose()
         try:
+            fixation = self._fixation(msg, eye, head, rest)
+            if fixation is not None:
+                return fixation
             shift = self.generator.shift(eye, head, msg.point_3d, cycle=msg.cycle, rest_pose_assumed=rest)
         except RejectedInput as exc:
             log.warning("cycle %d: rejected target from %s: %s", msg.cycle, key or "gaze/target", exc)
             return None
+        with self._lock:
+            self._commanded = shift
         log.info(
             "cycle %d: code %s (p=%.2f) d_eye=(%.1f, %.1f) d_head=(%.1f, %.1f, %.1f) deg%s%s",
             msg.cycle,
@@ -65,6 +118,9 @@ class MotionService:
             " (rest pose assumed)" if rest else "",
         )
         return shift
+
+
+FOLLOWING = ("shift", "fixation", "hold")  # actuator modes in which it executes the commanded shifts
 
 
 def _deg(values: tuple[float, ...]) -> list[float]:
@@ -90,7 +146,11 @@ def build_service(settings: Settings, robot_name: str = "head") -> MotionService
         min_distance_m=settings.min_distance_m,
         max_distance_m=settings.max_distance_m,
     )
-    return MotionService(MotionGenerator.from_checkpoint(checkpoint, robot, shift_settings), robot.rest_pose())
+    return MotionService(
+        MotionGenerator.from_checkpoint(checkpoint, robot, shift_settings),
+        robot.rest_pose(),
+        fixation_tolerance_deg=settings.fixation_tolerance_deg,
+    )
 
 
 def serve(node, settings: Settings, *, service: MotionService | None = None):

@@ -22,6 +22,12 @@ class Settings(BaseModel):
     )
     temperature: float = Field(1.0, gt=0.0, description="sampling temperature on top of the calibrated prior (p^(1/T))")
     refine_eyes: bool = Field(True, description="re-aim the eyes so the gaze lands exactly on the target")
+    fixation_tolerance_deg: float = Field(
+        5.0,
+        ge=0.0,
+        le=20.0,
+        description="a target this close to the current gaze is fixated: the head stays, the eyes correct (0: off), in deg",
+    )
     seed: int | None = Field(None, description="seed of the code sampler (unset: a fresh one)")
     min_distance_m: float = Field(0.15, gt=0.0, description="targets closer than this are inside the head, in m")
     max_distance_m: float = Field(

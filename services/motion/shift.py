@@ -25,7 +25,7 @@ from pydantic import BaseModel, ConfigDict, Field
 from torch import nn
 
 from common.errors import RejectedInput
-from common.geometry import aim_eyes, direction_angles, head_rotation
+from common.geometry import aim_eyes, direction_angles, gaze_error, head_rotation
 from common.messages import EyePose, GazeShift, HeadPose
 from common.robot import JOINTS, RobotModel
 from services.motion.model import Checkpoint, MotionModel
@@ -267,6 +267,52 @@ class MotionGenerator:
             code_probs=d.probs.tolist(),
             refined=self.settings.refine_eyes,
             clamped=d.clamped,
+            rest_pose_assumed=rest_pose_assumed,
+            latency_s=time.perf_counter() - start,
+        )
+
+    def fixate(
+        self,
+        eye: Sequence[float],
+        head: Sequence[float],
+        gaze_eye: Sequence[float],
+        gaze_head: Sequence[float],
+        target: Sequence[float],
+        tolerance_rad: float,
+        cycle: int = 0,
+        rest_pose_assumed: bool = False,
+    ) -> GazeShift | None:
+        """A fixation of ``target`` when it lies within ``tolerance_rad`` of the gaze of
+        (``gaze_eye``, ``gaze_head``), the pose the head is in or on its way to; else None.
+
+        The head keeps ``gaze_head`` (no new head movement) and the eyes re-aim at the target from
+        there: at most a corrective saccade. None too when the eyes cannot reach the target from
+        that head pose (the model plans a shift instead). RejectedInput for NaN or unreachable input.
+        """
+        start = time.perf_counter()
+        eye_a, head_a = _finite("eye pose", eye, 2), _finite("head pose", head, 3)
+        ref_eye, ref_head = _finite("fixated eye pose", gaze_eye, 2), _finite("fixated head pose", gaze_head, 3)
+        target_a = self.check_target(target)
+        if not gaze_error(ref_eye, ref_head, target_a, self.eye_offset) <= tolerance_rad:
+            return None
+        head_f = np.clip(ref_head, self.limits[2:, 0], self.limits[2:, 1])
+        with np.errstate(all="ignore"):
+            eye_f = np.array(aim_eyes(head_f, target_a, self.eye_offset))
+        inside = np.all(eye_f >= self.limits[:2, 0]) and np.all(eye_f <= self.limits[:2, 1])
+        if not (np.all(np.isfinite(eye_f)) and inside):
+            return None
+        d_eye, d_head = eye_f - eye_a, head_f - head_a
+        return GazeShift(
+            cycle=cycle,
+            target_point=tuple(target_a.tolist()),
+            eye_start=EyePose(yaw=eye_a[0], pitch=eye_a[1]),
+            head_start=HeadPose(yaw=head_a[0], pitch=head_a[1], roll=head_a[2]),
+            d_eye=EyePose(yaw=d_eye[0], pitch=d_eye[1]),
+            d_head=HeadPose(yaw=d_head[0], pitch=d_head[1], roll=d_head[2]),
+            eye_final=EyePose(yaw=eye_f[0], pitch=eye_f[1]),
+            head_final=HeadPose(yaw=head_f[0], pitch=head_f[1], roll=head_f[2]),
+            code=None,
+            refined=True,
             rest_pose_assumed=rest_pose_assumed,
             latency_s=time.perf_counter() - start,
         )

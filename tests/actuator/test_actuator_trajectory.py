@@ -17,6 +17,7 @@ from services.actuator.trajectory import (
     joint_limits,
     min_jerk,
     plan_shift,
+    planned_saccade,
     saccade_duration,
 )
 
@@ -73,7 +74,8 @@ def test_eye_saccade_follows_the_main_sequence_and_the_head_grows_with_amplitude
     small, _, _ = _plan(robot, np.array([1.0, 0.1, 0.0]), [2.0, 0.0, 0.0])
     large, _, _ = _plan(robot, np.array([1.0, 0.6, 0.0]), [25.0, 0.0, 0.0])
     eye_amp = math.degrees(np.linalg.norm(small.stabilised_eye(small.eye_duration) - small.eye_start))
-    assert small.eye_duration == pytest.approx(saccade_duration(eye_amp), rel=0.02)
+    assert small.eye_duration == pytest.approx(planned_saccade(eye_amp)[0], rel=0.02)
+    assert planned_saccade(eye_amp)[0] > saccade_duration(eye_amp)  # the slow start and end below 30 deg/s
     assert large.head_duration > small.head_duration
 
 
