@@ -98,7 +98,9 @@ def cmd_train(args: argparse.Namespace) -> int:
     from services.motion.synthetic import generate
     from services.motion.train import TrainConfig, train_all
 
-    _at_least(args, 1, "samples", "epochs", "prior_epochs", "threads")
+    _at_least(args, 1, "samples", "epochs", "prior_epochs", "threads", "jobs", "heldout_samples")
+    if args.seeds:
+        return _train_seeds(args)
     robot = _robot(args)
     data = read_csv(args.data) if args.data else generate(robot, args.samples, args.seed)
     cfg = TrainConfig(epochs=args.epochs, prior_epochs=args.prior_epochs, seed=args.seed, threads=args.threads)
@@ -121,6 +123,31 @@ def cmd_train(args: argparse.Namespace) -> int:
     plot_curves(result.curves.stage1, result.curves.stage2, result.curves.baseline, out / "curves.png")
     print(_summary(metrics))
     print(f"wrote {out}/model.pt, metrics.json, curves.png")
+    return 0
+
+
+def _train_seeds(args: argparse.Namespace) -> int:
+    from common.errors import ConfigError
+    from services.motion.seeds import parse_seeds, table, train_seeds
+
+    seeds = parse_seeds(args.seeds)
+    if args.data:
+        raise ConfigError("--seeds draws one population per seed: it takes no --data")
+    robot = _robot(args)
+    summary = train_seeds(
+        seeds,
+        Path(args.out),
+        robot=robot.name,
+        samples=args.samples,
+        epochs=args.epochs,
+        prior_epochs=args.prior_epochs,
+        heldout_seed=args.heldout_seed,
+        heldout_samples=args.heldout_samples,
+        jobs=args.jobs,
+        report=lambda line: print(line, file=sys.stderr),
+    )
+    print(_json(summary) if args.json else table(summary))
+    print(f"wrote {args.out}/seeds.json and one checkpoint per seed (seed-<n>/)")
     return 0
 
 
@@ -277,6 +304,14 @@ def register(cli: Any) -> None:
     p.add_argument("--prior-epochs", type=int, default=100, help="stage 2 epochs (paper: 100)")
     p.add_argument("--threads", type=int, default=1, help="torch CPU threads (1 is fastest for these small networks)")
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
+    p.add_argument(
+        "--seeds",
+        help="train one model per seed (e.g. 0-4 or 0,1,5) and report mean ± sd over them, also on a held-out population",
+    )
+    p.add_argument("--heldout-seed", type=int, default=7, help="with --seeds: seed of the held-out population")
+    p.add_argument("--heldout-samples", type=int, default=DEFAULT_SAMPLES, help="with --seeds: its gaze shifts")
+    p.add_argument("--jobs", type=int, default=1, help="with --seeds: seeds trained at the same time (processes)")
+    p.add_argument("--json", action="store_true", help="with --seeds: print the summary as JSON")
 
     p = cli.add("motion", "MGD and gaze error of a checkpoint on a data file", cmd_eval, group="eval")
     _common(p)
