@@ -21,6 +21,7 @@ LAUNCHER = {
     "services.system_live",
     "services.system_bench",
     "services.two_hosts",
+    "services.behaviour_eval",
     "services.__main__",
 }
 
