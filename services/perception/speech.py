@@ -219,6 +219,10 @@ class EnergyGate:
             return out
         return None
 
+    def restart(self) -> None:
+        """A break in the audio: the chunks kept from before it are not fed."""
+        self.recent.clear()
+
     def keeps(self, opened_at: int | None, voiced_from: int | None) -> bool:
         """Whether an open stream goes on (always: the window close finishes it)."""
         return True
@@ -246,6 +250,10 @@ class VoiceGate:
         self.noise = np.concatenate(before) if before else None
         self.recent.clear()
         return out
+
+    def restart(self) -> None:
+        """A break in the audio: the chunks kept from before it are neither fed nor taken as noise."""
+        self.recent.clear()
 
     def keeps(self, opened_at: int | None, voiced_from: int | None) -> bool:
         """Whether a stream opened at the onset ``opened_at`` goes on: its segment still does."""
@@ -330,12 +338,23 @@ class StreamWorker:
     A request gets ``(final, partial)``: the words of streams that ended (kept and given
     again until a finishing request takes them; at most ``keep_s`` old) and those of the
     open stream so far.
+
+    Faults cost words, never later utterances: a chunk whose stamp does not follow on from
+    the previous chunk (a gap or an overlap of more than a chunk: chunks lost on the way or
+    dropped under load, a chunk stamped ahead or behind) is a segment break: the open stream
+    is finished (its words are kept) and what the gate kept from before the break is
+    forgotten; the next voiced audio opens a new stream (``breaks`` counts them). A
+    recogniser error ends the open stream's utterance and drops the stream (``errors``); the
+    recogniser replaces a decoder that failed, so the next stream starts afresh.
     """
 
-    def __init__(self, make_stream, gate: EnergyGate | VoiceGate, max_gap_s: float = 0.5, keep_s: float = 30.0):
+    def __init__(self, make_stream, gate: EnergyGate | VoiceGate, keep_s: float = 30.0, jitter_s: float = 0.002):
         self.make_stream, self.gate = make_stream, gate
         self.vocabulary: list[str] = []
-        self.max_gap_ns, self.keep_ns = int(max_gap_s * S), int(keep_s * S)
+        self.keep_ns, self.jitter_ns = int(keep_s * S), int(jitter_s * S)
+        self.next_ns: int | None = None  # stamp just past the last chunk received
+        self.breaks = 0  # discontinuities in the chunk stamps
+        self.errors = 0  # recogniser failures
         self.current: _Stream | None = None
         self.ended: list[tuple[str, int, int]] = []  # words of ended streams not yet taken
         self.noise: np.ndarray | None = None  # non-voiced audio before the stream being opened
@@ -369,11 +388,21 @@ class StreamWorker:
                     self._audio(item[1], item[2], item[3], item[4], item[5])
                 else:
                     self._words(item[1], item[2], item[3])
-            except Exception as exc:  # a recogniser failure costs words, never the cycle
-                log.exception("speech recognition failed")
+            except Exception as exc:  # a recogniser failure costs words, never the cycle or later words
+                self.errors += 1
+                log.warning("speech recognition failed (%s: %s): the utterance is dropped", type(exc).__name__, exc)
                 if item[0] == "words" and not item[3].done():
                     item[3].set_exception(exc)
-                self.current = None
+                self._drop()
+
+    def _drop(self) -> None:
+        """Drop the open stream after a failure, its utterance ended (its words are lost)."""
+        cur, self.current = self.current, None
+        if cur is not None:
+            try:
+                cur.stream.finish()  # type: ignore[attr-defined]
+            except Exception as exc:  # the decoder is replaced by the recogniser
+                log.debug("ending the failed utterance failed too: %s", exc)
 
     @staticmethod
     def _timed(cur: _Stream, words) -> list[tuple[str, int, int]]:
@@ -398,11 +427,15 @@ class StreamWorker:
 
         if rate != BUS_RATE:  # the recognisers decode 16 kHz
             pcm, rate = resample(pcm, rate, BUS_RATE), BUS_RATE
-        cur = self.current
-        if cur is not None and stamp_ns - cur.fed_ns > self.max_gap_ns:
-            log.debug("audio gap of %.2f s: recognition stream restarted", (stamp_ns - cur.fed_ns) / S)
+        expected, chunk_ns = self.next_ns, len(pcm) * S // rate
+        self.next_ns = stamp_ns + chunk_ns
+        if expected is not None and abs(stamp_ns - expected) > max(chunk_ns, self.jitter_ns):
+            self.breaks += 1
+            log.debug("audio stamps jump by %.3f s: segment break", (stamp_ns - expected) / S)
             self._end()
-        elif cur is not None and not self.gate.keeps(cur.voiced_from, voiced_from):
+            self.gate.restart()
+        cur = self.current
+        if cur is not None and not self.gate.keeps(cur.voiced_from, voiced_from):
             self._end(since)  # its voiced segment ended
         cur = self.current
         if cur is None:
@@ -530,6 +563,8 @@ class SpeechTracker:
             stream = self._stream(self._vocabulary)
             stream.feed(np.zeros(1600, dtype=np.int16))
             stream.finish()
+            if hasattr(self._asr, "reset"):  # silence leaves a cepstral mean no speech should start from
+                self._asr.reset()
 
     def add(self, chunk: AudioChunk) -> None:
         if not self.buffer.add(chunk) or not self._load():

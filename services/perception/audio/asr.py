@@ -159,8 +159,11 @@ class MergedStream:
         return self._merge(general, combined)
 
     def finish(self) -> list[Word]:
-        for st in self.streams:
-            st.finish()
+        general_stream, combined_stream = self.streams
+        try:
+            general_stream.finish()
+        finally:  # the other decoder's utterance is ended even when the first fails
+            combined_stream.finish()
         general, combined = (st.scored_words() for st in self.streams)  # type: ignore[attr-defined]
         return self._merge(general, combined)
 
@@ -206,9 +209,13 @@ class DenoisedStream:
         return self.stream.words()
 
     def finish(self) -> list[Word]:
-        rest = self.suppressor.flush()
-        if len(rest):
-            self.stream.feed(rest)
+        try:
+            rest = self.suppressor.flush()
+            if len(rest):
+                self.stream.feed(rest)
+        except Exception:
+            self.stream.finish()  # the utterance is ended whatever the rest did
+            raise
         return self.stream.finish()
 
 
@@ -255,9 +262,13 @@ def open_stream(
     if noise is not None and make is not None:
         from services.perception.audio.denoise import NoiseSuppressor, noise_spectrum
 
-        power = noise_spectrum(noise)
-        if power is not None:
-            stream = DenoisedStream(stream, NoiseSuppressor(power, floor=denoise_floor))
+        try:
+            power = noise_spectrum(noise)
+            if power is not None:
+                stream = DenoisedStream(stream, NoiseSuppressor(power, floor=denoise_floor))
+        except Exception:
+            stream.finish()  # its utterance was started: it must not stay open
+            raise
     return stream
 
 
@@ -404,7 +415,12 @@ class PocketSphinxStream:
     """Streaming decoding with pocketsphinx: audio is searched as it is fed; ``words`` reads
     the current best path with word times (10 ms frames). ``cmn``: the cepstral mean to start
     from (None: the decoder's own, then ``estimate_cmn`` of the first ``lookahead`` samples);
-    ``on_finish(decoder)`` is called once the utterance has ended."""
+    ``on_finish(decoder)`` is called once the utterance has ended.
+
+    A decoder error never leaves the decoder's utterance open: the stream ends it (as far as
+    the decoder still can), is closed (later feeds are ignored, ``finish`` gives no words),
+    ``on_error(decoder)`` is called so that the owner stops reusing that decoder, and the
+    error is raised to the caller."""
 
     def __init__(
         self,
@@ -414,20 +430,37 @@ class PocketSphinxStream:
         on_finish=None,
         estimate_cmn=None,
         lookahead: int = 0,
+        on_error=None,
     ):
-        self._decoder, self._lock, self._on_finish = decoder, lock, on_finish
+        self._decoder, self._lock, self._on_finish, self._on_error = decoder, lock, on_finish, on_error
         # with no cepstral mean to start from, the search starts from the decoder's own, and
         # after ``lookahead`` samples (or at the end, if sooner) it starts again on them from
         # ``estimate_cmn(samples)``
         self._estimate = estimate_cmn if not cmn and lookahead > 0 else None
         self._lookahead = int(lookahead)
         self._held: list[np.ndarray] = []
-        with self._lock:
-            if cmn:
-                decoder.set_cmn(cmn)  # type: ignore[attr-defined]
-            decoder.start_utt()  # type: ignore[attr-defined]
-        self._open = True
+        self._open = False
         self._final: list[ScoredWord] = []
+        with self._lock:
+            try:
+                if cmn:
+                    decoder.set_cmn(cmn)  # type: ignore[attr-defined]
+                decoder.start_utt()  # type: ignore[attr-defined]
+            except Exception:
+                self._failed()
+                raise
+        self._open = True
+
+    def _failed(self) -> None:
+        """After a decoder error (the lock held): end the utterance if it may be open, close
+        the stream and hand the decoder back as broken."""
+        self._open, self._held, self._estimate = False, [], None
+        try:
+            self._decoder.end_utt()  # type: ignore[attr-defined]
+        except Exception:  # no utterance was open, or the decoder is beyond use
+            pass
+        if self._on_error is not None:
+            self._on_error(self._decoder)
 
     def _restart(self) -> None:
         """Estimate the cepstral mean from the audio so far, and search it again from there."""
@@ -437,17 +470,25 @@ class PocketSphinxStream:
         if not cmn:
             return
         with self._lock:
-            self._decoder.end_utt()  # type: ignore[attr-defined]
-            self._decoder.set_cmn(cmn)  # type: ignore[attr-defined]
-            self._decoder.start_utt()  # type: ignore[attr-defined]
-            self._decoder.process_raw(x.tobytes(), False, False)  # type: ignore[attr-defined]
+            try:
+                self._decoder.end_utt()  # type: ignore[attr-defined]
+                self._decoder.set_cmn(cmn)  # type: ignore[attr-defined]
+                self._decoder.start_utt()  # type: ignore[attr-defined]
+                self._decoder.process_raw(x.tobytes(), False, False)  # type: ignore[attr-defined]
+            except Exception:
+                self._failed()
+                raise
 
     def feed(self, pcm: np.ndarray) -> None:
         x = _check_pcm(np.asarray(pcm))
         if not self._open or not len(x):
             return
         with self._lock:
-            self._decoder.process_raw(x.tobytes(), False, False)  # type: ignore[attr-defined]
+            try:
+                self._decoder.process_raw(x.tobytes(), False, False)  # type: ignore[attr-defined]
+            except Exception:
+                self._failed()
+                raise
         if self._estimate is not None:
             self._held.append(x)
             if sum(len(h) for h in self._held) >= self._lookahead:
@@ -477,7 +518,11 @@ class PocketSphinxStream:
         with self._lock:
             if not self._open:
                 return []
-            self._decoder.end_utt()  # type: ignore[attr-defined]
+            try:
+                self._decoder.end_utt()  # type: ignore[attr-defined]
+            except Exception:
+                self._failed()
+                raise
             self._open = False
             self._final = self._scored()
             if self._on_finish is not None:
@@ -522,6 +567,7 @@ class PocketSphinxRecognizer:
         self._lookahead = int(cmn_lookahead_s * BUS_RATE)
         self._lock = threading.Lock()
         self._stream_lock = threading.Lock()
+        self.decoder_errors = 0  # stream decoders that failed and were replaced
 
     def _new_decoder(self, **files: str) -> object:
         """A decoder on the general LM, or on the given ``lm`` and ``dict`` files. The general
@@ -589,14 +635,20 @@ class PocketSphinxRecognizer:
 
     def _estimate_cmn(self, pcm: np.ndarray) -> str | None:
         """The cepstral mean of ``pcm`` (pocketsphinx's batch normalisation over it, no search)."""
-        try:
-            with self._lock:
+        with self._lock:
+            try:
                 self._decoder.start_utt()  # type: ignore[attr-defined]
-                self._decoder.process_raw(pcm.tobytes(), True, True)  # type: ignore[attr-defined]
-                self._decoder.end_utt()  # type: ignore[attr-defined]
+                try:
+                    self._decoder.process_raw(pcm.tobytes(), True, True)  # type: ignore[attr-defined]
+                finally:  # never leave the utterance open
+                    self._decoder.end_utt()  # type: ignore[attr-defined]
                 return self._decoder.get_cmn()  # type: ignore[attr-defined]
-        except Exception:  # an older pocketsphinx: the decoder's own mean
-            return None
+            except AttributeError:  # an older pocketsphinx: the decoder's own mean
+                return None
+            except Exception as exc:
+                log.warning("cepstral mean estimation failed (%s: %s): decoder recreated", type(exc).__name__, exc)
+                self._decoder = self._new_decoder()
+                return None
 
     def _carry_cmn(self, decoder: object) -> None:
         """Keep the cepstral mean a finished utterance left, for the next stream to start from."""
@@ -604,6 +656,16 @@ class PocketSphinxRecognizer:
             self._cmn = decoder.get_cmn()  # type: ignore[attr-defined]
         except Exception:  # an older pocketsphinx without it: each decoder keeps its own
             pass
+
+    def _discard(self, decoder: object) -> None:
+        """A stream's decoder failed: it is not used again (the next stream gets a new one)."""
+        self.decoder_errors += 1
+        with self._lock:
+            if self._stream_default is decoder:
+                self._stream_default = None
+            for key in [k for k, d in self._stream_scene.items() if d is decoder]:
+                del self._stream_scene[key]
+        log.warning("speech decoder failed: it is replaced for the next utterance")
 
     def _general_stream_decoder(self) -> object:
         if self._stream_default is None:
@@ -620,7 +682,9 @@ class PocketSphinxRecognizer:
         starts from the cepstral mean the last finished one left (pocketsphinx's live
         normalisation, carried from decoder to decoder), so the two of a pair see the same
         features; the first one, with no mean to start from, searches its first
-        ``cmn_lookahead_s`` of audio again from their own mean."""
+        ``cmn_lookahead_s`` of audio again from their own mean. A decoder that failed is
+        replaced (``PocketSphinxStream``); one that fails to start an utterance is replaced
+        at once and the stream started on the new one."""
         cmn = self._cmn
         estimated: dict[int, str | None] = {}
 
@@ -629,21 +693,35 @@ class PocketSphinxRecognizer:
                 estimated[len(x)] = self._estimate_cmn(x)
             return estimated[len(x)]
 
-        first = {"estimate_cmn": estimate_once, "lookahead": self._lookahead}
+        first = {"estimate_cmn": estimate_once, "lookahead": self._lookahead, "on_error": self._discard}
+
+        def started(decoder_of, **options) -> PocketSphinxStream:
+            try:
+                return PocketSphinxStream(decoder_of(), self._stream_lock, cmn, **first, **options)
+            except Exception as exc:  # discarded by on_error: one try on a new decoder
+                log.warning("speech decoder did not start (%s: %s): retrying on a new one", type(exc).__name__, exc)
+                return PocketSphinxStream(decoder_of(), self._stream_lock, cmn, **first, **options)
+
         if combined:
+
+            def scene_decoder() -> object:
+                with self._lock:
+                    return self._scene_decoder(combined, cache=self._stream_scene, combined=True)
+
+            general = started(self._general_stream_decoder, on_finish=self._carry_cmn)
+            try:
+                return general, started(scene_decoder)
+            except Exception:
+                general.finish()  # its utterance was started: it must not stay open
+                raise
+
+        def decoder() -> object:
+            if not vocabulary:
+                return self._general_stream_decoder()
             with self._lock:
-                scene = self._scene_decoder(combined, cache=self._stream_scene, combined=True)
-            general = self._general_stream_decoder()
-            return (
-                PocketSphinxStream(general, self._stream_lock, cmn, on_finish=self._carry_cmn, **first),
-                PocketSphinxStream(scene, self._stream_lock, cmn, **first),
-            )
-        if vocabulary:
-            with self._lock:
-                decoder = self._scene_decoder(vocabulary, cache=self._stream_scene)
-        else:
-            decoder = self._general_stream_decoder()
-        return PocketSphinxStream(decoder, self._stream_lock, cmn, on_finish=self._carry_cmn, **first)
+                return self._scene_decoder(vocabulary, cache=self._stream_scene)
+
+        return started(decoder, on_finish=self._carry_cmn)
 
     def transcribe(self, pcm: np.ndarray, sample_rate: int, vocabulary: list[str] | None = None) -> str:
         x = resample(_check_pcm(pcm), sample_rate, BUS_RATE)
@@ -652,9 +730,18 @@ class PocketSphinxRecognizer:
         x = np.concatenate([self._pad, x, self._pad])
         with self._lock:
             decoder = self._scene_decoder(vocabulary) if vocabulary else self._decoder
-            decoder.start_utt()  # type: ignore[attr-defined]
-            decoder.process_raw(x.tobytes(), full_utt=True)  # type: ignore[attr-defined]
-            decoder.end_utt()  # type: ignore[attr-defined]
+            try:
+                decoder.start_utt()  # type: ignore[attr-defined]
+                try:
+                    decoder.process_raw(x.tobytes(), full_utt=True)  # type: ignore[attr-defined]
+                finally:  # never leave the utterance open
+                    decoder.end_utt()  # type: ignore[attr-defined]
+            except Exception:  # the decoder is not used again
+                if decoder is self._decoder:
+                    self._decoder = self._new_decoder()
+                else:
+                    self._scene = {k: d for k, d in self._scene.items() if d is not decoder}
+                raise
             hyp = decoder.hyp()  # type: ignore[attr-defined]
         return " ".join(hyp.hypstr.split()) if hyp is not None else ""
 
