@@ -8,7 +8,11 @@ speech; a recorder in this process subscribes to what the services say and write
 * ``frames/cycle_NNN.jpg``  the Set-of-Mark image of each cycle, the chosen mark circled;
 * ``joints.csv`` / ``joints.png``  the simulated head's joint trajectories;
 * ``summary.md``  a table per cycle, the scenario's expectation and whether it was met;
-* ``summary.json``  the same per cycle (target, code, joint increments, per-stage latency) for tools.
+* ``summary.json``  the same per cycle (target, code, joint increments, per-stage latency) for tools;
+* ``recording.mcap``  every sample on the bus in channels Foxglove opens (``--no-record``: none);
+* ``demo.mp4``  the marked frames with the chosen target and the head's and eyes' pose over time.
+
+``--view`` also serves the Foxglove live view while it runs.
 
 While it runs it prints a line per cycle. It exits non-zero when a service dies (naming it and its
 last log line), when no scene or no shift arrives, or when the scenario's expectation is not met;
@@ -186,12 +190,14 @@ def run_demo(args: argparse.Namespace) -> int:
     record = Recording()
     live = LiveLines(record)
     died: str | None = None
+    recorder = None
     print(f"[demo] scenario {scenario.name!r}: {scenario.cycles} cycles of {scenario.cycle_s} s", flush=True)
     try:
         procs["router"] = start_child(
             [sys.executable, "-m", "services", "router", f"--listen={endpoint}"], "listening on"
         )
         print(f"[demo] router on {endpoint}: rgs echo --connect {endpoint} 'rgs/{robot}/gaze/**'", flush=True)
+        recorder = _start_recorder(args, robot, endpoint, out)
         with open_node(BusConfig(robot=robot, connect=[endpoint]), "demo-recorder") as node:
             for topic, kind in (
                 ("scene", SceneObservation),
@@ -225,6 +231,8 @@ def run_demo(args: argparse.Namespace) -> int:
                 died = str(exc)
             live.poll(final=True)
     finally:
+        if recorder is not None:
+            _stop_recorder(recorder, out)
         stop_all(procs)
     met = write_report(out, scenario, record, full.expect)
     failures = [died] if died else []
@@ -547,11 +555,48 @@ def write_report(out: Path, scenario: Any, record: Recording, expect: Any = None
     return met
 
 
+def _start_recorder(args: argparse.Namespace, robot: str, endpoint: str, out: Path) -> Any:
+    """``recording.mcap`` of everything on the bus (and the Foxglove live view with ``--view``)."""
+    if args.no_record and args.view is None:
+        return None
+    from services.recorder.record import start_recording
+
+    path = None if args.no_record else out / "recording.mcap"
+    handle = start_recording(BusConfig(robot=robot, connect=[endpoint]), path, port=args.view)
+    if args.view is not None:
+        print(f"[demo] live view: open Foxglove, connect to ws://localhost:{handle.port}", flush=True)
+    return handle
+
+
+def _stop_recorder(handle: Any, out: Path) -> None:
+    """Close the recording and draw ``demo.mp4`` from it; a failure here is told, not fatal."""
+    from services.recorder.video import write_demo_video
+
+    try:
+        handle.stop()
+        recording = out / "recording.mcap"
+        if recording.exists():
+            video = write_demo_video(recording, out / "demo.mp4")
+            print(f"[demo] wrote {recording} and {out / 'demo.mp4'} ({video.get('frames', '?')} frames)", flush=True)
+    except RgsError as exc:
+        print(f"[demo] note: no recording or video: {exc}", file=sys.stderr, flush=True)
+
+
 def register(cli: Any) -> None:
     p = cli.add("demo", "run the whole system on a rendered scenario with a simulated head", run_demo)
     p.add_argument("--scenario", default=str(DEFAULT_SCENARIO), help="scenario YAML (default: the bundled demo scene)")
     p.add_argument("--out", default="out/demo", help="output folder (default out/demo)")
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--no-record", action="store_true", help="write no recording.mcap and no demo.mp4")
+    p.add_argument(
+        "--view",
+        type=int,
+        nargs="?",
+        const=8765,
+        default=None,
+        metavar="PORT",
+        help="serve the Foxglove live view on ws://localhost:PORT while it runs (default port 8765)",
+    )
     p.add_argument("--start-timeout", type=float, default=90.0, help="seconds to wait for each service")
     p.add_argument("--grace", type=float, default=20.0, help="seconds past the scenario's length before giving up")
     p.add_argument(

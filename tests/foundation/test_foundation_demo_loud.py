@@ -128,11 +128,31 @@ def test_demo_exits_0_with_its_summary_while_an_outside_client_hears_the_gaze_ke
         assert {"code", "d_eye", "d_head"} <= set(cycle)
     assert any(c["latency_ms"]["end_to_end"] is not None for c in summary["cycles"])
     assert (out / "summary.md").exists() and (out / "timeline.jsonl").exists()
+    _check_recording_and_video(out)
+
+
+def _check_recording_and_video(out: Path) -> None:
+    """recording.mcap holds the scenes and decisions in channels with schemas; demo.mp4 plays."""
+    import cv2
+    from mcap.reader import make_reader
+
+    with (out / "recording.mcap").open("rb") as f:
+        summary = make_reader(f).get_summary()
+    assert summary is not None
+    topics = {c.topic: summary.statistics.channel_message_counts.get(c.id, 0) for c in summary.channels.values()}
+    for channel in summary.channels.values():
+        assert channel.schema_id in summary.schemas, channel.topic
+    scene_topics = [t for t in topics if "scene" in t]
+    assert scene_topics and all(topics[t] >= 3 for t in scene_topics), topics
+    video = cv2.VideoCapture(str(out / "demo.mp4"))
+    ok, frame = video.read()
+    video.release()
+    assert ok and frame.shape[0] > 0
 
 
 @pytest.mark.slow
 def test_a_service_killed_mid_run_fails_the_demo_naming_it(tmp_path):
-    demo = Demo("--scenario", str(_scenario(tmp_path)), "--out", str(tmp_path / "demo"), "--cycles", "6")
+    demo = Demo("--scenario", str(_scenario(tmp_path)), "--out", str(tmp_path / "demo"), "--cycles", "6", "--no-record")
     demo.wait_line("[demo] cycle 0:")
     (reasoner,) = [pid for pid, cmd in _children(demo.proc.pid).items() if " run reasoner " in cmd]
     os.kill(reasoner, signal.SIGKILL)
@@ -144,7 +164,7 @@ def test_a_service_killed_mid_run_fails_the_demo_naming_it(tmp_path):
 @pytest.mark.slow
 def test_an_expectation_not_met_fails_the_demo(tmp_path):
     out = tmp_path / "demo"
-    demo = Demo("--scenario", str(_scenario(tmp_path, NEVER_THERE)), "--out", str(out))
+    demo = Demo("--scenario", str(_scenario(tmp_path, NEVER_THERE)), "--out", str(out), "--no-record")
     code, stdout, stderr = demo.finish()
     assert code != 0, stdout[-3000:]
     assert "Expectation NOT MET" in stdout and "FAILED: the scenario's expectation is not met" in stderr
