@@ -287,6 +287,8 @@ TARGETS = {"end_to_end_p95_ms": 50.0, "lost_cycles": 0, "transport_overhead_perc
 def run_bench(args: argparse.Namespace) -> int:
     if args.cycles < 1 or args.cycle_s <= 0 or args.pairs < 1:
         raise RgsError("--cycles and --pairs must be at least 1 and --cycle-s positive")
+    if args.two_hosts:
+        return run_two_hosts(args)
     out_file = Path(args.out)
     out_file.parent.mkdir(parents=True, exist_ok=True)
     work = out_file.with_suffix("")
@@ -303,6 +305,28 @@ def run_bench(args: argparse.Namespace) -> int:
     if args.json:
         print(json.dumps({k: v for k, v in result.items() if k != "pipeline"} | {"pipeline": _brief(result)}))
     return 1 if result["pipeline"]["failure"] else 0
+
+
+def run_two_hosts(args: argparse.Namespace) -> int:
+    """The board and PC profiles in two network namespaces over a shaped link (services.two_hosts)."""
+    from services.two_hosts import format_result, two_hosts_bench, unavailable
+
+    reason = unavailable()
+    if reason:
+        print(json.dumps({"skipped": reason}) if args.json else f"[bench] two hosts skipped: {reason}", flush=True)
+        return 0
+    out_file = Path(args.out if args.out != DEFAULT_OUT else TWO_HOSTS_OUT)
+    out_file.parent.mkdir(parents=True, exist_ok=True)
+    result = two_hosts_bench(
+        args.cycles, args.link_mbit_s, cut_s=args.cut_s, router_restart=True, out_dir=out_file.with_suffix("")
+    )
+    out_file.write_text(json.dumps(result, indent=1) + "\n")
+    print(format_result(result), flush=True)
+    print(f"[bench] written to {out_file}", flush=True)
+    if args.json:
+        keys = ("cycles", "lost_cycles", "end_to_end_ms", "board_to_pc_mbit_s", "link_mbit_s")
+        print(json.dumps({k: result[k] for k in keys}))
+    return 0
 
 
 def _brief(result: dict[str, Any]) -> dict[str, Any]:
@@ -327,6 +351,10 @@ def print_report(result: dict[str, Any]) -> None:
     print(f"[bench] load average {p['load_average_before']} -> {p['load_average_after']}", flush=True)
 
 
+DEFAULT_OUT = "out/bench/system.json"
+TWO_HOSTS_OUT = "out/bench/two-hosts.json"
+
+
 def register(cli: Any) -> None:
     p = cli.add(
         "system",
@@ -338,7 +366,16 @@ def register(cli: Any) -> None:
     p.add_argument("--cycle-s", type=float, default=1.0, help="cycle length of the run, in s (default 1.0)")
     p.add_argument("--pairs", type=int, default=200, help="colour + depth pairs per transport (default 200)")
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--out", default="out/bench/system.json", help="JSON file (default out/bench/system.json)")
+    p.add_argument(
+        "--out", default=DEFAULT_OUT, help=f"JSON file (default {DEFAULT_OUT}; {TWO_HOSTS_OUT} with --two-hosts)"
+    )
+    p.add_argument(
+        "--two-hosts",
+        action="store_true",
+        help="the board and PC profiles in two network namespaces over a shaped link (root; skipped otherwise)",
+    )
+    p.add_argument("--link-mbit-s", type=float, default=20.0, help="with --two-hosts: link rate, Mbit/s (default 20)")
+    p.add_argument("--cut-s", type=float, default=10.0, help="with --two-hosts: cable out this long; 0: no cut")
     p.add_argument("--json", action="store_true", help="also print the result as JSON")
     p.add_argument("--start-timeout", type=float, default=90.0, help="seconds to wait for each service")
     p.add_argument("--grace", type=float, default=20.0, help="seconds past the run's length before giving up")

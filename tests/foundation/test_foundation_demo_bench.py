@@ -32,3 +32,14 @@ def test_a_short_bench_writes_latency_lost_cycles_and_the_transport_cost(tmp_pat
     assert isinstance(pipeline["lost_cycles"], int) and len(pipeline["per_cycle"]) == 3
     assert transport["project"]["n"] + transport["lost"]["project"] == 5
     assert transport["raw_zenoh"]["p50_ms"] is not None and "overhead_p50_percent" in transport
+
+
+def test_two_hosts_bench_is_skipped_with_its_reason_where_namespaces_are_not_allowed(monkeypatch, capsys):
+    import services.two_hosts
+    from services.cli import main
+
+    monkeypatch.setattr(services.two_hosts, "unavailable", lambda: "needs root to make network namespaces")
+    assert main(["bench", "system", "--two-hosts", "--json"]) == 0
+    assert json.loads(capsys.readouterr().out.strip().splitlines()[-1]) == {
+        "skipped": "needs root to make network namespaces"
+    }
