@@ -1,18 +1,17 @@
-"""Fixtures of the capture-side tests: espeak-ng speech (cached) and small scenarios."""
+"""Fixtures of the capture-side tests: espeak-ng speech (the wheel's library, cached) and small scenarios."""
 
 from __future__ import annotations
 
 import os
-import shutil
 
 import numpy as np
 import pytest
 
 from common.scenario import parse_scenario
+from simulation.render.voice import speech_engine
 
-needs_espeak = pytest.mark.skipif(
-    shutil.which("espeak-ng") is None, reason="espeak-ng is not installed (apt-get install espeak-ng)"
-)
+NO_ENGINE = "no speech engine: pip install espeakng-loader (or apt-get install espeak-ng)"
+needs_espeak = pytest.mark.skipif(speech_engine() is None, reason=NO_ENGINE)
 
 
 @pytest.fixture(scope="session", autouse=True)
@@ -30,8 +29,8 @@ def espeak_cache(tmp_path_factory: pytest.TempPathFactory):
 @pytest.fixture(scope="session")
 def say():
     """Speech of a text by espeak-ng, 16 kHz mono int16."""
-    if shutil.which("espeak-ng") is None:
-        pytest.skip("espeak-ng is not installed (apt-get install espeak-ng)")
+    if speech_engine() is None:
+        pytest.skip(NO_ENGINE)
     from simulation.render.voice import synthesize
 
     return lambda text, **kw: synthesize(text, **kw)
