@@ -71,6 +71,14 @@ class SamplingInbox:
         self._audio: deque[Arrival] = deque()
         self.received = dict.fromkeys(STREAMS, 0)
         self.skipped = dict.fromkeys(STREAMS, 0)
+        self._color_seen: deque[tuple[int, int]] = deque(maxlen=600)  # (stamp, arrival) of every colour frame
+
+    def color_seen(self) -> list[tuple[int, int]]:
+        """(stamp, arrival) of the colour frames that arrived since the last call, taken or not."""
+        with self._cond:
+            out = list(self._color_seen)
+            self._color_seen.clear()
+            return out
 
     @staticmethod
     def stream_of(message: Any) -> str | None:
@@ -95,6 +103,8 @@ class SamplingInbox:
             else:
                 lost = self._slots[stream] is not None
                 self._slots[stream] = arrival
+                if stream == "color":
+                    self._color_seen.append((message.stamp_ns, arrival[1]))
             if lost:
                 self.skipped[stream] += 1
             self._cond.notify()
@@ -125,16 +135,54 @@ class SamplingInbox:
 class SensorClock:
     """Sensor time from the local monotonic clock: the offset (stamp minus arrival) of the least
     delayed frame among those of the last ``keep_s`` (a frame delivered late never pulls it back,
-    nor does a backlog delivered after a stall of less than ``keep_s``)."""
+    nor does a backlog delivered after a stall of less than ``keep_s``).
 
-    def __init__(self, keep_s: float = 10.0):
+    A camera that runs late steadily is followed: when every colour frame seen (``saw``) for
+    ``steady_s`` came at least ``follow_s`` later than the clock's offset says, arriving without a
+    pause longer than ``max_gap_s`` between them, the clock takes the least delayed of them as
+    its offset (``follow``). A backlog after a stall arrives in a burst after a pause, so it is
+    never steady and the clock keeps its offset."""
+
+    def __init__(self, keep_s: float = 10.0, steady_s: float = 1.0, follow_s: float = 0.5, max_gap_s: float = 1.0):
         self.keep_ns = int(keep_s * 1e9)
+        self.steady_ns, self.follow_ns, self.max_gap_ns = int(steady_s * 1e9), int(follow_s * 1e9), int(max_gap_s * 1e9)
         self._offsets: deque[tuple[int, int]] = deque()  # (arrival, offset)
+        self._seen: deque[tuple[int, int]] = deque()  # (arrival, offset) of every colour frame lately
+        self.followed = 0  # times the clock followed a steadily later camera
 
     def observe(self, stamp_ns: int, arrived_ns: int) -> None:
         self._offsets.append((arrived_ns, stamp_ns - arrived_ns))
         while self._offsets and self._offsets[0][0] < arrived_ns - self.keep_ns:
             self._offsets.popleft()
+
+    def saw(self, stamp_ns: int, arrived_ns: int) -> None:
+        """A colour frame arrived (taken or not): the record ``steady_offset_ns`` reads."""
+        self._seen.append((arrived_ns, stamp_ns - arrived_ns))
+        while len(self._seen) > 1 and self._seen[1][0] < arrived_ns - self.steady_ns:
+            self._seen.popleft()  # the one just before the span stays: the pause before it counts
+
+    def steady_offset_ns(self, within_ns: int | None = None) -> int | None:
+        """The least delayed offset of the colour frames of the last ``steady_s`` when they came
+        steadily (no pause over ``max_gap_s``, the span covered) and all of them later than the
+        clock's offset by ``follow_s`` or more, and (``within_ns``) less than that much later;
+        None otherwise."""
+        offset = self.offset_ns
+        if offset is None or len(self._seen) < 2:
+            return None
+        arrivals = [a for a, _ in self._seen]
+        if arrivals[-1] - arrivals[0] < self.steady_ns:
+            return None  # not seen for long enough
+        if any(b - a > self.max_gap_ns for a, b in zip(arrivals, arrivals[1:], strict=False)):
+            return None  # a pause: what came after it may be a backlog
+        steady = max(o for _, o in self._seen)
+        if within_ns is not None and steady < offset - within_ns:
+            return None  # a jump, not a drift: the stamp guard decides
+        return steady if steady <= offset - self.follow_ns else None
+
+    def follow(self, offset_ns: int) -> None:
+        """Take ``offset_ns`` (a steady offset) as the clock's: the earlier, less delayed offsets are forgotten."""
+        self._offsets = deque((a, min(o, offset_ns)) for a, o in self._seen)
+        self.followed += 1
 
     @property
     def offset_ns(self) -> int | None:
@@ -150,6 +198,7 @@ class SensorClock:
 
     def reset(self) -> None:
         self._offsets.clear()
+        self._seen.clear()
 
 
 class PerceptionService:
@@ -236,12 +285,16 @@ class PerceptionService:
 
     def _handle(self, message: Any, arrived_ns: int) -> None:
         stream = self.inbox.stream_of(message)
+        if stream == "color":
+            self._follow()
         if stream in ("color", "depth", "audio"):
             verdict = self.stamps.check(stream, message.stamp_ns, self.clock.at(arrived_ns), arrived_ns)
             if verdict == "reanchor":
                 self.clock.reset()
+                self.node.health.note("clock_reanchored")
                 self._publish(self.builder.reanchor())
             elif verdict is not None:
+                self.node.health.note(f"rejected_{stream}_{verdict}")
                 return
         if isinstance(message, ColorFrame):
             self.clock.observe(message.stamp_ns, arrived_ns)
@@ -253,6 +306,22 @@ class PerceptionService:
             self.builder.add_audio(message)
         elif isinstance(message, CameraInfo):
             self.builder.set_camera(message)
+
+    def _follow(self) -> None:
+        """A camera running late steadily moves sensor time with it (``SensorClock``): every colour
+        frame that arrived counts, also those replaced in the inbox while the worker was busy; only
+        a drift counts, never frames already far behind (those are the stamp guard's)."""
+        for stamp_ns, arrived_ns in self.inbox.color_seen():
+            self.clock.saw(stamp_ns, arrived_ns)
+        steady, offset = self.clock.steady_offset_ns(within_ns=self.stamps.behind_ns), self.clock.offset_ns
+        if steady is not None and offset is not None:
+            self.clock.follow(steady)
+            self.node.health.note("clock_followed_camera")
+            log.info(
+                "colour frames have come %.2f s later than before for %.1f s, steadily: sensor time follows them",
+                (offset - steady) / 1e9,
+                self.clock.steady_ns / 1e9,
+            )
 
     def _publish(self, scenes: list[SceneObservation]) -> None:
         for scene in scenes:
@@ -304,8 +373,16 @@ def serve(node: Node, settings: Settings, *, builder: Any = None) -> PerceptionS
 
         builder = CycleBuilder(settings)
     service = PerceptionService(node, builder, settings)
+    # a scene is owed every cycle while colour frames come: two cycles and a grace without one is a stall
+    node.health.expect_output("scene", within_s=scene_due_s(settings), inputs=("color",))
     service.start()
     return service
+
+
+def scene_due_s(settings: Settings) -> float:
+    """Longest time without a scene while colour frames come before perception counts as stalled:
+    two cycles, and a grace for the window's close and a busy cycle (a cycle, at least 1 s)."""
+    return 2 * settings.cycle_s + max(1.0, settings.cycle_s)
 
 
 def main(args: argparse.Namespace) -> int:

@@ -10,6 +10,7 @@ import subprocess
 import sys
 import threading
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -32,13 +33,15 @@ def frame_rgb(width: int = 320, height: int = 240, seed: int = 0) -> np.ndarray:
 
 
 class Perception:
-    """``rgs run perception`` with ``flags``; the bus's own stamp check is off (``RGS_BUS_STAMP_AHEAD_S=0``)
+    """``rgs run perception`` with ``flags``; the bus's own stamp check is off (``RGS_STAMP_AHEAD_S=0``)
     so that what is tested is perception's own handling of the stamps."""
 
-    def __init__(self, endpoint: str, log_path: Path, flags: list[str], speech: bool = False):
+    def __init__(
+        self, endpoint: str, log_path: Path, flags: list[str], speech: bool = False, env: dict[str, str] | None = None
+    ):
         self.log_path = log_path
         self._log = log_path.open("w")
-        env = dict(os.environ, RGS_BUS_STAMP_AHEAD_S="0", RGS_BUS_STAMP_AGE_S="0")
+        env = dict(os.environ, RGS_STAMP_AHEAD_S="0", RGS_STAMP_AGE_S="0", **(env or {}))
         if not speech:
             env["RGS_PERCEPTION_SPEECH"] = '{"enabled": false}'
         self.proc = subprocess.Popen(
@@ -89,10 +92,12 @@ class Perception:
 
 
 class FrameFeeder:
-    """Colour frames at ``fps``, stamped with the sender's clock as they are sent (a live camera)."""
+    """Colour frames at ``fps``, stamped with the sender's clock as they are sent (a live camera);
+    ``stamp``, when set, turns the send time (ns) into the stamp (a camera with a clock of its own)."""
 
     def __init__(self, perception: Perception, fps: float = 10.0, rgb: np.ndarray | None = None):
         self.perception, self.period = perception, 1.0 / fps
+        self.stamp: Callable[[int], int] | None = None
         self.rgb = frame_rgb() if rgb is None else rgb
         self.index = 0
         self.sent: list[int] = []  # stamps
@@ -112,7 +117,7 @@ class FrameFeeder:
     def _run(self) -> None:
         next_t = time.monotonic()
         while not self._stop.is_set():
-            stamp = time.time_ns()
+            stamp = time.time_ns() if self.stamp is None else self.stamp(time.time_ns())
             self.perception.put("color", self.frame(stamp), drop=True)
             self.sent.append(stamp)
             self.index += 1

@@ -91,6 +91,36 @@ def test_sensor_clock_follows_the_least_delayed_frame():
     assert clock.offset_ns == 40 * S - S // 10
 
 
+def test_sensor_clock_follows_a_camera_that_runs_late_steadily_but_not_a_backlog():
+    """Frames at 10 Hz whose delay grows by 0.5 s per second: once they have come steadily for a
+    second, later than the clock by 0.5 s or more, the clock takes their offset. A backlog
+    delivered in a burst after a pause is never steady."""
+    clock = SensorClock(steady_s=1.0, follow_s=0.5, max_gap_s=1.0)
+    for i in range(10):  # on time
+        clock.saw(i * S // 10, i * S // 10)
+        clock.observe(i * S // 10, i * S // 10)
+    followed = []
+    for i in range(10, 50):  # from 1 s on, each frame 0.05 s later than the one before
+        stamp, arrived = i * S // 10, i * S // 10 + (i - 9) * S // 20
+        clock.saw(stamp, arrived)
+        steady = clock.steady_offset_ns()
+        if steady is not None:
+            followed.append(i)
+            clock.follow(steady)
+        clock.observe(stamp, arrived)
+    assert followed and clock.offset_ns is not None and clock.offset_ns <= -S  # it went along
+    assert -(40 * S // 20) <= clock.offset_ns  # never past the delay of the frames it saw
+
+    stalled = SensorClock(steady_s=1.0, follow_s=0.5, max_gap_s=1.0)
+    for i in range(20):
+        stalled.saw(i * S // 10, i * S // 10)
+        stalled.observe(i * S // 10, i * S // 10)
+    for k in range(60):  # a 6 s pause, then 6 s of old frames within 0.1 s
+        stalled.saw(2 * S + k * S // 10, 8 * S + k * S // 600)
+        assert stalled.steady_offset_ns() is None
+    assert stalled.offset_ns == 0
+
+
 class GatedBuilder:
     """A CycleBuilder stand-in that records what the worker hands it; the first colour frame
     blocks until the test opens the gate (a worker busy with a slow model)."""
