@@ -13,6 +13,7 @@ published as ``hold`` without a 3-D point, so motion keeps the current gaze.
 from __future__ import annotations
 
 import logging
+import math
 import time
 from collections import Counter
 from concurrent.futures import Future, ThreadPoolExecutor
@@ -74,6 +75,7 @@ class Reasoner:
     ) -> GazeTarget:
         """The gaze target of one cycle; ``started`` is the cycle's time.monotonic() start."""
         t0 = time.monotonic() if started is None else started
+        scene = self._within_reach(scene)
         if not self._started and history is not None:
             self.rules.warm_start(history)
         self._started = True
@@ -86,6 +88,17 @@ class Reasoner:
         decision = self.rules.decide()
         self.rules.commit(decision.canonical, decision.regularity)
         return self._from_rules(scene, decision, t0)
+
+    def _within_reach(self, scene: SceneObservation) -> SceneObservation:
+        """The scene without candidates placed beyond any gaze target (a bad depth or a forged scene)."""
+        limit = self.settings.max_target_m
+        far = [c.mark for c in scene.candidates if c.point_3d is not None and math.dist(c.point_3d, (0, 0, 0)) > limit]
+        if not far:
+            return scene
+        self.stats["out_of_reach"] += len(far)
+        log.warning("cycle %d: marks %s are over %g m away: not gaze targets", scene.cycle, far, limit)
+        kept = [c for c in scene.candidates if c.mark not in far]
+        return scene.model_copy(update={"candidates": kept})
 
     def _ask_vlm(self, scene: SceneObservation, history: InteractionHistory | None, t0: float) -> VlmAnswer | None:
         s = self.settings

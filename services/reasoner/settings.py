@@ -38,6 +38,9 @@ class Settings(BaseModel):
         None, description="structured output of the VLM (unset: the preset's, else auto: steps down on HTTP 400)"
     )
     budget_s: float = Field(1.0, gt=0, description="time for the VLM inside the cycle, from the cycle start, in s")
+    max_target_m: float = Field(
+        20.0, gt=0, description="candidates farther than this from the head are no gaze targets, in m"
+    )
     temperature: float = Field(0.0, ge=0, description="VLM sampling temperature")
     max_tokens: int = Field(200, gt=0, description="longest VLM answer, in tokens")
     image_detail: Literal["low", "high", "auto"] = Field("low", description="detail the VLM sees the marked image at")

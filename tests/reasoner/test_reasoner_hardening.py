@@ -161,3 +161,25 @@ def test_reasoner_commands_give_one_line_errors(tmp_path, args, flag):
     lines = result.stderr.strip().splitlines()
     assert result.returncode != 0 and "Traceback" not in result.stderr, result.stderr[-2000:]
     assert len(lines) == 1 and flag in lines[0], result.stderr[-2000:]
+
+
+def test_a_candidate_beyond_reach_is_never_the_target():
+    from common.messages import Candidate, SceneEvent, SceneObservation
+    from services.reasoner.core import Reasoner
+    from services.reasoner.settings import Settings
+
+    def person(mark: int, track: str, point: tuple[float, float, float]) -> Candidate:
+        return Candidate(
+            mark=mark, category="person", track_id=track, box=(0, 0, 10, 10), point_2d=(5, 2), point_3d=point
+        )
+
+    reasoner = Reasoner(Settings(backend="rules"))
+    near, forged = person(1, "p1", (1.3, 0.3, 0.1)), person(2, "p9", (999.0, -999.0, 999.0))
+    targets = []
+    for cycle in range(4):  # the forged one enters and speaks: H2 and H3 would both pick it
+        events = [SceneEvent(type="entered", actor="p9"), SceneEvent(type="speaking", actor="p9", text="hi")]
+        scene = SceneObservation(cycle=cycle, candidates=[near, forged], events=events if cycle == 1 else [])
+        targets.append(reasoner.reason(scene))
+    reasoner.close()
+    assert all(t.track_id != "p9" for t in targets)
+    assert reasoner.stats["out_of_reach"] == 4
