@@ -46,11 +46,12 @@ def cmd_replay(args: argparse.Namespace) -> int:
 
 def cmd_eval_replay(args: argparse.Namespace) -> int:
     from services.recorder.evaluate import run_eval_replay
+    from services.recorder.mcap_file import robot_of
 
     report = run_eval_replay(
         args.recording,
         Path(args.out),
-        robot=args.robot or "replay",
+        robot=args.robot or robot_of(args.recording) or "head",  # its own router: the recording's robot
         rate=args.rate,
         start_timeout_s=args.start_timeout,
         cycle_s=args.cycle_s,

@@ -128,7 +128,7 @@ def _command(name: str, endpoint: str, robot: str, level: str | None) -> list[st
 def run_eval_replay(
     path: str | Path,
     out: Path,
-    robot: str = "replay",
+    robot: str = "head",
     rate: float = 1.0,
     start_timeout_s: float = 120.0,
     cycle_s: float = 1.5,

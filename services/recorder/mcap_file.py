@@ -60,6 +60,15 @@ def channels(path: str | Path) -> list[dict[str, Any]]:
     return out
 
 
+def robot_of(path: str | Path) -> str | None:
+    """The robot whose keys (``rgs/<robot>/...``) the recording holds; None when it holds none."""
+    for channel in channels(path):
+        parts = channel["topic"].split("/")
+        if len(parts) > 2 and parts[0] == "rgs":
+            return parts[1]
+    return None
+
+
 def raw_samples(path: str | Path, keys: set[str] | None = None) -> Iterator[RawSample]:
     """The raw RGS samples of the file in log-time order (only ``keys`` when given)."""
     from mcap.exceptions import McapError
