@@ -40,7 +40,7 @@ class ModelConfig:
 
     hidden: int = 64
     latent: int = 8
-    codes: int = 10
+    codes: int = 6
     prior_hidden: int = 64
     baseline_hidden: int = 96
     baseline_layers: int = 3

@@ -67,6 +67,7 @@ class TrainConfig:
     seed: int = 0
     threads: int = 1  # these networks are small: one thread is faster than two
     restart_fraction: float = 0.5  # restart dead codes during this first fraction of stage 1
+    prior_noise: float = 0.5  # sd of Gaussian noise on the prior's (standardised) input features in stage 2
     baseline: bool = True
 
 
@@ -244,9 +245,16 @@ def mc_expected(model: MotionModel, h_c: Tensor, logits: Tensor, b: Batch, cfg: 
 MC_GRADIENTS = {"expected": mc_expected, "onehot": mc_onehot}
 
 
-def prior_loss(model: MotionModel, b: Batch, cfg: TrainConfig) -> Tensor:
-    """L_prior = L_focal(π, z*) + η·L_mc(ẑ, c) through the frozen decoder (Eqs. 8–9)."""
-    logits = model.prior(b["f"])
+def prior_loss(model: MotionModel, b: Batch, cfg: TrainConfig, generator: torch.Generator | None = None) -> Tensor:
+    """L_prior = L_focal(π, z*) + η·L_mc(ẑ, c) through the frozen decoder (Eqs. 8–9).
+
+    With ``cfg.prior_noise`` the prior reads its features with Gaussian noise of that sd (in units of
+    the training sd); the decoder still reads the exact features.
+    """
+    f = b["f"]
+    if cfg.prior_noise > 0.0:
+        f = f + cfg.prior_noise * torch.randn(f.shape, generator=generator)
+    logits = model.prior(f)
     mc = MC_GRADIENTS[cfg.mc_gradient](model, model.vq.cond_encoder(b["f"]), logits, b, cfg)
     return focal_loss(logits, b["code"], cfg.focal_gamma) + cfg.eta * mc
 
@@ -272,7 +280,7 @@ def train_stage2(
     for _ in range(cfg.prior_epochs):
         model.train()
         for index in batches(len(train["y"]), cfg.batch_size, g):
-            loss = prior_loss(model, take(train, index), cfg)
+            loss = prior_loss(model, take(train, index), cfg, g)
             opt.zero_grad(set_to_none=True)
             loss.backward()
             opt.step()

@@ -9,6 +9,7 @@ import pytest
 
 from services.cli import main
 from services.motion.data import read_csv
+from services.motion.model import ModelConfig
 
 REQUIRED = (
     "recon_mgd_eye_deg",
@@ -105,7 +106,8 @@ def test_sample_prints_probabilities_and_decoded_codes(trained, capsys):
     )
     out = json.loads(capsys.readouterr().out)
     assert len(out["samples"]) == 20 and sum(out["probs"]) == pytest.approx(1.0, abs=1e-6)
-    assert {s["code"] for s in out["samples"]} <= set(range(10)) and len(out["codes"]) == 10
+    k = ModelConfig().codes  # the checkpoint was trained with the default sizes
+    assert {s["code"] for s in out["samples"]} <= set(range(k)) and len(out["codes"]) == k
 
 
 def test_plot_draws_the_diversity_figure(trained, tmp_path):

@@ -30,6 +30,7 @@ from services.motion.train import (
     focal_loss,
     mc_expected,
     mc_onehot,
+    prior_loss,
     vq_loss,
     with_features,
 )
@@ -123,6 +124,27 @@ def test_argmax_estimators_have_the_argmax_value_and_a_gradient(batch):
     for loss in (onehot, expected):
         (grad,) = torch.autograd.grad(loss, logits)
         assert grad.abs().sum() > 0
+
+
+def test_prior_input_noise_reaches_the_prior_only(batch, monkeypatch):
+    """Stage 2 regularises the prior with noise on its input features; the frozen decoder reads them exact."""
+    model, b = batch
+    b = {**b, "code": torch.randint(0, model.vq.codes, (len(b["y"]),), generator=torch.Generator().manual_seed(1))}
+    seen: dict[str, torch.Tensor] = {}
+    prior_forward, cond_forward = model.prior.forward, model.vq.cond_encoder.forward
+    monkeypatch.setattr(model.prior, "forward", lambda f: (seen.__setitem__("prior", f), prior_forward(f))[1])
+    monkeypatch.setattr(model.vq.cond_encoder, "forward", lambda f: (seen.__setitem__("cond", f), cond_forward(f))[1])
+    exact = float(prior_loss(model, b, TrainConfig(prior_noise=0.0), torch.Generator().manual_seed(2)).detach())
+    assert torch.equal(seen["prior"], b["f"]) and torch.equal(seen["cond"], b["f"])
+    noisy = [
+        float(prior_loss(model, b, TrainConfig(prior_noise=0.5), torch.Generator().manual_seed(s)).detach())
+        for s in (2, 2, 3)
+    ]
+    assert torch.equal(seen["cond"], b["f"])
+    sd = float((seen["prior"] - b["f"]).std())
+    assert 0.45 < sd < 0.55
+    assert noisy[0] == noisy[1] != noisy[2] and noisy[0] != exact
+    assert TrainConfig().prior_noise > 0.0  # on by default
 
 
 def test_temperature_calibration_keeps_the_argmax(batch):

@@ -51,7 +51,7 @@ def test_shift_from_the_latest_joint_state(running):
         )
         < 0.01
     )
-    assert shift.code == max(range(10), key=lambda k: shift.code_probs[k])  # arg-max mode
+    assert shift.code == max(range(len(shift.code_probs)), key=lambda k: shift.code_probs[k])  # arg-max mode
     assert shift.latency_s > 0
 
 

@@ -42,8 +42,9 @@ def test_increments_compose_to_final_poses_inside_the_limits(checkpoint, robot, 
         for i, joint in enumerate(JOINTS):
             lo, hi = robot.limits_rad(joint)
             assert lo - 1e-12 <= final[i] <= hi + 1e-12
-        assert len(s.code_probs) == 10 and math.isclose(sum(s.code_probs), 1.0, abs_tol=1e-6)
-        assert 0 <= s.code < 10 and not s.refined and s.latency_s > 0
+        k = checkpoint.model.vq.codes
+        assert len(s.code_probs) == k and math.isclose(sum(s.code_probs), 1.0, abs_tol=1e-6)
+        assert 0 <= s.code < k and not s.refined and s.latency_s > 0
 
 
 def test_refinement_puts_the_gaze_on_the_target(checkpoint, robot, conditions):
@@ -81,7 +82,7 @@ def test_sampled_codes_follow_the_prior(checkpoint, robot):
     gen = MotionGenerator.from_checkpoint(checkpoint, robot, ShiftSettings(seed=1))
     eye, head, target = (0.0, 0.0), (0.0, 0.087, 0.0), (1.0, 1.0, 0.1)
     probs = np.array(gen.shift(eye, head, target).code_probs)
-    counts = np.bincount([gen.shift(eye, head, target).code for _ in range(4000)], minlength=10)
+    counts = np.bincount([gen.shift(eye, head, target).code for _ in range(4000)], minlength=len(probs))
     np.testing.assert_allclose(counts / counts.sum(), probs, atol=0.03)
     cold = MotionGenerator.from_checkpoint(checkpoint, robot, ShiftSettings(seed=1, temperature=0.01))
     assert {cold.shift(eye, head, target).code for _ in range(50)} == {int(np.argmax(probs))}
