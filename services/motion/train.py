@@ -6,9 +6,11 @@ first outputs and dead codes (no sample in an epoch) are restarted on encodings 
 reconstructed samples during the first part of training.
 
 Stage 2 freezes the VQ-VAE and trains the prior with a focal loss on the encoder's codes z*
-plus η·L_mc (Eq. 9): the arg-max code is a one-hot vector whose gradient is the softmax's
-(straight-through: onehot + π − sg[π]), so L_mc reaches g_φ through the frozen codebook and
-decoder. Each stage keeps the epoch with the lowest validation eye + head MGD.
+plus η·L_mc (Eq. 9) of the arg-max code through the frozen codebook and decoder; its gradient
+is that of the expectation over all decoded codes (``mc_gradient="expected"``) or of a
+straight-through one-hot (``"onehot"``). The prior reads its features with Gaussian noise (``prior_noise``) so that it does not
+learn the training subjects' start poses. Each stage keeps the epoch with the lowest validation
+eye + head MGD.
 """
 
 from __future__ import annotations
