@@ -74,6 +74,12 @@ def cmd_dataset(args: argparse.Namespace) -> int:
 # --------------------------------------------------------------------------- train
 
 
+def _default_codes() -> int:
+    from services.motion.synthetic import DEFAULT_CODES
+
+    return DEFAULT_CODES
+
+
 def reproduce_command(args: argparse.Namespace) -> str:
     parts = ["rgs", "train", "motion", "--out", str(args.out), "--seed", str(args.seed)]
     if args.data:
@@ -84,6 +90,7 @@ def reproduce_command(args: argparse.Namespace) -> str:
         ("--epochs", args.epochs, 200),
         ("--prior-epochs", args.prior_epochs, 100),
         ("--threads", args.threads, 1),
+        ("--codes", args.codes, _default_codes()),
     ):
         if value != default:
             parts += [flag, str(value)]
@@ -92,20 +99,28 @@ def reproduce_command(args: argparse.Namespace) -> str:
 
 def cmd_train(args: argparse.Namespace) -> int:
     from services.motion.data import read_csv
-    from services.motion.model import RobotInfo, save_checkpoint
+    from services.motion.model import ModelConfig, RobotInfo, save_checkpoint
     from services.motion.plots import plot_curves
     from services.motion.pose import limits_tensor
     from services.motion.synthetic import generate
     from services.motion.train import TrainConfig, train_all
 
     _at_least(args, 1, "samples", "epochs", "prior_epochs", "threads", "jobs", "heldout_samples")
+    _at_least(args, 2, "codes")
     if args.seeds:
         return _train_seeds(args)
     robot = _robot(args)
     data = read_csv(args.data) if args.data else generate(robot, args.samples, args.seed)
     cfg = TrainConfig(epochs=args.epochs, prior_epochs=args.prior_epochs, seed=args.seed, threads=args.threads)
     info = RobotInfo(robot.name, tuple(robot.eye_offset_m))
-    result = train_all(data, info, limits_tensor(robot), cfg, progress=not args.no_progress and sys.stderr.isatty())
+    result = train_all(
+        data,
+        info,
+        limits_tensor(robot),
+        cfg,
+        ModelConfig(codes=args.codes),
+        progress=not args.no_progress and sys.stderr.isatty(),
+    )
     out = Path(args.out)
     command = reproduce_command(args)
     metrics = {
@@ -143,6 +158,7 @@ def _train_seeds(args: argparse.Namespace) -> int:
         prior_epochs=args.prior_epochs,
         heldout_seed=args.heldout_seed,
         heldout_samples=args.heldout_samples,
+        codes=args.codes,
         jobs=args.jobs,
         report=lambda line: print(line, file=sys.stderr),
     )
@@ -276,7 +292,7 @@ def _common(p: argparse.ArgumentParser) -> None:
 
 
 def register(cli: Any) -> None:
-    from services.motion.synthetic import DEFAULT_SAMPLES
+    from services.motion.synthetic import DEFAULT_CODES, DEFAULT_SAMPLES
 
     p = cli.add("motion", "generate synthetic gaze shifts or import a recording (CSV)", cmd_dataset, group="dataset")
     _common(p)
@@ -302,6 +318,12 @@ def register(cli: Any) -> None:
     p.add_argument("--samples", type=int, default=DEFAULT_SAMPLES)
     p.add_argument("--epochs", type=int, default=200, help="stage 1 and baseline epochs (paper: 200)")
     p.add_argument("--prior-epochs", type=int, default=100, help="stage 2 epochs (paper: 100)")
+    p.add_argument(
+        "--codes",
+        type=int,
+        default=DEFAULT_CODES,
+        help=f"codebook size K (default {DEFAULT_CODES}, fitted to the synthetic population; paper: 10)",
+    )
     p.add_argument("--threads", type=int, default=1, help="torch CPU threads (1 is fastest for these small networks)")
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
     p.add_argument(

@@ -21,6 +21,7 @@ from torch import nn
 
 from common.errors import ModelError
 from services.motion import rotations as rot
+from services.motion.synthetic import DEFAULT_CODES
 
 log = logging.getLogger(__name__)
 Tensor = torch.Tensor
@@ -40,7 +41,7 @@ class ModelConfig:
 
     hidden: int = 64
     latent: int = 8
-    codes: int = 6
+    codes: int = DEFAULT_CODES
     prior_hidden: int = 64
     baseline_hidden: int = 96
     baseline_layers: int = 3

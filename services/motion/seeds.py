@@ -20,6 +20,7 @@ from typing import Any
 import numpy as np
 
 from common.errors import ConfigError
+from services.motion.synthetic import DEFAULT_CODES
 
 # (name, metric, reference metric or None, target: ratio <= value, or NMI >= value)
 RATIOS: tuple[tuple[str, str, str | None, str, float], ...] = (
@@ -75,6 +76,7 @@ class SeedJob:
     heldout_seed: int
     heldout_samples: int
     out: str
+    codes: int = DEFAULT_CODES
 
 
 def train_seed(job: SeedJob) -> dict[str, Any]:
@@ -92,7 +94,12 @@ def train_seed(job: SeedJob) -> dict[str, Any]:
     robot = load_robot(job.robot)
     info = RobotInfo(robot.name, tuple(robot.eye_offset_m))
     cfg = TrainConfig(epochs=job.epochs, prior_epochs=job.prior_epochs, seed=job.seed, threads=1)
-    result = train_all(generate(robot, job.samples, job.seed), info, limits_tensor(robot), cfg, progress=False)
+    from services.motion.model import ModelConfig
+
+    model_cfg = ModelConfig(codes=job.codes)
+    result = train_all(
+        generate(robot, job.samples, job.seed), info, limits_tensor(robot), cfg, model_cfg, progress=False
+    )
     heldout = evaluate(
         result.model, result.baseline, generate(robot, job.heldout_samples, job.heldout_seed), limits_tensor(robot)
     )
@@ -131,6 +138,7 @@ def train_seeds(
     prior_epochs: int = 100,
     heldout_seed: int = 7,
     heldout_samples: int = 805,
+    codes: int = 6,
     jobs: int = 1,
     report: Callable[[str], None] = print,
 ) -> dict[str, Any]:
@@ -138,7 +146,9 @@ def train_seeds(
     if heldout_seed in seeds:
         raise ConfigError(f"--heldout-seed {heldout_seed} is one of the training seeds {seeds}: pick another")
     out.mkdir(parents=True, exist_ok=True)
-    work = [SeedJob(s, robot, samples, epochs, prior_epochs, heldout_seed, heldout_samples, str(out)) for s in seeds]
+    work = [
+        SeedJob(s, robot, samples, epochs, prior_epochs, heldout_seed, heldout_samples, str(out), codes) for s in seeds
+    ]
     runs: list[dict[str, Any]] = []
     if jobs <= 1:
         for job in work:

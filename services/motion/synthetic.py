@@ -22,6 +22,7 @@ from common.robot import RobotModel
 from services.motion.data import GazeShiftData
 
 DEFAULT_SAMPLES = 805  # the paper's data set size
+DEFAULT_CODES = 6  # codebook size K fitted to this population (docs/motion.md; the paper's human data: 10)
 
 
 @dataclass(frozen=True)
