@@ -132,8 +132,9 @@ def cmd_eval_system(args: argparse.Namespace) -> int:
     from common.cli import file_config
     from common.config import load_settings
     from services.perception.evaluate import pick
-    from services.reasoner.core import Reasoner, ReasonerSettings
+    from services.reasoner.core import Reasoner
     from services.reasoner.evaluate import SuiteResult, format_table
+    from services.reasoner.settings import Settings as ReasonerSettings
 
     scenarios = [s for s in pick(args.suite, args.limit) if s.expect is not None and s.regularity != "none"]
     if args.live:

@@ -40,7 +40,8 @@ def _dump(args: argparse.Namespace):
     from common.cli import file_config
     from common.config import load_settings
     from common.errors import ConfigError
-    from services.memory.store import MemorySettings, dump_log
+    from services.memory.settings import Settings as MemorySettings
+    from services.memory.store import dump_log
 
     path = args.log or load_settings(MemorySettings, "memory", file_config(args), {}).log_path
     if not path:

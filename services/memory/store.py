@@ -9,7 +9,7 @@ from pathlib import Path
 from common.history import MemoryBuffer
 from common.messages import GazeTarget, InteractionHistory, Message, SceneObservation
 from services.memory.journal import Journal, JournalError, Replay, read_journal
-from services.memory.settings import Settings as MemorySettings
+from services.memory.settings import Settings
 
 log = logging.getLogger(__name__)
 
@@ -17,8 +17,8 @@ log = logging.getLogger(__name__)
 class MemoryStore:
     """Thread-safe buffer + journal: what the memory node calls from Zenoh callbacks."""
 
-    def __init__(self, settings: MemorySettings | None = None):
-        self.settings = settings or MemorySettings()
+    def __init__(self, settings: Settings | None = None):
+        self.settings = settings or Settings()
         self.buffer = self._new_buffer()
         self.journal = Journal(self.settings.log_path, self.settings.compact_every) if self.settings.log_path else None
         self._lock = threading.Lock()

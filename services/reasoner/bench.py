@@ -23,7 +23,8 @@ from common.codec import decode, encode
 from common.history import MemoryBuffer
 from common.messages import GazeTarget, SceneObservation
 from common.scenario import load_suite
-from services.reasoner.core import Reasoner, ReasonerSettings
+from services.reasoner.core import Reasoner
+from services.reasoner.settings import Settings as ReasonerSettings
 from services.reasoner.vlm_double import ChatServer
 from simulation.observations import NoiseConfig, simulate
 

@@ -73,8 +73,9 @@ def cmd_eval(args: argparse.Namespace) -> int:
     from common.cli import file_config
     from common.config import load_settings
     from common.scenario import load_suite
-    from services.reasoner.core import Reasoner, ReasonerSettings
+    from services.reasoner.core import Reasoner
     from services.reasoner.evaluate import evaluate, format_table, write_details
+    from services.reasoner.settings import Settings as ReasonerSettings
     from simulation.observations import NoiseConfig
 
     flags = {k: v for k, v in vars(args).items() if k not in ("reasoner", "seed", "json", "out", "suite", "noise")}

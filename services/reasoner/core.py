@@ -23,7 +23,7 @@ from common.errors import ConfigError
 from common.messages import Candidate, GazeTarget, InteractionHistory, SceneObservation
 from services.reasoner.prompt import build_prompt
 from services.reasoner.rules import Decision, RuleReasoner
-from services.reasoner.settings import Settings as ReasonerSettings
+from services.reasoner.settings import Settings
 from services.reasoner.vlm import VlmAnswer, VlmClient, VlmFault
 
 log = logging.getLogger(__name__)
@@ -40,8 +40,8 @@ def target_point(c: Candidate) -> tuple[float, float]:
 class Reasoner:
     """Gaze-target selection for one robot: VLM when configured, the rules otherwise and as fallback."""
 
-    def __init__(self, settings: ReasonerSettings | None = None, client: VlmClient | None = None):
-        self.settings = (settings or ReasonerSettings()).resolved()
+    def __init__(self, settings: Settings | None = None, client: VlmClient | None = None):
+        self.settings = (settings or Settings()).resolved()
         self.rules = RuleReasoner(self.settings.rules)
         self.stats: Counter[str] = Counter()
         self.client = client

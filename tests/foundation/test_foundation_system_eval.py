@@ -5,7 +5,8 @@ from __future__ import annotations
 import pytest
 
 from common.scenario import parse_scenario
-from services.reasoner.core import Reasoner, ReasonerSettings
+from services.reasoner.core import Reasoner
+from services.reasoner.settings import Settings as ReasonerSettings
 from services.system_eval import run_trial
 
 NEWCOMER = {

@@ -4,9 +4,10 @@ import pytest
 
 from common.messages import Candidate, SceneEvent, SceneObservation
 from common.scenario import load_suite
-from services.reasoner.core import Reasoner, ReasonerSettings
+from services.reasoner.core import Reasoner
 from services.reasoner.evaluate import SUITE, run_trial
 from services.reasoner.rules import RuleReasoner
+from services.reasoner.settings import Settings as ReasonerSettings
 from services.reasoner.text import match_label, names_person, tokens
 from simulation.observations import NoiseConfig
 

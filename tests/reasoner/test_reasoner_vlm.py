@@ -10,7 +10,8 @@ import threading
 import pytest
 
 from common.scenario import parse_scenario
-from services.reasoner.core import Reasoner, ReasonerSettings
+from services.reasoner.core import Reasoner
+from services.reasoner.settings import Settings as ReasonerSettings
 from services.reasoner.vlm_double import ChatServer, Reply, user_text
 from simulation.observations import NoiseConfig, simulate
 
