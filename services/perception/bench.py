@@ -17,13 +17,7 @@ from collections.abc import Callable
 
 import numpy as np
 
-from common.benchmark import timed
-
-
-def _stats(ms: list[float]) -> dict[str, float]:
-    """Median and p99 of times recorded by the models themselves (per model, per window close)."""
-    a = np.asarray(ms)
-    return {"median_ms": round(float(np.median(a)), 3), "p99_ms": round(float(np.percentile(a, 99)), 3), "n": len(ms)}
+from common.benchmark import summary, timed
 
 
 def _warm_timed(fn: Callable[[], object], frames: int, warmup: int = 3) -> dict[str, float]:
@@ -67,7 +61,7 @@ def _models(sample, frames: int) -> tuple[dict[str, dict[str, float]], dict[str,
 
     totals = _warm_timed(one_frame, frames)
     pipeline.close()
-    return {k: _stats(v) for k, v in per_model.items()}, totals
+    return {k: summary(v) for k, v in per_model.items()}, totals
 
 
 def _cycle_close(sample, cycles: int) -> dict[str, float]:
@@ -104,7 +98,7 @@ def _cycle_close(sample, cycles: int) -> dict[str, float]:
             if scene.cycle > 0:  # cycle 0 includes loading the per-person models
                 closes.append(scene.timings_ms["close"])
     builder.close()
-    return _stats(closes) if closes else {}
+    return summary(closes) if closes else {}
 
 
 def anchor_error(n_trials: int = 20, seed: int = 0) -> dict[str, float]:
