@@ -200,11 +200,12 @@ def test_a_service_that_answers_stays_alive_under_input(router_process, processe
         for cycle in range(20):
             scenes.put(SceneObservation(cycle=cycle))
         entry = wait_state(router_process, "probe-ok", "alive")
-        for _ in range(4):
-            if entry["topics"]["target"]["published"] == 20:
+        for _ in range(8):  # a heartbeat sent before the scenes came has no target yet
+            if entry["topics"].get("target", {}).get("published") == 20:
                 break
             entry = wait_state(router_process, "probe-ok", "alive")
-    assert entry["topics"]["scene"]["received"] == 20 and entry["topics"]["target"]["published"] == 20
+    assert entry["topics"]["scene"]["received"] == 20
+    assert entry["topics"].get("target", {}).get("published") == 20, entry["topics"]
 
 
 if __name__ == "__main__":

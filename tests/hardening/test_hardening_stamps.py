@@ -14,8 +14,10 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import queue
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -47,11 +49,12 @@ def status(endpoint: str) -> dict:
     return json.loads(result.stdout)
 
 
-def test_memory_drops_what_is_stamped_ahead_keeps_old_history_and_counts(router_process):
+def test_memory_drops_what_is_stamped_ahead_keeps_old_history_and_counts(router_process, tmp_path):
+    log = tmp_path / "memory.log"  # a file, not a pipe: a pipe nobody reads would block the service
     memory = subprocess.Popen(
         RGS + ["run", "memory", "--connect", router_process, "--no-log"],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
+        stdout=subprocess.DEVNULL,
+        stderr=log.open("w"),
         text=True,
         env=ENV,
     )
@@ -63,13 +66,14 @@ def test_memory_drops_what_is_stamped_ahead_keeps_old_history_and_counts(router_
             assert scenes.wait_for_subscribers(10) and targets.wait_for_subscribers(10)
             assert tester.wait_for_queryable("history", 10)
             now = time.time_ns()
-            scenes.put(SceneObservation(cycle=0, stamp_ns=1_000_000))  # a suite's time, long ago: kept
+            minute_ago = now - 60 * 1_000_000_000  # older than the bus's age limit for commands
+            scenes.put(SceneObservation(cycle=0, stamp_ns=minute_ago))  # history, not a command: kept
             for i in range(10):  # a day ahead: dropped, one log line for all
                 scenes.put(SceneObservation(cycle=100 + i, stamp_ns=now + DAY))
                 targets.put(GazeTarget(cycle=100 + i, stamp_ns=now + DAY, source="hold"))
             scenes.put(SceneObservation(cycle=1))
             targets.put(GazeTarget(cycle=1, source="hold"))
-            targets.put(GazeTarget(cycle=0, stamp_ns=2_000_000, source="hold"))  # old history: kept
+            targets.put(GazeTarget(cycle=0, stamp_ns=minute_ago, source="hold"))  # old history: kept
             history = None
             for _ in range(50):  # the last puts are in once the history says so
                 history = tester.get("history", InteractionHistory, timeout_s=2.0)
@@ -79,13 +83,15 @@ def test_memory_drops_what_is_stamped_ahead_keeps_old_history_and_counts(router_
             assert [e.cycle for e in history.entries] == [0, 1]
             for _ in range(6):  # the next heartbeat carries the counts
                 topics = status(router_process)["services"]["memory"]["topics"]
-                if topics["scene"]["future"] == 10 and topics["target"]["future"] == 10:
+                # a heartbeat sent before the puts has no such topic yet
+                if [topics.get(t, {}).get("future") for t in ("scene", "target")] == [10, 10]:
                     break
-            assert topics["scene"]["future"] == 10 and topics["target"]["future"] == 10
+            assert [topics.get(t, {}).get("future") for t in ("scene", "target")] == [10, 10], topics
             assert topics["scene"]["received"] == 2 and topics["scene"]["stale"] == 0
     finally:
         memory.terminate()
-        _, err = memory.communicate(timeout=10)
+        memory.wait(timeout=10)
+    err = log.read_text()
     lines = [line for line in err.splitlines() if "ahead of this clock" in line]
     assert len(lines) == 2, err  # one per key (scene, target), not one per message
     assert any("perception/scene" in line for line in lines) and any("gaze/target" in line for line in lines)
@@ -100,11 +106,15 @@ def serve(endpoint: str) -> None:
     from common.cli import bus_config
 
     bus = bus_config(argparse.Namespace(connect=[endpoint]))  # file, environment, then flags
+    lock = threading.Lock()
+
+    def say(line: str) -> None:  # callbacks run on several threads: one whole line at a time
+        with lock:
+            print(line, flush=True)
+
     with open_node(bus, "probe-stamps") as node:
-        node.subscribe("estop", EmergencyStop, lambda m, k: print(f"estop {m.reason}", flush=True))
-        node.subscribe(
-            "joint_state", JointState, lambda m, k: print(f"state {m.backend}", flush=True), StampLimits.off()
-        )
+        node.subscribe("estop", EmergencyStop, lambda m, k: say(f"estop {m.reason}"))
+        node.subscribe("joint_state", JointState, lambda m, k: say(f"state {m.backend}"), StampLimits.off())
         print("ready", flush=True)
         node.wait_until_stopped()
 
@@ -130,17 +140,24 @@ def run_probe(endpoint: str, env: dict[str, str]) -> list[str]:
             estop.put(EmergencyStop(engage=False, reason="future", stamp_ns=now + DAY))
             estop.put(EmergencyStop(reason="now"))
             state.put(JointState(**pose, backend="recorded", stamp_ns=now - 3600 * S))
-            # a last one of each, on the same key and priority as those before it: it comes after them
-            estop.put(EmergencyStop(reason="last"))
-            state.put(JointState(**pose, backend="last"))
-            lines, last = [], {"estop last", "state last"}
-            while last:
-                line = probe.stdout.readline().strip()
-                assert line, probe.stderr.read()
-                if line in last:
-                    last.discard(line)
-                else:
-                    lines.append(line)
+            # a last one of each, on the same key and priority as those before it: it comes after
+            # them; sent again until both are in (a state sample may be dropped: sensor-like QoS)
+            out: queue.Queue[str] = queue.Queue()
+            threading.Thread(target=lambda: [out.put(ln.strip()) for ln in probe.stdout], daemon=True).start()
+            lines, last, deadline = [], {"estop last", "state last"}, time.monotonic() + 20
+            while last and time.monotonic() < deadline:
+                estop.put(EmergencyStop(reason="last"))
+                state.put(JointState(**pose, backend="last"))
+                try:
+                    while True:
+                        line = out.get(timeout=0.5)
+                        if line in ("estop last", "state last"):
+                            last.discard(line)
+                        else:
+                            lines.append(line)
+                except queue.Empty:
+                    pass
+            assert not last, (lines, probe.poll())
     finally:
         probe.terminate()
         probe.communicate(timeout=10)
