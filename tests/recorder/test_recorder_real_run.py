@@ -43,12 +43,15 @@ def test_a_recorded_demo_opens_in_foxglove_and_replays_to_the_same_decisions(tmp
     path = tmp_path / "demo.mcap"
     demo = subprocess.Popen(
         [sys.executable, "-m", "services", "demo", "--scenario", str(scenario), "--out", str(tmp_path / "demo")]
-        + ["--listen", endpoint],
+        + ["--listen", endpoint, "--no-record"],  # recorded here by rgs record instead
         stdout=subprocess.PIPE,
         text=True,
     )
+    rec = None
     try:
-        assert "listening on" in demo.stdout.readline()
+        for line in demo.stdout:  # the demo's first lines, up to its router's
+            if "listening on" in line:
+                break
         rec = subprocess.Popen(
             [
                 sys.executable,
@@ -68,10 +71,11 @@ def test_a_recorded_demo_opens_in_foxglove_and_replays_to_the_same_decisions(tmp
         assert '"recording"' in rec.stdout.readline()
         demo.communicate(timeout=280)
     finally:
-        rec.terminate()
-        rec.communicate(timeout=30)
+        if rec is not None:
+            rec.terminate()
+            rec.communicate(timeout=30)
         demo.kill()
-    assert demo.returncode == 0 and rec.returncode == 0
+    assert rec is not None and demo.returncode == 0 and rec.returncode == 0
     counts = {c["topic"]: c for c in mcap_file.channels(path)}
     cycles = counts["rgs/head/gaze/target"]["messages"]
     assert cycles >= 4
