@@ -8,6 +8,8 @@ import sys
 
 import pytest
 
+from services.motion.synthetic import DEFAULT_CODES
+
 pytestmark = pytest.mark.slow  # every case starts a process that imports torch
 
 
@@ -22,7 +24,8 @@ def one_line_error(result: subprocess.CompletedProcess, *words: str) -> None:
     assert all(w in lines[0] for w in words), lines[0]
 
 
-@pytest.mark.parametrize("rows", [1, 2, 5, 9])
+# the largest is one short of DEFAULT_CODES training rows once the validation split is taken
+@pytest.mark.parametrize("rows", [1, 2, DEFAULT_CODES - 1, DEFAULT_CODES])
 def test_training_on_too_few_rows_says_how_many_it_needs(tmp_path, rows):
     data = tmp_path / "few.csv"
     assert rgs("dataset", "motion", "--out", str(data), "--samples", str(rows)).returncode == 0
