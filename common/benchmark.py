@@ -22,3 +22,16 @@ def timed(fn: Callable[[], Any], n: int) -> dict[str, float]:
         fn()
         ms.append((time.perf_counter() - t) * 1000)
     return summary(ms)
+
+
+def percentiles(values: list[float]) -> dict[str, float | int | None]:
+    """n, p50, p95 and max of latencies (rounded to 0.1; None where there are none)."""
+    if not values:
+        return {"n": 0, "p50": None, "p95": None, "max": None}
+    a = np.asarray(values, dtype=np.float64)
+    return {
+        "n": len(values),
+        "p50": round(float(np.percentile(a, 50)), 1),
+        "p95": round(float(np.percentile(a, 95)), 1),
+        "max": round(float(a.max()), 1),
+    }

@@ -43,6 +43,7 @@ from typing import Any
 import numpy as np
 import yaml
 
+from common.benchmark import percentiles
 from common.errors import RgsError
 
 log = logging.getLogger(__name__)
@@ -59,18 +60,6 @@ STAGES = (
     "speech_asr_wait",
 )
 COUNTS = ("skipped_color", "skipped_depth", "dropped_audio", "frames_received", "frames_sampled")
-
-
-def percentiles(values: list[float]) -> dict[str, float | int | None]:
-    if not values:
-        return {"n": 0, "p50": None, "p95": None, "max": None}
-    a = np.asarray(values, dtype=np.float64)
-    return {
-        "n": len(values),
-        "p50": round(float(np.percentile(a, 50)), 1),
-        "p95": round(float(np.percentile(a, 95)), 1),
-        "max": round(float(a.max()), 1),
-    }
 
 
 def cpu_seconds(pid: int) -> float | None:

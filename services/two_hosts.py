@@ -45,9 +45,9 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 import yaml
 
+from common.benchmark import percentiles
 from common.errors import ConfigError, RgsError
 
 log = logging.getLogger(__name__)
@@ -355,18 +355,6 @@ def write_setup(folder: Path, endpoint_ip: str, depth_decimation: int | None = N
 
 
 # --------------------------------------------------------------------------- the bench
-
-
-def percentiles(values: list[float]) -> dict[str, float | int | None]:
-    if not values:
-        return {"n": 0, "p50": None, "p95": None, "max": None}
-    a = np.asarray(values, dtype=np.float64)
-    return {
-        "n": len(values),
-        "p50": round(float(np.percentile(a, 50)), 1),
-        "p95": round(float(np.percentile(a, 95)), 1),
-        "max": round(float(a.max()), 1),
-    }
 
 
 def cycle_figures(events: list[dict[str, Any]], first: int, count: int) -> dict[str, Any]:

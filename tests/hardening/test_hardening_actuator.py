@@ -5,8 +5,6 @@ from __future__ import annotations
 
 import math
 import queue
-import subprocess
-import sys
 import tempfile
 import time
 from collections.abc import Iterator
@@ -16,12 +14,11 @@ import msgpack
 import numpy as np
 import pytest
 
-from common.bus import open_node, wait_for_service
-from common.config import BusConfig
 from common.geometry import aim_eyes
 from common.messages import EmergencyStop, EyePose, GazeShift, HeadPose, JointState, to_plain
 from common.robot import load_robot
 from services.actuator.servo_sim import ServoSimulator
+from tests.hardening.service import ServiceProcess
 
 ROBOT = load_robot("head")
 
@@ -64,27 +61,18 @@ class _Raw:
         self._session.put(self._key, msgpack.packb(data, use_bin_type=True))
 
 
-class Actuator:
+class Actuator(ServiceProcess):
     """``rgs run actuator`` on a Feetech simulator; joint states and raw state sizes collected."""
 
     def __init__(self, endpoint: str, sim: ServoSimulator, log_path: Path):
-        self.log_path = log_path
-        self._log = log_path.open("w")
-        self.proc = subprocess.Popen(
-            [sys.executable, "-m", "services", "run", "actuator", "--connect", endpoint, "--backend", "feetech"]
-            + ["--port", sim.path, "--state-rate-hz", "100", "--log-level", "INFO"],
-            stdout=self._log,
-            stderr=subprocess.STDOUT,
-            text=True,
-        )
+        flags = ["--backend", "feetech", "--port", sim.path, "--state-rate-hz", "100"]
+        super().__init__("actuator", endpoint, log_path, flags)
         self.states: queue.Queue[JointState] = queue.Queue()
         self.sizes: list[int] = []
-        self._stack = open_node(BusConfig(connect=[endpoint]), "tester")
-        self.node = self._stack.__enter__()
         key = self.node.key("joint_state")
         self.node.session.declare_subscriber(key, lambda s: self.sizes.append(len(s.payload.to_bytes())))
         self.node.subscribe("joint_state", JointState, lambda msg, key: self.states.put(msg))
-        assert wait_for_service(self.node.session, self.node.keys, "actuator", timeout_s=30.0), self.log()
+        self.up(30.0)
         shifts, stops = self.node.publisher("shift", GazeShift), self.node.publisher("estop", EmergencyStop)
         assert shifts.wait_for_subscribers(10.0) and stops.wait_for_subscribers(10.0)
         self.shifts, self.estop = _Raw(self.node, "shift"), _Raw(self.node, "estop")
@@ -113,27 +101,6 @@ class Actuator:
         return self.wait(
             lambda s: s.mode == "fixation" and abs(math.degrees(s.head.yaw) - head_yaw_deg) < 1.0, timeout_s=15.0
         )
-
-    def wait_log(self, text: str, count: int = 1, timeout_s: float = 10.0) -> None:
-        """Block until the log holds ``count`` lines with ``text``."""
-        deadline = time.monotonic() + timeout_s
-        while self.log().count(text) < count:
-            assert time.monotonic() < deadline, self.log()[-3000:]
-            time.sleep(0.02)
-
-    def log(self) -> str:
-        self._log.flush()
-        return self.log_path.read_text()
-
-    def close(self) -> str:
-        self._stack.__exit__(None, None, None)
-        self.proc.terminate()
-        try:
-            self.proc.wait(timeout=15)
-        except subprocess.TimeoutExpired:
-            self.proc.kill()
-        self._log.close()
-        return self.log_path.read_text()
 
 
 @pytest.fixture

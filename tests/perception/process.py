@@ -4,10 +4,7 @@ scenes it publishes collected, its log lines read back."""
 
 from __future__ import annotations
 
-import os
 import queue
-import subprocess
-import sys
 import threading
 import time
 from collections.abc import Callable
@@ -16,10 +13,9 @@ from pathlib import Path
 import numpy as np
 import zenoh
 
-from common.bus import open_node, wait_for_service
 from common.codec import encode, encoding_of
-from common.config import BusConfig
 from common.messages import AudioChunk, ColorFrame, SceneObservation
+from tests.hardening.service import ServiceProcess
 
 S = 1_000_000_000
 # cheap models: the tests are about timing and input, not about what is seen
@@ -32,31 +28,20 @@ def frame_rgb(width: int = 320, height: int = 240, seed: int = 0) -> np.ndarray:
     return rng.integers(0, 255, (height, width, 3), dtype=np.uint8)
 
 
-class Perception:
+class Perception(ServiceProcess):
     """``rgs run perception`` with ``flags``; the bus's own stamp check is off (``RGS_STAMP_AHEAD_S=0``)
     so that what is tested is perception's own handling of the stamps."""
 
     def __init__(
         self, endpoint: str, log_path: Path, flags: list[str], speech: bool = False, env: dict[str, str] | None = None
     ):
-        self.log_path = log_path
-        self._log = log_path.open("w")
-        env = dict(os.environ, RGS_STAMP_AHEAD_S="0", RGS_STAMP_AGE_S="0", **(env or {}))
+        env = {"RGS_STAMP_AHEAD_S": "0", "RGS_STAMP_AGE_S": "0", **(env or {})}
         if not speech:
             env["RGS_PERCEPTION_SPEECH"] = '{"enabled": false}'
-        self.proc = subprocess.Popen(
-            [sys.executable, "-m", "services", "run", "perception", "--connect", endpoint, "--log-level", "INFO"]
-            + flags,
-            stdout=self._log,
-            stderr=subprocess.STDOUT,
-            text=True,
-            env=env,
-        )
+        super().__init__("perception", endpoint, log_path, flags, env)
         self.scenes: queue.Queue[SceneObservation] = queue.Queue()
-        self._stack = open_node(BusConfig(connect=[endpoint]), "tester")
-        self.node = self._stack.__enter__()
         self.node.subscribe("scene", SceneObservation, lambda msg, key: self.scenes.put(msg))
-        assert wait_for_service(self.node.session, self.node.keys, "perception", timeout_s=60.0), self.log()
+        self.up(60.0)
         self._keys = {t: self.node.key(t) for t in ("color", "depth", "audio")}
 
     def put(self, topic: str, message, drop: bool = False) -> None:
@@ -75,20 +60,6 @@ class Perception:
             return self.scenes.get(timeout=timeout_s)
         except queue.Empty:
             raise AssertionError(f"no scene in {timeout_s} s; log:\n{self.log()[-4000:]}") from None
-
-    def log(self) -> str:
-        self._log.flush()
-        return self.log_path.read_text()
-
-    def close(self) -> None:
-        self._stack.__exit__(None, None, None)
-        self.proc.terminate()
-        try:
-            self.proc.wait(timeout=15)
-        except subprocess.TimeoutExpired:
-            self.proc.kill()
-            self.proc.wait()
-        self._log.close()
 
 
 class FrameFeeder:
