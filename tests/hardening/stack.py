@@ -594,7 +594,10 @@ def fault_estop(stack: Stack) -> dict[str, Any]:
         RGS + ["estop", "--release", "--connect", stack.endpoint], capture_output=True, text=True, timeout=60, env=ENV
     )
     assert released.returncode == 0, released.stderr
-    return {"estop_to_state_s": round(state.t - stop.t, 4)} | stack.check(t1, "e-stop release")
+    # the stop's stamp (when rgs estop put it) to the stamp of the actuator's first stopped state,
+    # one clock: the actuator's reaction, not the watcher's own delivery delays
+    reaction_s = (state.message.stamp_ns - stop.message.stamp_ns) / 1e9
+    return {"estop_to_state_s": round(reaction_s, 4)} | stack.check(t1, "e-stop release")
 
 
 def read_journal(stack: Stack) -> dict[str, Any]:
