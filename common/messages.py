@@ -357,9 +357,13 @@ class GazeShift(Message):
 
 
 class JointState(Message):
-    """Measured joint state of the head, radians; ``clamped`` names joints held at a limit."""
+    """Measured joint state of the head, radians; ``clamped`` names joints held at a limit.
+
+    ``cycle`` is the cycle of the gaze shift the head executes or holds (modes shift and
+    fixation); None otherwise, and from senders that predate the field."""
 
     kind: Literal["JointState"] = "JointState"
+    cycle: NonNegInt | None = None
     eye: EyePose
     head: HeadPose
     torque_on: bool = False
