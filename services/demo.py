@@ -292,10 +292,16 @@ def _ms(a_ns: int | None, b_ns: int | None) -> float | None:
     return None if a_ns is None or b_ns is None or not a_ns or not b_ns else round((b_ns - a_ns) / 1e6, 1)
 
 
-def first_goal_ns(joints: list[JointState], after_ns: int) -> int | None:
+def first_goal_ns(joints: list[JointState], after_ns: int, cycle: int | None = None) -> int | None:
     """Stamp of the actuator's first joint state of a shift begun after ``after_ns``: the state it
-    publishes right after writing that tick's servo goals. None when no state came, or the head was
-    still moving from the shift before (then the new shift's first goal cannot be told apart)."""
+    publishes right after writing that tick's servo goals. States that name the cycle they execute
+    give it for ``cycle`` exactly; from an actuator whose states carry no cycle, the first shift
+    state after ``after_ns``, and None when the head was still moving from the shift before (then
+    the new shift's first goal cannot be told apart). None when no such state came."""
+    if cycle is not None and any(s.cycle is not None for s in joints):
+        return next(
+            (s.stamp_ns for s in joints if s.stamp_ns >= after_ns and s.mode == "shift" and s.cycle == cycle), None
+        )
     before: JointState | None = None
     for state in joints:
         if state.stamp_ns < after_ns:
@@ -313,7 +319,7 @@ def cycle_row(cycle: int, record: Recording) -> dict[str, Any]:
     with record.lock:
         scene, target, shift = record.scenes.get(cycle), record.targets.get(cycle), record.shifts.get(cycle)
         joints = sorted(record.joints, key=lambda j: j.stamp_ns)
-    goal = first_goal_ns(joints, shift.stamp_ns) if shift is not None else None
+    goal = first_goal_ns(joints, shift.stamp_ns, shift.cycle) if shift is not None else None
     window_end = scene.window_end_ns if scene is not None else None
     latency = {
         "perception": _ms(window_end, scene.stamp_ns if scene else None),

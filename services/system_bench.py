@@ -4,9 +4,9 @@ The router and the six services run as processes, as ``rgs demo`` starts them, o
 scenario of ``--cycles`` cycles of ``--cycle-s`` seconds (two people, two objects, speech,
 waving, pointing and looking in turn) with the rule reasoner. For every cycle the stamps of the
 messages give each stage: perception (window closed → scene published), reasoner (scene →
-target), motion (target → shift), actuator (shift → the first joint state of that shift, which
-the actuator publishes right after writing that control tick's servo goals; the actuator is run
-with its state published every tick for this), and end to end (window closed → first goal).
+target), motion (target → shift), actuator (shift → the first joint state that names that
+shift's cycle, which the actuator publishes right after writing that control tick's servo goals;
+the actuator is run with its state published every tick for this), and end to end (window closed → first goal).
 Lost cycles: no scene, no target, or no shift for a target that asks for one.
 
 The transport is then measured alone: 640×480 colour (JPEG) + depth (raw16) frame pairs from a

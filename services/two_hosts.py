@@ -233,8 +233,9 @@ class Observer(Child):
 def observe(args: argparse.Namespace) -> int:
     """Subscribe scene, target, shift and joint state on the board's router and print one JSON
     line per event (``t``: wall clock, ns): scene (its window's end), target, shift (arrival on
-    the board), exec (the first joint state in mode shift stamped after a shift's arrival:
-    the tick that wrote its first goal), mode (a change of the actuator's mode)."""
+    the board), exec (the first joint state in mode shift that names the shift's cycle, or
+    from an actuator that names none, stamped after the shift's arrival: the tick that wrote its
+    first goal), mode (a change of the actuator's mode)."""
     from common.bus import open_session, safe_callback, stop_on_signals
     from common.cli import bus_config
     from common.codec import unpack
@@ -284,10 +285,16 @@ def observe(args: argparse.Namespace) -> int:
         if m.mode != "shift":
             return
         with lock:
-            done = [p for p in pending if p[1] <= m.stamp_ns]
-            if not done:
-                return
-            pending[:] = [p for p in pending if p[1] > m.stamp_ns]
+            if m.cycle is not None:  # the state names the shift it executes
+                done = [p for p in pending if p[0] <= m.cycle]
+                if not done or done[-1][0] != m.cycle:
+                    return
+                pending[:] = [p for p in pending if p[0] > m.cycle]
+            else:  # an actuator whose states name no cycle: the newest shift that arrived before it
+                done = [p for p in pending if p[1] <= m.stamp_ns]
+                if not done:
+                    return
+                pending[:] = [p for p in pending if p[1] > m.stamp_ns]
         cycle, arrived = done[-1]  # a newer shift replaces an older one not yet taken
         emit(e="exec", cycle=cycle, t=m.stamp_ns, shift_t=arrived, superseded=[c for c, _ in done[:-1]])
 

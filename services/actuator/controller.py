@@ -137,6 +137,7 @@ class Controller:
         self.tick_starts: deque[float] = deque(maxlen=100_000)  # lateness of each loop tick (s)
         self.tick_durations: deque[float] = deque(maxlen=100_000)  # work time of each loop tick (s)
         self._pending: GazeShift | None = None
+        self._shift_cycle: int | None = None  # the cycle of the last shift begun
         self._last_tick: float | None = None
         self._next_reconnect = 0.0
         self._lock = threading.Lock()
@@ -322,6 +323,7 @@ class Controller:
         if not self.torque_on:
             self._engage()
         self.rested = False
+        self._shift_cycle = shift.cycle
         self._final_clamped = clamped
         if clamped:
             log.info("shift %d clamped to the joint limits: %s", shift.cycle, clamped)
@@ -470,6 +472,7 @@ class Controller:
             torque_on=self.torque_on,
             moving=bool(moving),
             mode=self.mode,
+            cycle=self._shift_cycle if self.mode in ("shift", "fixation") else None,
             clamped=list(self.clamped),
             faults=faults,
             backend=self.backend.name,

@@ -80,6 +80,20 @@ def test_shift_is_executed_and_ends_at_the_commanded_pose(rig, clock, shift_to, 
     assert len(writes) == controller.ticks + 1  # one sync write per tick (+ the pin before torque on)
 
 
+def test_states_name_the_cycle_of_the_shift_they_execute_and_hold(rig, clock, shift_to):
+    controller, _ = rig
+    assert controller.tick().cycle is None  # idle: no shift
+    controller.submit(shift_to((1.0, 0.8, 0.0), [35.0, 0.0, 0.0], cycle=7))
+    first = run(controller, clock, 0.2)
+    controller.submit(shift_to((1.0, -0.5, 0.0), [-20.0, 0.0, 0.0], cycle=8))  # pre-empts mid-flight
+    second = run(controller, clock, 1.5)
+    assert first[0][1].mode == "shift" and {s.cycle for _, s in first} == {7}
+    assert second[0][1].mode == "shift" and second[0][1].cycle == 8
+    assert second[-1][1].mode == "fixation" and second[-1][1].cycle == 8  # holding its final pose
+    later = run(controller, clock, 9.0)  # the watchdog holds, then rests: no shift any more
+    assert {s.cycle for _, s in later if s.mode in ("hold", "rest", "idle")} == {None}
+
+
 def test_goals_are_pinned_to_the_present_pose_before_torque_on(rig, shift_to):
     controller, backend = rig
     backend.positions["head_yaw"] = 0.3  # the head was left turned while torque was off

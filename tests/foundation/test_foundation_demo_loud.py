@@ -201,3 +201,18 @@ def test_the_first_goal_of_a_shift_is_the_actuators_first_shift_state_after_it()
     assert first_goal_ns(states, 15) == 30
     assert first_goal_ns(states, 35) is None  # still moving from the shift before: not told apart
     assert first_goal_ns(states, 45) is None  # no state after it
+
+
+def test_the_first_goal_of_a_shift_is_the_first_shift_state_that_names_its_cycle():
+    from common.messages import EyePose, HeadPose, JointState
+    from services.demo import first_goal_ns
+
+    def state(t: int, mode: str, cycle: int | None) -> JointState:
+        pose = {"eye": EyePose(yaw=0, pitch=0), "head": HeadPose(yaw=0, pitch=0, roll=0)}
+        return JointState(stamp_ns=t, mode=mode, cycle=cycle, **pose)
+
+    states = [state(10, "fixation", 3), state(20, "shift", 3), state(30, "shift", 4), state(40, "fixation", 4)]
+    assert first_goal_ns(states, 15, cycle=4) == 30  # the head was still moving for cycle 3: told apart now
+    assert first_goal_ns(states, 15, cycle=3) == 20
+    assert first_goal_ns(states, 15, cycle=5) is None  # never executed (superseded or refused)
+    assert first_goal_ns(states, 25, cycle=3) is None  # a state from before the shift is none of its goals
