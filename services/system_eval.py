@@ -207,5 +207,12 @@ def register(cli: Any) -> None:
         action="store_true",
         help="run the real services (router, capture in real time, perception, memory, reasoner) per scenario",
     )
+    p.add_argument(
+        "--render-realtime",
+        action="store_true",
+        help="live: the capture renders each frame as it plays it (about a core of the host taken from the"
+        " services, which a camera on its own board does not take); default: every frame is rendered before"
+        " the scenario's clock starts, then played back in real time",
+    )
     p.add_argument("--start-timeout", type=float, default=120.0, help="live: seconds to wait for each service")
     p.add_argument("--grace", type=float, default=20.0, help="live: seconds past a scenario's length before giving up")

@@ -3,9 +3,13 @@
 A router runs for the whole evaluation; for each scenario the memory (no log), reasoner and
 perception services start as processes on fresh keys (``rgs/eval<N>/...``, so no message and
 no liveliness token of an earlier trial reaches this one), and once they are up the capture
-service renders the scenario in real time (``rgs run capture --source scenario --scenario F
---realtime``), exactly as ``rgs demo`` runs the system (its helpers start and watch the
-children). This process subscribes to perception/scene and gaze/target and waits for nothing
+service plays the scenario in real time (``rgs run capture --source scenario --scenario F
+--realtime --prerender``), exactly as ``rgs demo`` runs the system (its helpers start and watch
+the children). By default the capture renders every frame before the scenario's clock starts
+and then plays them back paced in real time, as a camera that costs the host nothing (rendering
+takes about a core at 15 fps on its own); ``--render-realtime`` renders each frame as it is
+played, the renderer then competing with the services for the cores (the JSON's
+``capture_render`` says which). This process subscribes to perception/scene and gaze/target and waits for nothing
 beyond the cycle: the services run as they would on the robot, perception sampling frames it
 cannot keep up with. When every cycle has its target (or the capture has ended and nothing
 more comes) the services are stopped, so nothing of one trial's memory, reasoner or
@@ -141,6 +145,21 @@ def scene_stages(record: Any, aligned: dict[int, int], cycles: int) -> list[dict
     return rows
 
 
+def wait_for_first_scene(capture: Any, record: Any, timeout_s: float, check: Any) -> None:
+    """Until the first scene arrives (``check`` on every poll), the capture ends without one, or
+    ``timeout_s`` passes (then the trial goes on and finds what there is)."""
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        check()
+        with record.lock:
+            if record.scenes:
+                return
+        if capture.poll() is not None:
+            return
+        time.sleep(0.05)
+    log.warning("no scene %.0f s after the capture started", timeout_s)
+
+
 def run_live_trial(
     session: Any, endpoint: str, scenario: Any, n: int, args: argparse.Namespace, out: Path, fps: float
 ) -> tuple[Any, dict[str, Any], Any]:
@@ -167,6 +186,7 @@ def run_live_trial(
         "capture": [
             *("--source", "scenario", "--scenario", str(scenario_file), "--seed", str(args.seed)),
             *("--fps", f"{fps:g}", "--realtime", "--wait-subscribers", "30"),
+            *(() if getattr(args, "render_realtime", False) else ("--prerender",)),
         ],
     }
     level = getattr(args, "log_level", None)
@@ -185,7 +205,6 @@ def run_live_trial(
                 procs[name] = start_logged(command(name), logs / f"{name}.log")
             wait_for_services(node, procs, SERVICES, args.start_timeout, logs)
             up_s = time.monotonic() - started
-            cpu0 = {name: cpu_seconds(proc.pid) or 0.0 for name, proc in procs.items()}
             procs["capture"] = start_logged(command("capture"), logs / "capture.log")
             cpu: dict[str, float] = {}
 
@@ -196,6 +215,11 @@ def run_live_trial(
                 for name, proc in procs.items():  # the last reading before a process ends
                     cpu[name] = cpu_seconds(proc.pid) or cpu.get(name, 0.0)
 
+            # the scenario's clock starts once the capture has started playing (after rendering
+            # every frame ahead, by default): from the first scene on, cores and time are counted
+            wait_for_first_scene(procs["capture"], record, args.start_timeout, check)
+            playing = time.monotonic()
+            cpu0 = {name: cpu_seconds(proc.pid) or 0.0 for name, proc in procs.items()}
             complete = wait_for_end(
                 procs["capture"],
                 record,
@@ -205,7 +229,7 @@ def run_live_trial(
                 check=check,
             )
             check_running({"capture": procs["capture"]}, logs, may_end=("capture",))
-            live_s = time.monotonic() - started - up_s
+            live_s = max(time.monotonic() - playing, 1e-3)
     except RgsError as exc:
         raise RgsError(f"{scenario.name}: {exc}") from None
     finally:
@@ -237,7 +261,7 @@ def run_live_trial(
         "aligned": {str(c): own for c, own in sorted(aligned.items())},  # scenario cycle -> perception cycle
         "startup_s": round(up_s, 1),
         "seconds": round(run_s, 1),
-        # cores each service used while the scenario played (capture: its start-up too)
+        # cores each service used while the scenario played (from its first scene on)
         "cpu_cores": {k: round((v - cpu0.get(k, 0.0)) / live_s, 2) for k, v in cpu.items()},
         "cues": cue_rates(tallies),
         "transcripts": [(s.cycle, s.transcript) for s in scenes if s.transcript],
@@ -328,6 +352,7 @@ def run_live(args: argparse.Namespace, scenarios: list[Any]) -> int:
                 "fps": fps,
                 "seed": args.seed,
                 "reasoner": args.reasoner,
+                "capture_render": "realtime" if getattr(args, "render_realtime", False) else "ahead",
                 "seconds": seconds,
                 "latency_ms": latency,
                 "cpu_cores_median": cores,
@@ -341,7 +366,8 @@ def run_live(args: argparse.Namespace, scenarios: list[Any]) -> int:
         )
         + "\n"
     )
-    title = f"Sensor-level gaze-target selection, live: real services in real time, reasoner={args.reasoner}"
+    render = "rendered as played" if getattr(args, "render_realtime", False) else "rendered ahead, played in real time"
+    title = f"Sensor-level gaze-target selection, live: real services in real time, scenario {render}, reasoner={args.reasoner}"
     print(format_table(table, title))
     print(format_latency(latency, counts))
     print("cores used while a scenario played (median over trials): " + ", ".join(f"{k} {v}" for k, v in cores.items()))

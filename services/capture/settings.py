@@ -43,6 +43,11 @@ class Settings(BaseModel):
         1, ge=1, le=4, description="shrink depth this many times each way (block median, as a sensor's filter), 1-4"
     )
     realtime: bool = Field(True, description="pace offline sources in real time (--no-realtime: as fast as possible)")
+    prerender: bool = Field(
+        False,
+        description="source scenario: render every frame before the clock starts, then play them back "
+        "(the host's cores stay free, as beside a camera; rendering costs about a core at 15 fps)",
+    )
     loop: bool = Field(False, description="loop offline sources")
     seed: int = Field(0, description="scenario renderer seed")
     robot_model: str = Field("head", description="robot model for the camera extrinsics")

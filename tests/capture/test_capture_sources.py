@@ -159,3 +159,31 @@ def test_bad_frames_are_dropped_and_capture_goes_on(small_source) -> None:
     cap.open()
     cap.run(__import__("threading").Event())
     assert cap.counts["dropped"] == 2 and [m.index for m in sink.of("color")] == [0, 3]
+
+
+def test_a_prerendered_scenario_plays_the_frames_it_would_render(scene) -> None:
+    settings = RenderSettings(width=320, height=240, fps=5.0, seed=3)
+    ahead, live = ScenarioSource(scene, settings, prerender=True), ScenarioSource(scene, settings)
+    ahead.open()
+    assert ahead.prerender_s is not None  # rendered when it opened, before any frame is read
+    calls = []
+    render = ahead.renderer.frame
+    ahead.renderer.frame = lambda k: calls.append(k) or render(k)  # type: ignore[method-assign]
+    live.open()
+    played = list(iter(ahead.read, None))
+    assert calls == []  # playing back renders nothing
+    assert ahead.finished and len(played) == ahead.renderer.n_frames
+    for a, b in zip(played, iter(live.read, None), strict=True):
+        assert a.index == b.index and a.t_s == pytest.approx(b.t_s)
+        assert np.array_equal(a.color, b.color) and np.array_equal(a.depth, b.depth)
+    ahead.open()  # opened again (a loop, a restart): the same frames, not rendered twice
+    assert ahead.read().index == 0 and calls == []
+
+
+def test_the_prerender_setting_reaches_the_scenario_source(tmp_path, scene) -> None:
+    import yaml
+
+    path = tmp_path / "scene.yaml"
+    path.write_text(yaml.safe_dump(scene.model_dump(mode="json")))
+    assert make_source(CaptureSettings(source="scenario", scenario=str(path), prerender=True)).prerender
+    assert not make_source(CaptureSettings(source="scenario", scenario=str(path))).prerender

@@ -41,7 +41,7 @@ def _scenario(s: Any) -> FrameSource:
     from simulation.render import RenderSettings
 
     render = RenderSettings(width=s.width, height=s.height, fps=s.fps, seed=s.seed)
-    return ScenarioSource(_scenario_path(s), render, s.loop, s.chunk_ms)  # type: ignore[return-value]
+    return ScenarioSource(_scenario_path(s), render, s.loop, s.chunk_ms, s.prerender)  # type: ignore[return-value]
 
 
 SOURCES: dict[str, FrameBuilder] = {
