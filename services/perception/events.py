@@ -17,8 +17,12 @@ Pure functions over the sampled frames of one window and the final frame's candi
   the hand model read a pointing hand): in 3-D it is matched against the direction to every
   other candidate's 3-D anchor beyond the hand, in the image (no depth at the hand) against
   their 2-D points; the nearest within ``point_max_deg`` is the one pointed at. An event
-  needs ``point_min_samples`` pointing samples spanning ``point_min_hold_s`` without a gap
-  over ``point_max_gap_s``; its target is the one most of those samples name (at least half).
+  needs pointing samples spanning ``point_min_hold_s`` without a gap over ``point_max_gap_s``,
+  ``point_min_samples`` of them at the nominal sample rate; the hold is in time, so where the
+  window was sampled more slowly (a loaded host: the median step of its samples) it needs as
+  many samples as fit in the hold (two at least: one frame is no point) and a gap may be up to
+  ``GAP_STEPS`` sample steps (at most ``POINT_MAX_GAP_CAP_S``); its target is the one most of
+  those samples name (at least half).
 * waving: a hand raised above elbow and shoulder in several samples, moving from side to
   side (at least one reversal, amplitude ``wave_min_amplitude`` shoulder widths).
 """
@@ -38,6 +42,8 @@ FACE_WIDTH_M = 0.15  # a face box's width, to estimate distance when depth is mi
 POINT_MIN_REACH_M = 0.40  # shoulder→hand in 3-D: an adult arm is ~0.55 m straight, ~0.38 m bent at a right angle
 POINT_MIN_FROM_DOWN_DEG = 45.0  # a hand resting on a knee is ~35° from straight down, a point at a table ~55°
 POINT_MIN_FROM_UP_DEG = 20.0  # an arm straight up is a raised hand (asking to speak), not pointing
+GAP_STEPS = 2.5  # a held point may miss a sample or so: a gap of this many sample steps is no break
+POINT_MAX_GAP_CAP_S = 1.0  # however slowly a window was sampled, a longer gap ends the point
 POINT_MAX_DROP_M = 0.35  # the hand no lower below the shoulder than this (the hip is ~0.5 m below it)
 POINT_MAX_REACH_M = 1.0  # a longer shoulder→hand is a depth error (background or foreground at the hand)
 FOREARM_MAX_M = 0.5  # elbow→hand (fingertip) at most; farther, the 'hand' is something in front of or behind the arm
@@ -346,6 +352,18 @@ class EventSettings:
     point_min_hold_s: float = 0.2  # ... spanning this long (3 samples at 10 Hz: 0.3 s of video) ...
     point_max_gap_s: float = 0.35  # ... with no gap longer than this between pointing samples
 
+    def point_hold(self, step_s: float | None) -> tuple[int, float]:
+        """(samples a held point needs, longest gap in it, s) when the window's samples came
+        ``step_s`` apart (None: unknown, the nominal figures). The hold is in time: at a lower
+        rate fewer samples fit in ``point_min_hold_s`` (never under two) and a missed sample
+        leaves a longer gap."""
+        if step_s is None or step_s <= 0:
+            return self.point_min_samples, self.point_max_gap_s
+        fit = 1 + round(self.point_min_hold_s / step_s)
+        samples = max(2, min(self.point_min_samples, fit))
+        gap = max(self.point_max_gap_s, min(POINT_MAX_GAP_CAP_S, GAP_STEPS * step_s))
+        return samples, gap
+
 
 def person_series(samples: list[FrameAnalysis]) -> dict[str, list[tuple[FrameAnalysis, PersonObs]]]:
     """Each track's observations over the window, in time order."""
@@ -367,6 +385,7 @@ def find_events(
     """Looking, pointing and waving of every person seen in the window's samples."""
     fx, fy, cx, cy = intrinsics
     findings: list[Finding] = []
+    step_s = sample_step_s(samples)
     for track_id, series in person_series(samples).items():
         onset = lambda frame: max(0.0, (frame.stamp_ns - window_start_ns) / 1e9)  # noqa: E731
         looks: Counter[int] = Counter()
@@ -387,7 +406,7 @@ def find_events(
                     pointing.append((onset(frame), reading))
         by_mark = {t.mark: t for t in targets}
         findings += _majority("looking", track_id, looks, with_face, by_mark, first, settings.min_fraction)
-        held = held_pointing(track_id, pointing, settings)
+        held = held_pointing(track_id, pointing, settings, step_s)
         if held is not None:
             findings.append(held)
         people = [p for _, p in series]
@@ -397,11 +416,22 @@ def find_events(
     return findings
 
 
-def held_pointing(track_id: str, readings: list[tuple[float, PointReading]], settings: EventSettings) -> Finding | None:
+def sample_step_s(samples: list[FrameAnalysis]) -> float | None:
+    """The median step between a window's sampled frames, in s (None with fewer than two)."""
+    stamps = sorted(f.stamp_ns for f in samples)
+    steps = [b - a for a, b in zip(stamps, stamps[1:], strict=False) if b > a]
+    return float(np.median(steps)) / 1e9 if steps else None
+
+
+def held_pointing(
+    track_id: str, readings: list[tuple[float, PointReading]], settings: EventSettings, step_s: float | None = None
+) -> Finding | None:
     """A 'pointing' finding from one person's pointing samples (onset s, reading), if held.
 
-    The samples are split where two are more than ``point_max_gap_s`` apart; the longest run
-    counts if it has ``point_min_samples`` samples spanning ``point_min_hold_s``. Its target is
+    The samples are split where two are more than the longest gap apart; the longest run counts
+    if it has enough samples spanning ``point_min_hold_s`` (``EventSettings.point_hold`` at the
+    window's sample step ``step_s``: ``point_min_samples`` and ``point_max_gap_s`` at the
+    nominal rate). Its target is
     the one named by most of its samples if at least half of them name it, else none.
     Confidence: the share of the run naming the target (the run's share of ``min_samples``
     up to 1 without a target), raised by a quarter where the hand showed the pointing shape.
@@ -409,8 +439,9 @@ def held_pointing(track_id: str, readings: list[tuple[float, PointReading]], set
     if not readings:
         return None
     times = [t for t, _ in readings]
-    run = max(held_runs(times, settings.point_max_gap_s), key=len)
-    if len(run) < settings.point_min_samples or times[run[-1]] - times[run[0]] < settings.point_min_hold_s - 1e-9:
+    min_samples, max_gap_s = settings.point_hold(step_s)
+    run = max(held_runs(times, max_gap_s), key=len)
+    if len(run) < min_samples or times[run[-1]] - times[run[0]] < settings.point_min_hold_s - 1e-9:
         return None
     votes: Counter[int] = Counter(readings[i][1].target.mark for i in run if readings[i][1].target is not None)
     target, onset, confidence = None, times[run[0]], 1.0
@@ -427,7 +458,7 @@ def held_pointing(track_id: str, readings: list[tuple[float, PointReading]], set
             )
             confidence = n / len(run)
     if target is None:
-        confidence = min(1.0, len(run) / (2 * settings.point_min_samples))
+        confidence = min(1.0, len(run) / (2 * min_samples))
     if any(readings[i][1].hand_cue for i in run):
         confidence = min(1.0, confidence + 0.25)
     return Finding("pointing", track_id, target, onset, round(confidence, 3))

@@ -31,7 +31,10 @@ class Settings(BaseModel):
         0.4, gt=0, le=1, description="share of a person's samples in the window an event must hold in, 0-1"
     )
     point_min_samples: int = Field(
-        3, ge=1, description="a point must be held for at least this many sampled frames (one frame is no point)"
+        3,
+        ge=1,
+        description="a point must be held for at least this many sampled frames at sample_hz (fewer where a "
+        "window was sampled more slowly: as many as fit in point_min_hold_s, never under 2)",
     )
     point_min_hold_s: float = Field(
         0.2, ge=0, description="and those samples must span at least this long (3 samples at 10 Hz: 0.2 s), in s"

@@ -478,3 +478,15 @@ def test_a_rendered_person_pointing_towards_the_camera_is_found_pointing_at_the_
 def _centre_u(person: PersonObs) -> float:
     box = getattr(person, "head_box", None) or person.face.box
     return (box[0] + box[2]) / 2
+
+
+def test_a_point_is_held_in_time_at_a_low_sample_rate():
+    # a loaded host sampled the window at 4 Hz: two samples 0.25 s apart are a held point
+    (finding,) = _pointing(_series({3, 4}, n=6, hz=4.0))
+    assert finding.target.mark == 1 and finding.onset_s == pytest.approx(0.75)
+    (finding,) = _pointing(_series({1, 3}, n=6, hz=4.0))  # one sample missed in between
+    assert finding.target.mark == 1
+    assert _pointing(_series({3}, n=6, hz=4.0)) == []  # one frame is no point, however slow the rate
+    assert _pointing(_series({0, 5}, n=6, hz=4.0)) == []  # 1.25 s apart: two glimpses, not a hold
+    # at the nominal rate a hold still needs three samples
+    assert _pointing(_series({4, 5}, n=10, hz=10.0)) == []
