@@ -208,3 +208,40 @@ def test_a_missed_face_is_kept_by_the_landmark_model(astronaut_640):
         assert len(set(ids)) == 1
     finally:
         pipe.close()
+
+
+def test_primed_model_instances_go_to_new_people_first():
+    from services.perception.models.base import ModelPool
+
+    class Model:
+        made = 0
+
+        def __init__(self) -> None:
+            Model.made += 1
+            self.runs, self.closed = 0, False
+
+        def close(self) -> None:
+            self.closed = True
+
+    pool = ModelPool(Model, capacity=3)
+    pool.prime(5, lambda m: setattr(m, "runs", m.runs + 1))
+    assert pool.spares == 3 and Model.made == 3  # never more than the pool holds
+    first = pool.get("P1")
+    assert first.runs == 1 and pool.get("P1") is first and pool.spares == 2
+    pool.get("P2"), pool.get("P3")
+    assert pool.spares == 0 and Model.made == 3  # the primed ones, none made while people came
+    fresh = pool.get("P4")  # the least recently used (P1) is closed for a new one
+    assert first.closed and fresh.runs == 0 and Model.made == 4
+    pool.prime(1, lambda m: None)
+    spare = pool._spares[0]
+    pool.close()
+    assert spare.closed and fresh.closed and pool.spares == 0
+
+
+def test_pipeline_warm_up_primes_the_per_person_models(astronaut_640):
+    pipeline = FramePipeline(ModelSettings(masks="none", objects="none"))
+    pipeline.warm_up()
+    assert pipeline.landmarks._models.spares > 0 and pipeline.pose._models.spares > 0
+    analysis = pipeline.people(astronaut_640, 0, 0)  # her models are primed ones: she is read as before
+    assert len(analysis.people) == 1 and analysis.people[0].landmarks is not None
+    pipeline.close()

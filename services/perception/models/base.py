@@ -21,12 +21,18 @@ Box = tuple[float, float, float, float]
 
 class ModelPool:
     """One model instance per key (a tracked face or person), at most ``capacity`` of them;
-    the least recently used is closed first. ``factory()`` makes a new instance."""
+    the least recently used is closed first. ``factory()`` makes a new instance.
+
+    A new instance's first run is several times slower than the next (a mediapipe graph sets
+    itself up: about 100 ms for a pose, 20 ms for a face mesh on 2 cores), which a scene's
+    first window would pay for every person in it at once. ``prime`` makes fresh instances
+    ahead (at warm-up), each run once, and new keys take those first."""
 
     def __init__(self, factory: Callable[[], Any], capacity: int):
         self._factory = factory
         self._capacity = capacity
         self._models: OrderedDict[str, Any] = OrderedDict()
+        self._spares: list[Any] = []  # primed instances no key has used
 
     def get(self, key: str) -> Any:
         if key in self._models:
@@ -34,13 +40,30 @@ class ModelPool:
             return self._models[key]
         while len(self._models) >= self._capacity:
             self._models.popitem(last=False)[1].close()
-        model = self._models[key] = self._factory()
+        model = self._models[key] = self._spares.pop() if self._spares else self._factory()
         return model
+
+    def prime(self, count: int, run: Callable[[Any], object]) -> None:
+        """Keep up to ``count`` (at most ``capacity``) fresh instances, each after one ``run``."""
+        while len(self._spares) < min(count, self._capacity):
+            model = self._factory()
+            run(model)
+            self._spares.append(model)
+
+    @property
+    def spares(self) -> int:
+        return len(self._spares)
 
     def forget(self, keep: set[str]) -> None:
         """Close the instances of keys not in ``keep``."""
         for key in [k for k in self._models if k not in keep]:
             self._models.pop(key).close()
+
+    def close(self) -> None:
+        """Close every instance, the primed ones too."""
+        self.forget(set())
+        while self._spares:
+            self._spares.pop().close()
 
 
 @dataclass

@@ -80,8 +80,13 @@ class MediapipeFaceMesh:
     def forget(self, keep: set[str]) -> None:
         self._models.forget(keep)
 
+    def prime(self, count: int, rgb: np.ndarray) -> None:
+        """Make ``count`` instances ahead, each run once on ``rgb`` (``ModelPool.prime``)."""
+        crop = np.ascontiguousarray(rgb)
+        self._models.prime(count, lambda model: model.process(crop))
+
     def close(self) -> None:
-        self.forget(set())
+        self._models.close()
 
 
 LANDMARK_MODELS: dict[str, Callable[..., LandmarkModel]] = {"mediapipe": MediapipeFaceMesh}

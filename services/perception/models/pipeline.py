@@ -57,6 +57,7 @@ BRIDGE_SCORE = 0.5  # confidence given to a face kept by the landmark model when
 BODY_SCORE = 0.5  # confidence of a person found by their body alone
 HOLD_S = 0.5  # a confirmed face missed in the final frame but seen this recently is kept (its tile was not searched)
 POSE_BOX_S = 0.5  # a person's last pose box stands in for their body box this long
+WARM_PER_PERSON = 4  # per-person model instances made and run once at warm-up (a scene's first people take them)
 BODY_PROBE_KEY = "_body"  # the pose model instance that looks for bodies without a face
 TRACK_MIN_SCALE_PX = 32.0  # person tracks gate centre distance in box diagonals, at least this many pixels
 SUPPORT_CLEARANCE_M = 0.025  # mask pixels this close to the table plane (or below it) are table, not person
@@ -461,12 +462,17 @@ class FramePipeline:
         grey = np.full((height, width, 3), 127, dtype=np.uint8)
         self.faces.detect(grey)
         box = (width * 0.4, height * 0.2, width * 0.6, height * 0.45)
-        if self.landmarks is not None:
-            self.landmarks.landmarks(grey, "_warm", box)
-            self.landmarks.forget(set())
-        if self.pose is not None:
-            self.pose.estimate(grey, "_warm", box)
-            self.pose.forget(set())
+        for model in (self.landmarks, self.pose):
+            if model is None:
+                continue
+            if hasattr(model, "prime"):  # a model per person: fresh ones ready for a scene's first people
+                model.prime(min(WARM_PER_PERSON, self.settings.max_people), grey[: height // 2, : width // 2])
+            elif model is self.landmarks:
+                model.landmarks(grey, "_warm", box)
+                model.forget(set())
+            else:
+                model.estimate(grey, "_warm", box)
+                model.forget(set())
         if self.hands is not None:
             from services.perception.models.base import Arm
 
