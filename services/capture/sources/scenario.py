@@ -51,7 +51,7 @@ class ScenarioSource:
         self._i, self.finished = 0, False
         if self.prerender and self._frames is None:
             started = time.perf_counter()
-            self._frames = [self.renderer.frame(k) for k in range(self.renderer.n_frames)]
+            self._frames = [self._played(k) for k in range(self.renderer.n_frames)]  # no instance labels kept
             self.renderer.audio  # noqa: B018 - the speech too, before the clock starts
             self.prerender_s = time.perf_counter() - started
             log.info("%s: %d frames rendered ahead in %.1f s", self.name, len(self._frames), self.prerender_s)
@@ -75,9 +75,14 @@ class ScenarioSource:
             self.finished = True
             return None
         lap, k = divmod(self._i, n)
-        f = self._frames[k] if self._frames is not None else self.renderer.frame(k)
+        f = self._frames[k] if self._frames is not None else self._played(k)
         self._i += 1
         return RgbdFrame(self._i - 1, f.t_s + lap * self.renderer.duration_s, f.color, f.depth)
+
+    def _played(self, k: int) -> RgbdFrame:
+        """Frame ``k`` as the camera gives it (colour, depth, time in the first lap)."""
+        f = self.renderer.frame(k)
+        return RgbdFrame(k, f.t_s, f.color, f.depth)
 
     def audio(self) -> AudioSource:
         return ArrayAudioSource(self.renderer.audio, self.chunk_ms, self.name, self.loop)
