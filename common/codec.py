@@ -7,6 +7,7 @@ exported by ``rgs schema`` tells the rest. The Zenoh encoding of every sample is
 
 from __future__ import annotations
 
+import struct
 from typing import Any, TypeVar
 
 import msgpack
@@ -19,10 +20,52 @@ M = TypeVar("M", bound=Message)
 MIME = "application/msgpack"
 
 
+# A bytes field this large is written into the wire bytes once, behind its msgpack bin header,
+# instead of being copied into msgpack's buffer and out again (an image is copied once, not twice).
+BIG_BYTES = 128 * 1024
+
+
 def encode(message: Message) -> bytes:
-    """Serialise a message to its wire bytes."""
-    data: bytes = msgpack.packb(to_plain(message), use_bin_type=True)
-    return data
+    """Serialise a message to its wire bytes (the same bytes ``msgpack.packb`` gives)."""
+    return pack_map(to_plain(message))
+
+
+def pack_map(plain: dict[str, Any]) -> bytes:
+    """``msgpack.packb(plain, use_bin_type=True)``, with each large top-level bytes value copied once."""
+    if not any(isinstance(v, bytes) and len(v) >= BIG_BYTES for v in plain.values()):
+        data: bytes = msgpack.packb(plain, use_bin_type=True)
+        return data
+    parts: list[bytes] = [_map_header(len(plain))]
+    run: dict[str, Any] = {}  # small items in a row, packed in one call without their map header
+    for key, value in plain.items():
+        if isinstance(value, bytes) and len(value) >= BIG_BYTES:
+            if run:
+                parts.append(msgpack.packb(run, use_bin_type=True)[len(_map_header(len(run))) :])
+                run = {}
+            parts += (msgpack.packb(key, use_bin_type=True), _bin_header(len(value)), value)
+        else:
+            run[key] = value
+    if run:
+        parts.append(msgpack.packb(run, use_bin_type=True)[len(_map_header(len(run))) :])
+    return b"".join(parts)
+
+
+def _map_header(size: int) -> bytes:
+    """The msgpack fixmap / map 16 / map 32 header of ``size`` entries."""
+    if size <= 15:
+        return bytes([0x80 | size])
+    if size <= 0xFFFF:
+        return struct.pack(">BH", 0xDE, size)
+    return struct.pack(">BI", 0xDF, size)
+
+
+def _bin_header(size: int) -> bytes:
+    """The msgpack bin 16 / bin 32 header of ``size`` bytes (``size`` >= BIG_BYTES > 255)."""
+    if size <= 0xFFFF:
+        return struct.pack(">BH", 0xC5, size)
+    if size <= 0xFFFFFFFF:
+        return struct.pack(">BI", 0xC6, size)
+    raise ValueError(f"bytes of {size} are too long for msgpack")
 
 
 def encoding_of(message: Message | type[Message]) -> str:
@@ -34,7 +77,7 @@ def encoding_of(message: Message | type[Message]) -> str:
 def unpack(payload: bytes | bytearray | memoryview) -> dict[str, Any]:
     """Unpack a payload to its top-level map, or raise DecodeError."""
     try:
-        data = msgpack.unpackb(bytes(payload), raw=False, strict_map_key=True)
+        data = msgpack.unpackb(payload, raw=False, strict_map_key=True)  # any bytes-like, not copied
     except Exception as exc:  # msgpack raises several unrelated types
         raise DecodeError(f"not msgpack ({type(exc).__name__}: {exc})") from None
     if not isinstance(data, dict):
