@@ -27,6 +27,7 @@ TOPICS: dict[str, str] = {
     "shift": "gaze/shift",
     "joint_state": "joint/state",
     "estop": "actuator/estop",
+    "tracks": "perception/tracks",
 }
 
 
@@ -67,6 +68,7 @@ class Keys:
     shift = property(lambda self: self.topic("shift"))
     joint_state = property(lambda self: self.topic("joint_state"))
     estop = property(lambda self: self.topic("estop"))
+    tracks = property(lambda self: self.topic("tracks"))
 
     def health(self, service: str) -> str:
         """Liveliness token key of one service."""

@@ -44,6 +44,8 @@ def _cut(limit: int) -> BeforeValidator:
 StopReason = Annotated[str, _cut(256), Field(max_length=256)]
 StopOrigin = Annotated[str, _cut(128), Field(max_length=128)]
 Coord = Annotated[float, Field(ge=-MAX_COORD_M, le=MAX_COORD_M)]
+MAX_SPEED_M_S = 50.0  # a followed target faster than this is no person
+Speed = Annotated[float, Field(ge=-MAX_SPEED_M_S, le=MAX_SPEED_M_S)]
 Pixel = Annotated[float, Field(ge=-MAX_PIXELS, le=MAX_PIXELS)]
 Side = Annotated[int, Field(gt=0, le=MAX_SIDE)]
 
@@ -270,9 +272,50 @@ class SceneObservation(Message):
         return next((c for c in self.candidates if c.mark == mark), None)
 
 
+class TrackedPerson(_Finite):
+    """One person in one sampled frame of ``PeopleTracks``.
+
+    ``face_3d`` is the face centre in the base frame from depth, ``None`` when depth was missing
+    there (never a zero vector). ``new``: the track has not been reported in a scene yet (first
+    seen since the last scene). ``voice``: voice activity is open on the audio now; ``mouth`` the
+    face's mouth openness (0 closed), ``mouth_moving`` whether it changed lately (the person may
+    be the one speaking). ``waving``: a raised, open hand, when the models tell it.
+    """
+
+    track_id: Name
+    box: Box
+    face_box: Box | None = None
+    face_2d: Vec2
+    face_3d: Vec3 | None = None
+    new: bool = False
+    first_seen_ns: NonNegInt = 0
+    confirmed: bool = True
+    mouth: float | None = Field(None, ge=0.0, le=10.0)
+    mouth_moving: bool = False
+    voice: bool = False
+    waving: bool | None = None
+    score: float = Field(1.0, ge=0.0, le=1.0)
+
+
+class PeopleTracks(Message):
+    """Perception's people in one sampled frame (about 10 Hz), between the cycle's scenes: the
+    fast path's input (the reflex, following a moving person). ``stamp_ns`` is the frame's sensor
+    stamp; ``voice_since_ns`` the start of the voice segment open on the audio (None: silence)."""
+
+    kind: Literal["PeopleTracks"] = "PeopleTracks"
+    frame_index: NonNegInt
+    cycle: NonNegInt = 0
+    image_width: int = Field(0, ge=0, le=MAX_SIDE)
+    image_height: int = Field(0, ge=0, le=MAX_SIDE)
+    voice_since_ns: NonNegInt | None = None
+    people: list[TrackedPerson] = Field(default_factory=list, max_length=256)
+
+
 # --------------------------------------------------------------------------- reasoning
 
-Source = Literal["vlm", "rules", "hold"]
+# reflex: an orienting target of the fast path on a salient onset (between cycles);
+# pursuit: the person looked at, followed from the tracks as they move
+Source = Literal["vlm", "rules", "hold", "reflex", "pursuit"]
 Regularity = Literal["H1", "H2", "H3", "H4", "idle", "persist", "none"]
 
 
@@ -295,6 +338,8 @@ class GazeTarget(Message):
     source: Source = "rules"
     reason: Text = ""
     latency_s: float = Field(0.0, ge=0)
+    # source 'pursuit': the followed point's velocity in the base frame, m/s (None: still)
+    velocity_3d: tuple[Speed, Speed, Speed] | None = None
 
     @field_validator("point_3d")
     @classmethod
@@ -354,6 +399,10 @@ class GazeShift(Message):
     rest_pose_assumed: bool = False
     duration_s: float | None = Field(None, gt=0, le=MAX_SHIFT_S)
     latency_s: float = Field(0.0, ge=0)
+    # smooth pursuit of a moving target: the eyes follow target_point + target_velocity·t
+    # (base frame, m/s) without a saccade, the head follows; False: a saccadic gaze shift
+    pursuit: bool = False
+    target_velocity: tuple[Speed, Speed, Speed] | None = None
 
 
 class JointState(Message):
@@ -435,6 +484,7 @@ MESSAGE_TYPES: tuple[type[Message], ...] = (
     JointState,
     EmergencyStop,
     Heartbeat,
+    PeopleTracks,
 )
 BY_KIND: dict[str, type[Message]] = {t.model_fields["kind"].default: t for t in MESSAGE_TYPES}
 

@@ -30,7 +30,7 @@ from common.robot import JOINTS, RobotModel
 from services.actuator.joints import JointBackend, Reading
 from services.actuator.safety import Limiter, Watchdog
 from services.actuator.servo_bus import BusDisconnected
-from services.actuator.trajectory import ShiftPlan, TrajectorySettings, plan_shift
+from services.actuator.trajectory import ShiftPlan, TrajectorySettings, plan_pursuit, plan_shift
 
 log = logging.getLogger(__name__)
 
@@ -314,7 +314,10 @@ class Controller:
         final, clamped = self.limiter.clamp(final)
         previous = self.motion
         try:
-            self._plan(final, np.asarray(shift.target_point, float), now, "shift", shift.duration_s)
+            if shift.pursuit and shift.target_velocity is not None:
+                self._plan_pursuit(final, shift, now)
+            else:
+                self._plan(final, np.asarray(shift.target_point, float), now, "shift", shift.duration_s)
         except (ArithmeticError, ValueError, RejectedInput) as exc:  # never raise inside the tick
             self.motion = previous
             self.refused["plan"] += 1
@@ -354,6 +357,23 @@ class Controller:
         )
         _check_plan(plan)
         self.motion = _Motion(plan, now, final, purpose)
+
+    def _plan_pursuit(self, final: np.ndarray, shift: GazeShift, now: float) -> None:
+        """Smooth pursuit from the present setpoint (``trajectory.plan_pursuit``)."""
+        start = self.limiter.position
+        plan = plan_pursuit(
+            self.robot,
+            start[:2],
+            start[2:],
+            final[2:],
+            np.asarray(shift.target_point, float),
+            np.asarray(shift.target_velocity, float),
+            self.settings.trajectory,
+            head_velocity=self.limiter.velocity[2:],
+            head_accel=self.limiter.acceleration[2:],
+        )
+        _check_plan(plan)
+        self.motion = _Motion(plan, now, np.concatenate([plan.eye_final, final[2:]]), "shift")
 
     def _begin_rest(self, now: float) -> None:
         eye, head = self.robot.rest_pose()

@@ -18,6 +18,11 @@ Times are seconds from the start of the shift, angles radians, joint order ``com
   progress, so the motion ends exactly at the commanded final poses. Without a usable target
   point the counter-rotation is the joint-space one (eye yaw/pitch minus the head's yaw/pitch
   still to go).
+* Smooth pursuit (``plan_pursuit``): a target moving at a known velocity is followed without a
+  saccade: the eyes aim at the moving point, target + velocity·t (up to ``pursuit_horizon_s``),
+  from wherever the head is (the same VOR-like compensation), blending in from their present
+  pose over ``pursuit_blend_s`` (minimum jerk), while the head's quintic turns it towards the
+  final pose from its present velocity; each new pursuit command re-plans from there.
 """
 
 from __future__ import annotations
@@ -55,6 +60,8 @@ class TrajectorySettings(BaseModel):
     head_slope_s_per_deg: float = Field(0.005, ge=0)
     limit_margin: float = Field(0.95, gt=0, le=1.0)  # plan within this fraction of the joint limits
     min_target_distance_m: float = Field(0.05, gt=0)  # nearer target points are not aimed at
+    pursuit_horizon_s: float = Field(0.4, gt=0)  # a pursued point is extrapolated at most this far
+    pursuit_blend_s: float = Field(0.1, gt=0)  # the eyes join the pursued point over this long
 
 
 def min_jerk(tau: float) -> float:
@@ -238,6 +245,20 @@ class ShiftPlan:
     eye_lower: np.ndarray = field(default_factory=lambda: np.full(2, -np.inf))
     eye_upper: np.ndarray = field(default_factory=lambda: np.full(2, np.inf))
     eye_shape: Shape = field(default_factory=MinJerkShape)
+    target_velocity: np.ndarray | None = None  # pursuit: the target moves at this velocity (m/s)
+    horizon: float = 0.0  # pursuit: extrapolated this long at most (s)
+    blend: float = 0.0  # pursuit: the eyes join the aim over this long (s)
+    blend_offset: np.ndarray = field(default_factory=lambda: np.zeros(2))
+
+    @property
+    def pursuit(self) -> bool:
+        return self.target_velocity is not None
+
+    def target_at(self, t: float) -> np.ndarray | None:
+        """The target point at t (a pursued one moves on, up to the horizon)."""
+        if self.target is None or self.target_velocity is None:
+            return self.target
+        return self.target + self.target_velocity * min(max(t, 0.0), self.horizon)
 
     @property
     def head_duration(self) -> float:
@@ -265,7 +286,7 @@ class ShiftPlan:
             return self.eye_final.copy()
         if self.target is None:
             return self.eye_final - (head[:2] - self.head.end[:2])
-        aim = np.array(aim_eyes(head, self.target, self.eye_offset))
+        aim = np.array(aim_eyes(head, self.target_at(t), self.eye_offset))
         return aim + self._progress(t) * self.aim_correction
 
     def stabilised_eye(self, t: float) -> np.ndarray:
@@ -280,6 +301,11 @@ class ShiftPlan:
         return [bool(abs(w - c) > 1e-9) for w, c in zip(wanted, self.stabilised_eye(t))]
 
     def eye_at(self, t: float) -> np.ndarray:
+        if self.pursuit:
+            eye = self.wanted_eye(min(t, self.duration))
+            if t < self.blend:
+                eye = eye + (1.0 - min_jerk(t / self.blend)) * self.blend_offset
+            return np.clip(eye, self.eye_lower, self.eye_upper)
         if t >= self.duration:
             return self.eye_final.copy()
         landing = self.stabilised_eye(t)
@@ -354,6 +380,54 @@ def plan_shift(
         eye_start, eye_final, head, 0.0, target_arr if usable else None, offset, vor, correction, lower[:2], upper[:2]
     )
     plan.eye_duration, plan.eye_shape = _eye_duration(plan, vmax[:2], amax[:2], s)
+    return plan
+
+
+def plan_pursuit(
+    robot: RobotModel,
+    eye_start: np.ndarray,
+    head_start: np.ndarray,
+    head_final: np.ndarray,
+    target: np.ndarray,
+    velocity: np.ndarray,
+    settings: TrajectorySettings | None = None,
+    head_velocity: np.ndarray | None = None,
+    head_accel: np.ndarray | None = None,
+) -> ShiftPlan:
+    """Smooth pursuit of ``target`` moving at ``velocity`` (see the module doc). ValueError when
+    the target is not usable (too near, not finite)."""
+    s = settings or TrajectorySettings()
+    lower, upper, vmax, amax = joint_limits(robot)
+    vmax, amax = vmax * s.limit_margin, amax * s.limit_margin
+    eye_start, head_start = np.asarray(eye_start, float), np.asarray(head_start, float)
+    head_final = np.asarray(head_final, float)
+    target_arr, v = np.asarray(target, float), np.asarray(velocity, float)
+    if not (_usable_target(target_arr, head_final, robot, s) and np.all(np.isfinite(v))):
+        raise ValueError("pursuit target not usable")
+    head_delta = head_final - head_start
+    T_head = max(
+        head_duration(math.degrees(float(np.linalg.norm(head_delta))), s),
+        limited_duration(head_delta, vmax[2:], amax[2:]),
+    )
+    head = Quintic.fit(head_start, head_final, T_head, head_velocity, head_accel)
+    offset = np.asarray(robot.eye_offset_m, float)
+    eye_end = np.array(aim_eyes(head_final, target_arr + v * s.pursuit_horizon_s, offset))
+    plan = ShiftPlan(
+        eye_start,
+        np.clip(eye_end, lower[:2], upper[:2]),
+        head,
+        s.pursuit_horizon_s,
+        target_arr,
+        offset,
+        True,
+        np.zeros(2),
+        lower[:2],
+        upper[:2],
+        target_velocity=v,
+        horizon=s.pursuit_horizon_s,
+        blend=s.pursuit_blend_s,
+    )
+    plan.blend_offset = eye_start - plan.wanted_eye(0.0)
     return plan
 
 

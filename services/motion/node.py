@@ -5,6 +5,13 @@ On each GazeTarget with a 3-D point, the condition c is built from the latest Jo
 from the prior and decoded; the result is held inside the joint limits, optionally eye-refined,
 and published. A target without a point (a 'hold') produces no shift. Bad input is logged
 and dropped; the service keeps running.
+
+A reflex target (source ``reflex``) is a target like any other. A pursuit target (source
+``pursuit``, with the followed point's velocity) within ``pursuit_tolerance_deg`` of the current
+gaze becomes a smooth-pursuit shift (``GazeShift.pursuit``: the eyes follow the moving point, the
+head turns ``pursuit_head_share`` of the way towards it); farther, a saccade catches up. While a
+person is pursued, a cycle target on the same person within the fixation tolerance confirms the
+pursuit (no new shift).
 """
 
 from __future__ import annotations
@@ -13,6 +20,7 @@ import argparse
 import logging
 import math
 import threading
+import time
 from pathlib import Path
 
 from common.errors import RejectedInput
@@ -30,8 +38,17 @@ class MotionService:
         generator,
         rest_pose: tuple[tuple[float, float], tuple[float, float, float]],
         fixation_tolerance_deg: float = 0.0,
+        pursuit_tolerance_deg: float = 0.0,
+        pursuit_head_share: float = 0.8,
+        pursuit_lead_s: float = 0.3,
+        clock=time.monotonic,  # noqa: ANN001
     ):
         self.generator = generator
+        self.pursuit_tolerance = math.radians(pursuit_tolerance_deg)
+        self.pursuit_head_share, self.pursuit_lead_s = pursuit_head_share, pursuit_lead_s
+        self.clock = clock
+        self._pursuing: tuple[str, float] | None = None  # (track, when) of the last pursuit shift
+        self.pursuits = 0  # pursuit shifts published
         self._rest = rest_pose
         self._lock = threading.Lock()
         self._joint: JointState | None = None
@@ -91,6 +108,45 @@ class MotionService:
         )
         return shift
 
+    def _pursuit(self, msg: GazeTarget, eye, head, rest: bool) -> GazeShift | None:
+        """The smooth-pursuit shift for a pursuit target near the gaze, else None."""
+        if msg.source != "pursuit" or msg.velocity_3d is None or self.pursuit_tolerance <= 0 or msg.point_3d is None:
+            return None
+        gaze_eye, gaze_head = self.gaze_pose()
+        shift = self.generator.pursue(
+            eye,
+            head,
+            gaze_eye,
+            gaze_head,
+            msg.point_3d,
+            msg.velocity_3d,
+            self.pursuit_tolerance,
+            head_share=self.pursuit_head_share,
+            lead_s=self.pursuit_lead_s,
+            cycle=msg.cycle,
+            rest_pose_assumed=rest,
+        )
+        if shift is None:
+            return None
+        with self._lock:
+            self._commanded = shift
+            self.pursuits += 1
+            self._pursuing = (msg.track_id or "", self.clock())
+        log.debug("cycle %d: pursuit of %s at %s m/s", msg.cycle, msg.track_id, msg.velocity_3d)
+        return shift
+
+    def _confirms_pursuit(self, msg: GazeTarget) -> bool:
+        """A cycle target on the person being pursued, near the gaze: the pursuit goes on."""
+        with self._lock:
+            pursuing = self._pursuing
+        if pursuing is None or msg.source == "pursuit" or not msg.track_id or msg.track_id != pursuing[0]:
+            return False
+        if self.clock() - pursuing[1] > 0.5 or msg.point_3d is None:
+            return False
+        gaze_eye, gaze_head = self.gaze_pose()
+        error = self.generator.gaze_error(gaze_eye, gaze_head, msg.point_3d)
+        return error <= max(self.fixation_tolerance, self.pursuit_tolerance)
+
     def on_target(self, msg: GazeTarget, key: str = "") -> GazeShift | None:
         """The shift for one target, or None (hold, or rejected with a logged reason)."""
         if msg.point_3d is None:
@@ -98,6 +154,15 @@ class MotionService:
             return None
         eye, head, rest = self.current_pose()
         try:
+            if self._confirms_pursuit(msg):
+                log.info("cycle %d: %s confirms the pursuit of %s", msg.cycle, msg.source, msg.track_id)
+                return None
+            pursuit = self._pursuit(msg, eye, head, rest)
+            if pursuit is not None:
+                return pursuit
+            if msg.source != "pursuit":
+                with self._lock:
+                    self._pursuing = None
             fixation = self._fixation(msg, eye, head, rest)
             if fixation is not None:
                 return fixation
@@ -150,6 +215,9 @@ def build_service(settings: Settings, robot_name: str = "head") -> MotionService
         MotionGenerator.from_checkpoint(checkpoint, robot, shift_settings),
         robot.rest_pose(),
         fixation_tolerance_deg=settings.fixation_tolerance_deg,
+        pursuit_tolerance_deg=settings.pursuit_tolerance_deg,
+        pursuit_head_share=settings.pursuit_head_share,
+        pursuit_lead_s=settings.pursuit_lead_s,
     )
 
 

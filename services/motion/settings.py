@@ -28,6 +28,20 @@ class Settings(BaseModel):
         le=20.0,
         description="a target this close to the current gaze is fixated: the head stays, the eyes correct (0: off), in deg",
     )
+    pursuit_tolerance_deg: float = Field(
+        10.0,
+        ge=0.0,
+        le=30.0,
+        description="a pursuit target this close to the current gaze is followed smoothly, farther a saccade catches "
+        "up (0: pursuit off), in deg",
+    )
+    pursuit_head_share: float = Field(
+        0.8,
+        ge=0.0,
+        le=1.0,
+        description="share of the way the head turns towards a pursued target (the eyes do the rest)",
+    )
+    pursuit_lead_s: float = Field(0.3, ge=0.0, le=2.0, description="the head aims where a pursued target will be, in s")
     seed: int | None = Field(None, description="seed of the code sampler (unset: a fresh one)")
     min_distance_m: float = Field(0.15, gt=0.0, description="targets closer than this are inside the head, in m")
     max_distance_m: float = Field(

@@ -317,6 +317,66 @@ class MotionGenerator:
             latency_s=time.perf_counter() - start,
         )
 
+    def gaze_error(self, eye: Sequence[float], head: Sequence[float], target: Sequence[float]) -> float:
+        """Angle (rad) between the gaze of (eye, head) and the direction to ``target``."""
+        return float(
+            gaze_error(np.asarray(eye, float), np.asarray(head, float), np.asarray(target, float), self.eye_offset)
+        )
+
+    def pursue(
+        self,
+        eye: Sequence[float],
+        head: Sequence[float],
+        gaze_eye: Sequence[float],
+        gaze_head: Sequence[float],
+        target: Sequence[float],
+        velocity: Sequence[float],
+        tolerance_rad: float,
+        head_share: float = 1.0,
+        lead_s: float = 0.3,
+        cycle: int = 0,
+        rest_pose_assumed: bool = False,
+    ) -> GazeShift | None:
+        """Smooth pursuit of a target moving at ``velocity`` (m/s, base frame) when it lies within
+        ``tolerance_rad`` of the gaze of (``gaze_eye``, ``gaze_head``); else None (a saccade is due).
+
+        The head turns ``head_share`` of the way from ``gaze_head`` towards facing where the target
+        will be in ``lead_s`` (the eyes do the rest); the eyes aim at the target from there (the
+        actuator makes them follow the moving point, without a saccade)."""
+        start = time.perf_counter()
+        eye_a, head_a = _finite("eye pose", eye, 2), _finite("head pose", head, 3)
+        ref_eye, ref_head = _finite("pursued eye pose", gaze_eye, 2), _finite("pursued head pose", gaze_head, 3)
+        target_a = self.check_target(target)
+        v = _finite("target velocity", velocity, 3)
+        if not gaze_error(ref_eye, ref_head, target_a, self.eye_offset) <= tolerance_rad:
+            return None
+        ahead = target_a + v * lead_s
+        yaw, pitch = direction_angles(ahead - head_rotation(*ref_head) @ self.eye_offset)
+        facing = np.array([yaw, pitch, ref_head[2]])
+        head_f = np.clip(ref_head + head_share * (facing - ref_head), self.limits[2:, 0], self.limits[2:, 1])
+        with np.errstate(all="ignore"):
+            eye_f = np.array(aim_eyes(head_f, target_a, self.eye_offset))
+        if not np.all(np.isfinite(eye_f)):
+            return None
+        eye_f = np.clip(eye_f, self.limits[:2, 0], self.limits[:2, 1])
+        d_eye, d_head = eye_f - eye_a, head_f - head_a
+        return GazeShift(
+            cycle=cycle,
+            target_point=tuple(target_a.tolist()),
+            eye_start=EyePose(yaw=eye_a[0], pitch=eye_a[1]),
+            head_start=HeadPose(yaw=head_a[0], pitch=head_a[1], roll=head_a[2]),
+            d_eye=EyePose(yaw=d_eye[0], pitch=d_eye[1]),
+            d_head=HeadPose(yaw=d_head[0], pitch=d_head[1], roll=d_head[2]),
+            eye_final=EyePose(yaw=eye_f[0], pitch=eye_f[1]),
+            head_final=HeadPose(yaw=head_f[0], pitch=head_f[1], roll=head_f[2]),
+            code=None,
+            refined=True,
+            rest_pose_assumed=rest_pose_assumed,
+            pursuit=True,
+            target_velocity=tuple(float(x) for x in v),
+            latency_s=time.perf_counter() - start,
+        )
+
     @torch.inference_mode()
     def all_codes(
         self, eye: Sequence[float], head: Sequence[float], target: Sequence[float]

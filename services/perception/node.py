@@ -31,9 +31,10 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from common.bus import Node, open_node
-from common.messages import AudioChunk, CameraInfo, ColorFrame, DepthFrame, SceneObservation
+from common.messages import AudioChunk, CameraInfo, ColorFrame, DepthFrame, PeopleTracks, SceneObservation
 from services.perception.settings import Settings
 from services.perception.stamps import StampGuard
+from services.perception.tracks import TrackPublisher
 
 log = logging.getLogger(__name__)
 SERVICE = "perception"
@@ -213,6 +214,8 @@ class PerceptionService:
         self.stamps = StampGuard(behind_s=max(3.0, 2 * settings.cycle_s))
         self._rejected_reported: dict[str, int] = {}
         self.publisher = node.publisher("scene", SceneObservation)
+        self.tracks = TrackPublisher(builder, settings.depth_match_s)  # perception/tracks per sampled frame
+        self.track_publisher = node.publisher("tracks", PeopleTracks)
         self._threads: list[threading.Thread] = []
         self._reported = dict.fromkeys(STREAMS, 0)  # skipped counts up to the last scene
         self.published = 0
@@ -300,12 +303,23 @@ class PerceptionService:
             self.clock.observe(message.stamp_ns, arrived_ns)
             self._publish(self.builder.advance(message.stamp_ns))  # before the frame is analysed
             self._publish(self.builder.add_color(message, now_ns=self.clock.now_ns()))
+            self._publish_tracks()
         elif isinstance(message, DepthFrame):
             self._publish(self.builder.add_depth(message))
         elif isinstance(message, AudioChunk):
             self.builder.add_audio(message)
         elif isinstance(message, CameraInfo):
             self.builder.set_camera(message)
+
+    def _publish_tracks(self) -> None:
+        """The people of the frame just sampled, if it was (``tracks.TrackPublisher``)."""
+        try:
+            tracks = self.tracks.message()
+        except Exception:  # the tracks are a side output: the cycle goes on without them
+            log.exception("perception could not build the tracks of a frame")
+            return
+        if tracks is not None:
+            self.track_publisher.put(tracks)
 
     def _follow(self) -> None:
         """A camera running late steadily moves sensor time with it (``SensorClock``): every colour

@@ -3,6 +3,11 @@
 The Zenoh callback only drops the scene into a one-slot mailbox (the newest scene wins; a
 scene replaced before it was reasoned about is counted as skipped); a worker thread fetches the
 history with a short timeout (going on without it), reasons and publishes.
+
+Between cycles the reflex layer (``reflex.py``, on by default: ``reasoner.reflex``) turns
+perception/tracks into orienting targets (source ``reflex``) on salient onsets and, while the
+target is a person who moves, into pursuit targets (source ``pursuit``), on the same gaze/target;
+each cycle decision is handed to it, so the cycle supersedes a reflex.
 """
 
 from __future__ import annotations
@@ -50,9 +55,10 @@ class Mailbox:
 def serve(node, settings: Settings, *, reasoner=None) -> threading.Thread:
     """Wire a Reasoner (``reasoner``, or one made from ``settings`` and closed when the node stops)
     to a Node; returns the worker thread (it ends when the node stops)."""
-    from common.messages import GazeTarget, InteractionHistory, SceneObservation
+    from common.messages import GazeTarget, InteractionHistory, PeopleTracks, SceneObservation
     from common.trust import InboundGate, InboundSettings
     from services.reasoner.core import Reasoner
+    from services.reasoner.reflex import Reflex
 
     own = reasoner is None
     if reasoner is None:
@@ -78,6 +84,21 @@ def serve(node, settings: Settings, *, reasoner=None) -> threading.Thread:
             reasoner.stats["refused_scenes"] += 1
 
     node.subscribe("scene", SceneObservation, on_scene)
+    reflex = Reflex(settings.reflex)
+    publish_lock = threading.Lock()  # a cycle decision and a reflex are handed over in one order
+
+    def on_tracks(tracks: PeopleTracks, key: str) -> None:
+        try:
+            with publish_lock:
+                for target in reflex.on_tracks(tracks):
+                    pub.put(target)
+                    if target.source == "reflex":
+                        log.info("reflex -> %s: %s", target.track_id, target.reason)
+        except Exception:  # one bad tracks message never stops the service
+            log.exception("reflex failed on the tracks of frame %d; dropped", tracks.frame_index)
+
+    if settings.reflex.enabled or settings.reflex.pursuit:
+        node.subscribe("tracks", PeopleTracks, on_tracks)
 
     def cycle(scene: SceneObservation, arrived: float) -> None:
         history = node.get(
@@ -86,7 +107,9 @@ def serve(node, settings: Settings, *, reasoner=None) -> threading.Thread:
         if history is None:
             reasoner.stats["no_history"] += 1
         target = reasoner.reason(scene, history, started=arrived)
-        pub.put(target)
+        with publish_lock:
+            pub.put(target)
+            reflex.on_decision(target)
         log.info(
             "cycle %d -> %s (%s, %s) %.0f ms: %s",
             scene.cycle,
@@ -110,6 +133,7 @@ def serve(node, settings: Settings, *, reasoner=None) -> threading.Thread:
             reasoner.close()
 
     thread = threading.Thread(target=work, name="reasoner", daemon=True)
+    thread.reflex = reflex  # type: ignore[attr-defined]  # its state and counts, for tools and tests
     thread.start()
     return thread
 

@@ -9,6 +9,7 @@ from pydantic import BaseModel, ConfigDict, Field, SecretStr
 
 from common.errors import ConfigError
 from services.reasoner.presets import PRESETS
+from services.reasoner.reflex import ReflexSettings
 from services.reasoner.rules import RuleSettings
 
 
@@ -55,6 +56,12 @@ class Settings(BaseModel):
     max_stamp_age_s: float = Field(30.0, gt=0, description="a scene stamped longer ago is refused, in s")
     max_cycle_jump: int = Field(100, ge=1, description="a scene numbered more cycles from the current one is refused")
     workers: int = Field(2, ge=1, description="concurrent VLM requests (a late one finishes in the background)")
+    reflex: ReflexSettings = Field(
+        default_factory=ReflexSettings,
+        description="the reflex layer between cycles and following a moving person (config file or environment only: "
+        "section reasoner.reflex; docs/reasoning.md)",
+        json_schema_extra={"cli": False},
+    )
     rules: RuleSettings = Field(
         default_factory=RuleSettings,
         description="rule reasoner constants (config file or environment only: section reasoner.rules)",
