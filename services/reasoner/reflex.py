@@ -5,7 +5,8 @@ end: up to about 1.6 s from an onset to the first eye movement. People orient to
 in 200–300 ms. ``Reflex`` runs in the reasoner process on perception's ``perception/tracks``
 (about 10 Hz) and publishes a ``GazeTarget`` with source ``reflex`` on
 
-* **entered**: a person whose track is new (not yet reported in a scene) and confirmed;
+* **entered**: a person whose track is new (not yet reported in a scene) and confirmed, or seen
+  at once with a detection score of at least ``entry_min_score``;
 * **speaking**: a voice onset on the audio (a new voice segment) and a person whose mouth moves
   while it is open (waiting up to ``voice_wait_s`` for the mouth);
 * **waving**: a person whose raised hand starts moving from side to side.
@@ -54,6 +55,12 @@ class ReflexSettings(BaseModel):
     model_config = ConfigDict(extra="forbid")
     enabled: bool = Field(True, description="publish orienting targets on salient onsets between cycles")
     onsets: list[Onset] = Field(default_factory=lambda: list(ONSETS), description="onsets that trigger a reflex")
+    entry_min_score: float = Field(
+        0.75,
+        ge=0,
+        le=1.0,
+        description="a newcomer seen this surely fires at first sight, before the track is confirmed",
+    )
     min_interval_s: float = Field(1.0, ge=0, description="shortest time between two reflexes, in s")
     inhibit_after_cycle_s: float = Field(0.3, ge=0, description="no reflex this long after a cycle decision, in s")
     h1_hold_s: float = Field(
@@ -159,7 +166,6 @@ class Reflex:
                 pursuit = self._pursue(msg, people, now, wall)
                 if pursuit is not None:
                     out.append(pursuit)
-            self._seen.update(p.track_id for p in msg.people)
         return out
 
     def _usable(self, p: TrackedPerson) -> bool:
@@ -175,9 +181,12 @@ class Reflex:
     def _detect(self, msg: PeopleTracks, people: list[TrackedPerson], now: float) -> None:
         s = self.settings
         for p in people:
-            if p.new and p.confirmed and p.track_id not in self._seen and "entered" in s.onsets:
+            sure = p.confirmed or p.score >= s.entry_min_score
+            if p.new and sure and p.track_id not in self._seen and "entered" in s.onsets:
                 self._pending.append(Pending("entered", p.track_id, now))
                 self.stats["onset_entered"] += 1
+            if sure or not p.new:  # an unconfirmed first sight may still become an entry
+                self._seen.add(p.track_id)
             if p.waving and p.track_id not in self._waving and "waving" in s.onsets:
                 self._pending.append(Pending("waving", p.track_id, now))
                 self.stats["onset_waving"] += 1

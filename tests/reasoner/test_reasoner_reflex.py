@@ -202,3 +202,16 @@ def test_bad_track_messages_fail_validation():
         TrackedPerson(track_id="P1", box=(0, 0, 1, 1), face_2d=(0, 0), face_3d=(float("nan"), 0, 0))
     with pytest.raises(ValidationError):
         GazeTarget(cycle=1, point_3d=(1, 0, 0), velocity_3d=(1e6, 0, 0), source="pursuit")
+
+
+def test_an_unsure_first_sight_waits_for_the_track_to_be_confirmed(clock):
+    reflex = make(clock, entry_min_score=0.75)
+    settle(reflex, clock, person("P1", 0.3))
+    unsure = person("P2", -0.4, new=True, confirmed=False, score=0.5)
+    assert reflex.on_tracks(tracks(clock, person("P1", 0.3), unsure)) == []
+    clock.t += 0.1
+    out = reflex.on_tracks(tracks(clock, person("P1", 0.3), person("P2", -0.4, new=True, score=0.5)))
+    assert len(out) == 1 and out[0].track_id == "P2"
+    sure = person("P3", 0.0, new=True, confirmed=False, score=0.9)  # seen surely: at first sight
+    clock.t += 1.5
+    assert [t.track_id for t in reflex.on_tracks(tracks(clock, person("P1", 0.3), sure))] == ["P3"]
