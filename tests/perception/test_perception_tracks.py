@@ -71,3 +71,48 @@ def test_nothing_without_a_sample():
     assert TrackPublisher(builder).message() is None
     builder.window = None
     assert TrackPublisher(builder).message() is None
+
+
+def test_the_service_publishes_tracks_of_each_sampled_frame(make_node, sample):
+    import threading
+
+    from common.messages import ColorFrame, DepthFrame
+    from services.perception.cycle import CycleBuilder
+    from services.perception.node import PerceptionService
+    from services.perception.settings import Settings
+
+    settings = Settings(sample_hz=10)
+    settings.speech.enabled = False
+    builder = CycleBuilder(settings)
+    node = make_node("perception")
+    service = PerceptionService(node, builder, settings)
+    service.start()
+    try:
+        capture, listener = make_node("capture"), make_node("listener")
+        got: list[PeopleTracks] = []
+        three = threading.Event()
+
+        def on_tracks(msg: PeopleTracks, key: str) -> None:
+            got.append(msg)
+            if len(got) >= 3:
+                three.set()
+
+        listener.subscribe("tracks", PeopleTracks, on_tracks)
+        color, depth = capture.publisher("color", ColorFrame), capture.publisher("depth", DepthFrame)
+        assert color.wait_for_subscribers(10) and service.track_publisher.wait_for_subscribers(10)
+        sent = 0
+        for i in range(5):
+            stamp = 50 * 10**9 + i * 10**8
+            depth.put(depth_frame(sample.depth_raw, i, stamp))  # the depth first: the face point needs it
+            assert service.wait_handled(sent + 1, 10)
+            color.put(color_frame(sample.rgb, i, stamp))
+            sent += 2
+            assert service.wait_handled(sent, 10)
+        assert three.wait(30), f"{len(got)} tracks messages"
+        last = got[-1]
+        assert len(last.people) == 1 and last.people[0].face_3d is not None
+        assert [m.frame_index for m in got] == sorted({m.frame_index for m in got})  # one per sampled frame
+    finally:
+        node.stop()
+        service.join()
+        builder.close()
