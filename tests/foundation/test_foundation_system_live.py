@@ -45,6 +45,7 @@ def test_live_eval_runs_the_services_in_real_time_and_scores_the_trial(tmp_path)
     assert "Social orienting reflex" in result.stdout and "window_to_scene" in result.stdout
     data = json.loads(out.read_text())
     assert data["mode"] == "live" and data["fps"] == 15
+    assert data["capture_render"] == "ahead"  # the scenario rendered before its clock started, played in real time
     (trial,) = data["trials"]
     assert len(trial["chosen"]) == 4 and set(trial["sources"]) <= {"rules", "hold"}
     (run,) = data["runs"]
