@@ -55,7 +55,10 @@ class BusConfig(BaseModel):
     password_file: str | None = None  # file holding the password (never the password itself)
     credentials_file: str | None = None  # router side: "user:password" per line
     zenoh_config: str | None = None  # extra Zenoh JSON5 file, applied first
-    retry_ms: tuple[int, int] = (100, 1000)  # reconnect period: initial, max
+    retry_ms: tuple[int, int] = (100, 500)  # reconnect period: initial, max
+    # a link silent this long is closed by the other side (then this side reconnects): a pulled
+    # cable is noticed in seconds, and the reconnection no longer waits for TCP's retransmissions
+    lease_ms: int = Field(3000, ge=500, le=600_000)
     # message time is never trusted blindly (common/bus.py: safe_callback); 0 turns a check off
     stamp_ahead_s: float = Field(2.0, ge=0, allow_inf_nan=False)  # drop messages stamped further ahead of our clock
     stamp_age_s: float = Field(30.0, ge=0, allow_inf_nan=False)  # drop commands older (STAMP_AGE_TOPICS)

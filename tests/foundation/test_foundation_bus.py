@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import queue
 import threading
 
@@ -95,6 +96,13 @@ def test_config_translation_and_errors(tmp_path):
     cfg = zenoh_config(BusConfig(connect=["tcp/127.0.0.1:7447"]))
     assert cfg.get_json("scouting/multicast/enabled") == "false"
     assert "tcp/127.0.0.1:7447" in cfg.get_json("connect/endpoints")
+    # a pulled cable: the link's lease closes the session in seconds, and the reconnection is
+    # tried at least every retry_ms[1] (not after TCP's retransmission back-off)
+    assert int(cfg.get_json("transport/link/tx/lease")) == BusConfig().lease_ms
+    assert json.loads(cfg.get_json("connect/retry"))["period_max_ms"] == BusConfig().retry_ms[1]
+    slow = zenoh_config(BusConfig(connect=["tcp/127.0.0.1:7447"], lease_ms=20_000, retry_ms=(200, 2000)))
+    assert int(slow.get_json("transport/link/tx/lease")) == 20_000
+    assert json.loads(slow.get_json("connect/retry"))["period_init_ms"] == 200
     with pytest.raises(ConfigError, match="password_file"):
         zenoh_config(BusConfig(user="pc"))
     pw = tmp_path / "pw"
