@@ -295,16 +295,21 @@ def run_bench(args: argparse.Namespace) -> int:
     started = time.time()
     result: dict[str, Any] = {"bench": "system", "started": time.strftime("%Y-%m-%d %H:%M:%S"), "targets": TARGETS}
     result["cpus"] = os.cpu_count()
-    result["pipeline"] = run_pipeline(args, work)
-    print("[bench] transport: colour + depth pairs, project vs raw Zenoh ...", flush=True)
-    result["transport"] = transport_cost(args.pairs, args.seed)
+    result["load_average_before"] = [round(x, 2) for x in os.getloadavg()]
+    if args.part in ("all", "pipeline"):
+        result["pipeline"] = run_pipeline(args, work)
+    if args.part in ("all", "transport"):
+        print("[bench] transport: colour + depth pairs, project vs raw Zenoh ...", flush=True)
+        result["transport"] = transport_cost(args.pairs, args.seed)
+    result["load_average_after"] = [round(x, 2) for x in os.getloadavg()]
     result["wall_s"] = round(time.time() - started, 1)
     out_file.write_text(json.dumps(result, indent=1) + "\n")
     print_report(result)
     print(f"[bench] written to {out_file} (logs and the scenario in {work}/)", flush=True)
     if args.json:
-        print(json.dumps({k: v for k, v in result.items() if k != "pipeline"} | {"pipeline": _brief(result)}))
-    return 1 if result["pipeline"]["failure"] else 0
+        brief = {"pipeline": _brief(result)} if "pipeline" in result else {}
+        print(json.dumps({k: v for k, v in result.items() if k != "pipeline"} | brief))
+    return 1 if "pipeline" in result and result["pipeline"]["failure"] else 0
 
 
 def run_two_hosts(args: argparse.Namespace) -> int:
@@ -334,21 +339,23 @@ def _brief(result: dict[str, Any]) -> dict[str, Any]:
 
 
 def print_report(result: dict[str, Any]) -> None:
-    p = result["pipeline"]
-    print(f"[bench] {p['cycles']} cycles of {p['cycle_s']:g} s, rules; lost {p['lost_cycles']}", flush=True)
-    if p["failure"]:
-        print(f"[bench] the run failed: {p['failure']}", flush=True)
-    for stage in STAGES:
-        s = p["latency"][stage]
-        print(f"[bench]   {stage:<11} p50 {s['p50_ms']} ms  p95 {s['p95_ms']} ms  (n {s['n']})", flush=True)
-    t = result["transport"]
-    print(
-        f"[bench] transport 640x480 colour+depth: project p50 {t['project']['p50_ms']} ms p95 "
-        f"{t['project']['p95_ms']} ms; raw Zenoh p50 {t['raw_zenoh']['p50_ms']} ms p95 {t['raw_zenoh']['p95_ms']} ms; "
-        f"overhead {t['overhead_p50_percent']} % at p50",
-        flush=True,
-    )
-    print(f"[bench] load average {p['load_average_before']} -> {p['load_average_after']}", flush=True)
+    p = result.get("pipeline")
+    if p is not None:
+        print(f"[bench] {p['cycles']} cycles of {p['cycle_s']:g} s, rules; lost {p['lost_cycles']}", flush=True)
+        if p["failure"]:
+            print(f"[bench] the run failed: {p['failure']}", flush=True)
+        for stage in STAGES:
+            s = p["latency"][stage]
+            print(f"[bench]   {stage:<11} p50 {s['p50_ms']} ms  p95 {s['p95_ms']} ms  (n {s['n']})", flush=True)
+    t = result.get("transport")
+    if t is not None:
+        print(
+            f"[bench] transport 640x480 colour+depth: project p50 {t['project']['p50_ms']} ms p95 "
+            f"{t['project']['p95_ms']} ms; raw Zenoh p50 {t['raw_zenoh']['p50_ms']} ms p95 "
+            f"{t['raw_zenoh']['p95_ms']} ms; overhead {t['overhead_p50_percent']} % at p50",
+            flush=True,
+        )
+    print(f"[bench] load average {result['load_average_before']} -> {result['load_average_after']}", flush=True)
 
 
 DEFAULT_OUT = "out/bench/system.json"
@@ -376,6 +383,12 @@ def register(cli: Any) -> None:
     )
     p.add_argument("--link-mbit-s", type=float, default=20.0, help="with --two-hosts: link rate, Mbit/s (default 20)")
     p.add_argument("--cut-s", type=float, default=10.0, help="with --two-hosts: cable out this long; 0: no cut")
+    p.add_argument(
+        "--part",
+        choices=("all", "pipeline", "transport"),
+        default="all",
+        help="what to measure on one machine: the running system, the transport alone, or both (default)",
+    )
     p.add_argument("--json", action="store_true", help="also print the result as JSON")
     p.add_argument("--start-timeout", type=float, default=90.0, help="seconds to wait for each service")
     p.add_argument("--grace", type=float, default=20.0, help="seconds past the run's length before giving up")
