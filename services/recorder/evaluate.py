@@ -6,7 +6,10 @@ replayed into them (``services.recorder.replay``) and the new gaze targets are c
 recorded ones cycle by cycle. Cycles are matched by their windows: a new scene's window end,
 moved back by the replay's stamp offset, lies within half a cycle of the recorded one. Two
 decisions agree when both hold, or both chose a target of the same category whose 3-D points lie
-within ``tolerance_m`` (without 3-D points: the same mark and label).
+within ``tolerance_m`` (without 3-D points: the same mark and label). Only the cycle decisions
+are compared (sources ``rules``, ``vlm``, ``hold``): the reasoner's reflex and pursuit targets
+between cycles carry the cycle of the tracks they came from, and which of them lands after the
+cycle decision depends on arrival timing, not on the recorded data.
 """
 
 from __future__ import annotations
@@ -27,6 +30,11 @@ from services.recorder.replay import topic_of_key
 
 log = logging.getLogger(__name__)
 PC_SERVICES = ("perception", "memory", "reasoner", "motion")
+CYCLE_SOURCES = ("rules", "vlm", "hold")  # a cycle's decision; "reflex" and "pursuit" come between cycles
+
+
+def is_cycle_decision(target: GazeTarget) -> bool:
+    return target.source in CYCLE_SOURCES
 
 
 def recorded_decisions(path: str | Path) -> tuple[dict[int, SceneObservation], dict[int, GazeTarget]]:
@@ -44,7 +52,7 @@ def recorded_decisions(path: str | Path) -> tuple[dict[int, SceneObservation], d
             continue
         if isinstance(message, SceneObservation):
             scenes[message.cycle] = message
-        elif isinstance(message, GazeTarget):
+        elif isinstance(message, GazeTarget) and is_cycle_decision(message):
             targets[message.cycle] = message
     return scenes, targets
 
@@ -155,7 +163,12 @@ def run_eval_replay(
 
     def on_message(message: Any, _key: str) -> None:
         with lock:
-            (new_scenes if isinstance(message, SceneObservation) else new_targets)[message.cycle] = message
+            if isinstance(message, SceneObservation):
+                new_scenes[message.cycle] = message
+            elif is_cycle_decision(message):
+                new_targets[message.cycle] = message
+            else:
+                return
             last_change[0] = time.monotonic()
 
     started = time.monotonic()

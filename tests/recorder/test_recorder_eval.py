@@ -1,0 +1,46 @@
+"""``rgs eval replay``'s reading of a recording: the cycle decisions, not the reflex and pursuit
+targets the reasoner publishes between cycles under the same cycle number."""
+
+from __future__ import annotations
+
+import time
+
+from common.bus import open_node
+from common.messages import GazeTarget
+from services.recorder.evaluate import agree, recorded_decisions
+from services.recorder.record import start_recording
+
+
+def _target(cycle: int, source: str, mark: int, label: str, point: tuple[float, float, float]) -> GazeTarget:
+    return GazeTarget(
+        cycle=cycle, mark=mark, category="person", label=label, source=source, point_3d=point, reason=source
+    )
+
+
+def test_the_recorded_decision_of_a_cycle_is_its_cycle_decision_not_a_later_reflex(bus_config, tmp_path):
+    path = tmp_path / "decisions.mcap"
+    sent = [
+        _target(4, "rules", 1, "alice", (1.2, 0.3, 0.1)),
+        _target(4, "reflex", 2, "bob", (1.3, -0.4, 0.1)),  # between cycles, after the decision
+        _target(5, "hold", 1, "alice", (1.2, 0.3, 0.1)),
+        _target(5, "pursuit", 1, "alice", (1.25, 0.32, 0.1)),
+        _target(6, "reflex", 2, "bob", (1.3, -0.4, 0.1)),  # a reflex alone: no cycle decision
+    ]
+    handle = start_recording(bus_config, path, info_timeout_s=0.1)
+    try:
+        with open_node(bus_config, "reasoner") as node:
+            pub = node.publisher("target", GazeTarget)
+            assert pub.wait_for_subscribers(10.0)
+            for target in sent:
+                pub.put(target)
+            key = node.key("target")
+            deadline = time.monotonic() + 10
+            while handle.session.recorder.counts.recorded.get(key, 0) < len(sent) and time.monotonic() < deadline:
+                time.sleep(0.02)
+    finally:
+        handle.stop()
+    _, targets = recorded_decisions(path)
+    assert sorted(targets) == [4, 5]
+    assert (targets[4].source, targets[4].label) == ("rules", "alice")
+    assert targets[5].source == "hold"
+    assert agree(targets[4], sent[0]) and not agree(targets[4], sent[1])
