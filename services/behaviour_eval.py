@@ -627,6 +627,7 @@ def reaction_live(args: argparse.Namespace, out: Path) -> dict[str, Any]:
     from common.benchmark import percentiles
     from common.bus import free_local_endpoint, open_session
     from common.config import BusConfig
+    from common.errors import RgsError
     from common.process import start_child, stop_all
 
     endpoint = free_local_endpoint()
@@ -643,9 +644,14 @@ def reaction_live(args: argparse.Namespace, out: Path) -> dict[str, Any]:
                 for kind in args.onsets:
                     for mode in ("reflex", "cycle"):
                         n += 1
-                        trial = run_reaction_trial(
-                            session, endpoint, kind, REACTION_SCENARIOS[kind], mode, n, out, args
-                        )
+                        try:
+                            trial = run_reaction_trial(
+                                session, endpoint, kind, REACTION_SCENARIOS[kind], mode, n, out, args
+                            )
+                        except RgsError as exc:  # one failed trial is reported; the others still count
+                            log.error("trial %d (%s, %s) failed: %s", n, kind, mode, exc)
+                            trials.append({"kind": kind, "mode": mode, "error": str(exc), "reactions": []})
+                            continue
                         trials.append(trial)
                         got = [r["ms"] for r in trial["reactions"] if r["ms"] is not None]
                         print(f"[{n}] {kind} {mode}: reactions ms {got}", flush=True)
@@ -666,6 +672,7 @@ def reaction_live(args: argparse.Namespace, out: Path) -> dict[str, Any]:
                 "n": p["n"],
                 "missed": sum(bool(r.get("missed")) for r in rows),
                 "already_looking": sum(bool(r.get("already")) for r in rows),
+                "failed_trials": sum("error" in t for t in trials if t["mode"] == mode and t["kind"] == kind),
             }
     result["load_average"] = [round(v, 2) for v in os.getloadavg()]
     result["trials"] = trials
