@@ -14,11 +14,9 @@ import pytest
 from services.perception.audio.bench import (
     OOD_VOCABULARY,
     colored_noise,
-    content_words,
     pooled_wer,
     recognise,
     recordings,
-    scene_recall,
 )
 from services.perception.audio.denoise import NoiseSuppressor, noise_spectrum
 
@@ -32,6 +30,25 @@ def recognizer():
     from services.perception.audio import make_recognizer
 
     return make_recognizer("pocketsphinx")
+
+
+NOISE_TEST = "test_scene_words_are_heard_in_10_db_noise"
+
+
+@pytest.fixture(scope="module", autouse=True)
+def noise_recall(request):
+    """The scene-word measurements in noise of the selected noise tests, started with the module
+    in processes of their own: they run while the module's other tests decode here."""
+    from tests.perception.asr_noise import NoiseJobs
+
+    kinds = [
+        item.callspec.params["kind"]
+        for item in request.session.items
+        if item.module is request.module and item.originalname == NOISE_TEST and hasattr(item, "callspec")
+    ]
+    jobs = NoiseJobs(kinds)
+    yield jobs
+    jobs.close()
 
 
 @pytest.fixture(scope="module")
@@ -134,18 +151,12 @@ def test_a_vocabulary_does_not_force_out_of_domain_speech(recognizer, items, ref
 
 @pytest.mark.slow
 @pytest.mark.parametrize("kind", ["white", "pink"])
-def test_scene_words_are_heard_in_10_db_noise(recognizer, items, refs, kind: str) -> None:
+def test_scene_words_are_heard_in_10_db_noise(noise_recall, kind: str) -> None:
     """The recordings' content words as the scene vocabulary, two noise draws at 10 dB SNR:
     the combined model hears clearly more of them than the general one, and the target is
-    75 % (missed so far: about 55 % in white and 69 % in pink noise, docs/perception.md)."""
-    vocab = content_words(refs)
-    got: dict[str, float] = {}
-    for lm in ("general", "combined"):
-        hyps, all_refs = [], []
-        for seed in range(2):
-            hyps += recognise(items, lm, vocab if lm == "combined" else [], recognizer, kind, seed)
-            all_refs += refs
-        got[lm] = scene_recall(all_refs, hyps, vocab)
+    75 % (missed so far: about 55 % in white and 69 % in pink noise, docs/perception.md).
+    The recognitions run in a process of their own (``tests/perception/asr_noise.py``)."""
+    got = noise_recall.result(kind)
     assert got["combined"] >= got["general"] + 0.1, got
     if got["combined"] < 0.75:
         pytest.xfail(f"scene words heard in 10 dB {kind} noise: {got['combined']:.2f}, target 0.75")
