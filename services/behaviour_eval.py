@@ -555,8 +555,9 @@ def run_reaction_trial(
     extra = {
         "memory": ["--no-log"],
         "reasoner": ["--backend", "rules"],
-        "motion": ["--seed", str(args.seed)],
-        "actuator": ["--backend", "sim", "--state-rate-hz", "1000"],
+        # the robot is the shipped head; the keys are this trial's own (rgs/behaviour<N>/...)
+        "motion": ["--seed", str(args.seed), "--robot-model", "head"],
+        "actuator": ["--backend", "sim", "--state-rate-hz", "1000", "--robot-model", "head"],
         "perception": [],
         "capture": [
             *("--source", "scenario", "--scenario", str(scenario_file), "--seed", str(args.seed)),
