@@ -161,10 +161,31 @@ def test_a_service_killed_mid_run_fails_the_demo_naming_it(tmp_path):
     assert "FAILED: reasoner exited with code -9" in stderr, stderr[-3000:]
 
 
+@pytest.fixture(scope="module", autouse=True)
+def unmet_demo(request, tmp_path_factory):
+    """The demo of ``test_an_expectation_not_met_fails_the_demo``, started with the module when that
+    test is selected: it needs nothing from the test while it runs, so it runs beside the others."""
+    wanted = any(
+        item.module is request.module and item.name == "test_an_expectation_not_met_fails_the_demo"
+        for item in request.session.items
+    )
+    if not wanted:
+        yield None
+        return
+    folder = tmp_path_factory.mktemp("unmet")
+    out = folder / "demo"
+    demo = Demo("--scenario", str(_scenario(folder, NEVER_THERE)), "--out", str(out), "--no-record")
+    try:
+        yield demo, out
+    finally:
+        if demo.proc.poll() is None:
+            demo.proc.kill()
+            demo.proc.wait()
+
+
 @pytest.mark.slow
-def test_an_expectation_not_met_fails_the_demo(tmp_path):
-    out = tmp_path / "demo"
-    demo = Demo("--scenario", str(_scenario(tmp_path, NEVER_THERE)), "--out", str(out), "--no-record")
+def test_an_expectation_not_met_fails_the_demo(unmet_demo):
+    demo, out = unmet_demo
     code, stdout, stderr = demo.finish()
     assert code != 0, stdout[-3000:]
     assert "Expectation NOT MET" in stdout and "FAILED: the scenario's expectation is not met" in stderr
