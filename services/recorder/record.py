@@ -28,6 +28,8 @@ from common.messages import CameraInfo, SceneObservation
 from services.recorder.channels import FoxgloveChannels
 
 log = logging.getLogger(__name__)
+# samples the subscriber's channel holds before the transport waits (never dropped by the recorder)
+CHANNEL_CAPACITY = 100_000
 
 
 def open_mcap(context: Any, path: str | Path, overwrite: bool = False, compression: str = "lz4") -> Any:
@@ -89,10 +91,20 @@ class Recorder:
         self._info_thread: threading.Thread | None = None
         self._queue: queue.SimpleQueue[tuple[str, bytes, int] | None] = queue.SimpleQueue()
         self._writer = threading.Thread(target=self._write, name="recorder-writer", daemon=True)
+        self._reader: threading.Thread | None = None
 
     def start(self) -> Recorder:
+        import zenoh
+
         self._writer.start()
-        self._sub = self.node.session.declare_subscriber(self.node.keys.everything, self._on_sample)
+        # Samples wait in Zenoh's own channel, not in a Python callback: the transport hands each one
+        # over without taking the interpreter lock, so a busy writer (decoding, JPEG encoding) never
+        # holds up the transport, where the router drops sensor samples (sent with congestion DROP).
+        self._sub = self.node.session.declare_subscriber(
+            self.node.keys.everything, zenoh.handlers.FifoChannel(CHANNEL_CAPACITY)
+        )
+        self._reader = threading.Thread(target=self._read, args=(self._sub,), name="recorder-reader", daemon=True)
+        self._reader.start()
         self._info_thread = threading.Thread(target=self._fetch_info, name="recorder-info", daemon=True)
         self._info_thread.start()
         return self
@@ -117,12 +129,16 @@ class Recorder:
                 "no capture node answered sensor/info in %.0f s: recording without a calibration", self.info_timeout_s
             )
 
+    def _read(self, subscriber: Any) -> None:
+        """Takes the samples from the subscriber's channel until it is undeclared (what it still
+        holds first) and hands them, with their arrival time, to the writer thread."""
+        for sample in subscriber:
+            self._on_sample(sample)
+
     def _on_sample(self, sample: Any) -> None:
-        """Zenoh's callback: only hands the bytes to the writer thread (a slow write never holds the
-        transport, where sensor streams would be dropped)."""
         try:
             self._queue.put((str(sample.key_expr), sample.payload.to_bytes(), time.time_ns()))
-        except Exception:  # a recorder never dies from a callback
+        except Exception:  # a recorder never dies from one sample
             log.exception("taking a sample failed")
 
     def _write(self) -> None:
@@ -166,6 +182,8 @@ class Recorder:
             except Exception:
                 log.debug("undeclare failed", exc_info=True)
             self._sub = None
+        if self._reader is not None:
+            self._reader.join(timeout=30)  # the channel's last samples
         self._queue.put(None)  # what arrived before the undeclare is written first
         self._writer.join(timeout=30)
         self._closed.set()
