@@ -6,7 +6,10 @@ replayed into them (``services.recorder.replay``) and the new gaze targets are c
 recorded ones cycle by cycle. Cycles are matched by their windows: a new scene's window end,
 moved back by the replay's stamp offset, lies within half a cycle of the recorded one. Two
 decisions agree when both hold, or both chose a target of the same category whose 3-D points lie
-within ``tolerance_m`` (without 3-D points: the same mark and label). Only the cycle decisions
+within ``tolerance_m`` (without 3-D points: the same mark and label). The replay starts at the
+first recorded window's start (``first_window_start``): perception opens its first window at the
+first colour frame it gets and chains the others from it, so the replayed windows hold the
+recorded windows' frames instead of windows shifted by when the recorder happened to start. Only the cycle decisions
 are compared (sources ``rules``, ``vlm``, ``hold``): the reasoner's reflex and pursuit targets
 between cycles carry the cycle of the tracks they came from, and which of them lands after the
 cycle decision depends on arrival timing, not on the recorded data.
@@ -55,6 +58,26 @@ def recorded_decisions(path: str | Path) -> tuple[dict[int, SceneObservation], d
         elif isinstance(message, GazeTarget) and is_cycle_decision(message):
             targets[message.cycle] = message
     return scenes, targets
+
+
+def first_window_start(path: str | Path, scenes: dict[int, SceneObservation]) -> int | None:
+    """The start (recorded stamp) of the first recorded window that began after the recording's
+    first colour frame: perception opens its first window at the first colour frame it gets and
+    chains the next ones from it, so a replay from there gives it the recorded windows."""
+    from common.codec import decode
+
+    keys = {c["topic"] for c in mcap_file.channels(path) if topic_of_key(c["topic"]) == "color"}
+    first_frame = None
+    for sample in mcap_file.raw_samples(path, keys):
+        try:
+            first_frame = decode(sample.payload, None, sample.key).stamp_ns
+        except DecodeError:
+            continue
+        break
+    if first_frame is None:
+        return None
+    starts = [s.window_start_ns for s in scenes.values() if s.window_start_ns and s.window_start_ns >= first_frame]
+    return min(starts) if starts else None
 
 
 def agree(a: GazeTarget | None, b: GazeTarget | None, tolerance_m: float = 0.25) -> bool:
@@ -196,7 +219,7 @@ def run_eval_replay(
             up_s = time.monotonic() - started
             stop = threading.Event()
             threading.Thread(target=lambda: (node.wait_until_stopped(), stop.set()), daemon=True).start()
-            result = replayer.run(stop)
+            result = replayer.run(stop, from_stamp_ns=first_window_start(path, rec_scenes))
             # the last window still closes and is reasoned about
             quiet_s = cycle_s + 3.0
             while not stop.is_set():

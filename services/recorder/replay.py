@@ -86,6 +86,7 @@ def recorded_info(path: str | Path) -> CameraInfo | None:
 class ReplayResult:
     published: dict[str, int] = field(default_factory=dict)
     skipped: int = 0
+    before_start: int = 0
     seconds: float = 0.0
     recorded_seconds: float = 0.0
     offset_ns: int = 0
@@ -95,6 +96,7 @@ class ReplayResult:
             "published": sum(self.published.values()),
             "per_topic": dict(sorted(self.published.items())),
             "skipped": self.skipped,
+            "before_start": self.before_start,
             "seconds": round(self.seconds, 3),
             "recorded_seconds": round(self.recorded_seconds, 3),
             "offset_ns": self.offset_ns,
@@ -141,7 +143,11 @@ class Replayer:
                 ok &= self._pubs[topic].wait_for_subscribers(timeout_s)
         return ok
 
-    def run(self, stop: threading.Event | None = None, lead_s: float = 0.2) -> ReplayResult:
+    def run(
+        self, stop: threading.Event | None = None, lead_s: float = 0.2, from_stamp_ns: int | None = None
+    ) -> ReplayResult:
+        """Replay until the end or ``stop``; ``from_stamp_ns``: leave out the samples stamped before
+        it (recorded stamps), so that the replay starts where a recorded window did."""
         result = ReplayResult()
         start_mono = time.monotonic() + lead_s
         start_ns = time.time_ns() + int(lead_s * 1e9)
@@ -150,12 +156,6 @@ class Replayer:
         for sample in mcap_file.raw_samples(self.path, self.keys):
             if stop is not None and stop.is_set():
                 break
-            if first is None:
-                first = sample.log_time_ns
-                result.offset_ns = start_ns - first
-                if self.info is not None:
-                    self._info_now = restamp(self.info, result.offset_ns)  # type: ignore[assignment]
-            last = sample.log_time_ns
             try:
                 message = decode(sample.payload, None, sample.key)
             except DecodeError as exc:
@@ -166,6 +166,15 @@ class Replayer:
             if topic is None or topic not in TOPICS:
                 result.skipped += 1
                 continue
+            if from_stamp_ns is not None and 0 < getattr(message, "stamp_ns", from_stamp_ns) < from_stamp_ns:
+                result.before_start += 1
+                continue
+            if first is None:
+                first = sample.log_time_ns
+                result.offset_ns = start_ns - first
+                if self.info is not None:
+                    self._info_now = restamp(self.info, result.offset_ns)  # type: ignore[assignment]
+            last = sample.log_time_ns
             due = start_mono + (sample.log_time_ns - first) / 1e9 / self.rate
             wait = due - time.monotonic()
             if wait > 0 and (stop.wait(wait) if stop is not None else time.sleep(wait)):

@@ -44,3 +44,34 @@ def test_the_recorded_decision_of_a_cycle_is_its_cycle_decision_not_a_later_refl
     assert (targets[4].source, targets[4].label) == ("rules", "alice")
     assert targets[5].source == "hold"
     assert agree(targets[4], sent[0]) and not agree(targets[4], sent[1])
+
+
+def test_a_replay_from_a_window_start_leaves_out_what_was_stamped_before_it(recorded, make_node):
+    """``rgs eval replay`` replays from the first recorded window's start (perception opens its
+    windows from the first colour frame it gets): frames stamped before it are not sent."""
+    from common.codec import decode
+    from common.messages import ColorFrame, SceneObservation
+    from services.recorder import mcap_file
+    from services.recorder.evaluate import first_window_start
+    from services.recorder.replay import Replayer, parse_topics
+
+    path = recorded[0]
+    stamps = [decode(s.payload, ColorFrame).stamp_ns for s in mcap_file.raw_samples(path, {"rgs/head/sensor/color"})]
+    start = stamps[len(stamps) // 2]
+    scenes = {
+        0: SceneObservation(cycle=0, stamp_ns=stamps[0] - 1, window_start_ns=stamps[0] - 1, window_end_ns=stamps[1]),
+        1: SceneObservation(cycle=1, stamp_ns=start, window_start_ns=start, window_end_ns=stamps[-1]),
+    }
+    assert first_window_start(path, scenes) == start  # window 0 began before the file's first frame
+    got: list[ColorFrame] = []
+    listener = make_node("listener")
+    listener.subscribe("color", ColorFrame, lambda msg, _key: got.append(msg))
+    replayer = Replayer(make_node("replay"), path, parse_topics("color"), rate=4.0)
+    assert replayer.wait_for_subscribers(["color"], 5.0)
+    result = replayer.run(from_stamp_ns=start)
+    wanted = [s for s in stamps if s >= start]
+    deadline = time.monotonic() + 10
+    while len(got) < len(wanted) and time.monotonic() < deadline:
+        time.sleep(0.02)
+    assert [m.stamp_ns - result.offset_ns for m in got] == wanted
+    assert result.published == {"color": len(wanted)} and result.before_start == len(stamps) - len(wanted)
