@@ -557,11 +557,13 @@ def run_reaction_trial(
         "reasoner": ["--backend", "rules"],
         # the robot is the shipped head; the keys are this trial's own (rgs/behaviour<N>/...)
         "motion": ["--seed", str(args.seed), "--robot-model", "head"],
-        "actuator": ["--backend", "sim", "--state-rate-hz", "1000", "--robot-model", "head"],
+        # a state every 5 ms: the first moving state of a shift is timed to 5 ms, at a fifth of 1 kHz's load
+        "actuator": ["--backend", "sim", "--state-rate-hz", "200", "--robot-model", "head"],
         "perception": [],
         "capture": [
             *("--source", "scenario", "--scenario", str(scenario_file), "--seed", str(args.seed)),
-            *("--fps", f"{fps:g}", "--realtime", "--wait-subscribers", "30"),
+            # rendered before the clock starts: the host's cores stay free, as beside a camera
+            *("--fps", f"{fps:g}", "--realtime", "--prerender", "--wait-subscribers", "30"),
         ],
     }
 
@@ -723,8 +725,9 @@ def evaluate(args: argparse.Namespace) -> dict[str, Any]:
             "intercept_ms": "20-30",
         },
         "how": {
-            "reaction_ms": "live: router, memory, reasoner (rules), motion, actuator (sim, 1 kHz states), perception "
-            "and the capture rendering simulation/scenarios/behaviour/{newcomer,speaker}.yaml in real time; onset "
+            "reaction_ms": "live: router, memory, reasoner (rules), motion, actuator (sim, states at 200 Hz), "
+            "perception and the capture playing simulation/scenarios/behaviour/{newcomer,speaker}.yaml in real time "
+            "(rendered before its clock starts, --prerender); onset "
             "(face centre into view / speech start, scenario time on the capture's clock) to the first joint state "
             "moving in the first shift toward the person (within 10 deg)"
             if reaction is not None
