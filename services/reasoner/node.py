@@ -151,6 +151,7 @@ def main(args: argparse.Namespace) -> int:
             log.info("reasoner up (%s)", "VLM " + str(reasoner.settings.model) if reasoner.client else "rules")
             node.wait_until_stopped()
             thread.join(timeout=2.0)
+            log.info("reflex stats: %s", dict(thread.reflex.stats))  # type: ignore[attr-defined]
     finally:
         reasoner.close()
         log.info("reasoner stats: %s", dict(reasoner.stats))
