@@ -262,8 +262,9 @@ class Reflex:
 
     @staticmethod
     def _speaker(people: list[TrackedPerson]) -> TrackedPerson | None:
-        """The person whose mouth moves while the voice is open (the widest open of several)."""
-        moving = [p for p in people if p.mouth_moving and p.voice]
+        """The person whose mouth moves after a voice onset (the widest open of several; the voice
+        may pause between words while the onset waits)."""
+        moving = [p for p in people if p.mouth_moving]
         if not moving:
             return None
         return max(moving, key=lambda p: p.mouth or 0.0)
