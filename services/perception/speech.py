@@ -1,7 +1,13 @@
 """Speech over cycles: who is speaking in each window and what was said in it, in time.
 
 Voice activity streams too (the default Silero backend): each chunk is scored as it comes
-(``VoiceTrack``), so the segments of a window are known when it closes.
+(``VoiceTrack``), so the segments of a window are known when it closes. The scoring runs on
+its own thread (``VoiceThread``), fed every chunk in order, so the caller (perception's frame
+worker) only queues chunks; when a window closes, the thread is asked for the segments once it
+has scored every chunk queued before the request, so a window sees exactly the segments it
+would have seen had the chunks been scored on the caller's thread. The voice thread hands each
+scored chunk, with the onset of the voiced segment in progress at it, to the recogniser's
+thread in the same order.
 
 Recognition is gated by voice: audio chunks go to a worker thread that feeds a streaming
 recogniser (pocketsphinx searches as it is fed). A stream opens only when the voice activity
@@ -55,6 +61,7 @@ from common.messages import AudioChunk
 log = logging.getLogger(__name__)
 MouthSeries = dict[str, list[tuple[int, float]]]  # track id -> [(stamp_ns, mouth openness)]
 S = 1_000_000_000
+VOICE_WAIT_S = 10.0  # longest a window waits for the voice thread to score the chunks before it
 
 
 class SpeechSettings(BaseModel):
@@ -325,6 +332,80 @@ class VoiceTrack:
 
 
 @dataclass
+class VoiceState:
+    """What the voice thread had found when a window asked: the segments since the asked
+    stamp, the onset of the one in progress (None in silence), and the seconds spent scoring
+    chunks since the previous request."""
+
+    segments: list[tuple[int, int]]
+    open_start_ns: int | None
+    busy_s: float
+
+
+class VoiceThread:
+    """The streaming voice activity detector on its own thread, fed every chunk in order.
+
+    ``audio`` queues a chunk (never blocks; nothing is dropped); the thread pushes it into the
+    ``VoiceTrack`` and then calls ``forward(stamp_ns, pcm, rate, voiced_from)`` (the
+    recogniser's gate) in the same order. ``state(since_ns)`` is answered once every chunk
+    queued before it has been scored; ``open_start_ns`` is the onset after the latest scored
+    chunk (for readers on other threads). A failure scoring a chunk is logged and counted
+    (``errors``); the chunk is then still forwarded, with the onset as it stood.
+    """
+
+    def __init__(self, track: VoiceTrack, forward=None):  # noqa: ANN001 - forward: a callable or None
+        self.track, self.forward = track, forward
+        self.errors = 0
+        self.open_start_ns: int | None = None  # onset of the segment in progress after the latest scored chunk
+        self._busy_s = 0.0
+        self.queue: queue.Queue = queue.Queue()
+        self.thread = threading.Thread(target=self._run, name="vad", daemon=True)
+        self.thread.start()
+
+    def audio(self, stamp_ns: int, pcm: np.ndarray, rate: int) -> None:
+        self.queue.put(("audio", stamp_ns, pcm, rate))
+
+    def state(self, since_ns: int) -> Future:
+        """A future of the ``VoiceState`` after every chunk queued so far."""
+        future: Future = Future()
+        self.queue.put(("state", since_ns, future))
+        return future
+
+    def stop(self) -> None:
+        self.queue.put(None)
+
+    def _run(self) -> None:
+        while True:
+            item = self.queue.get()
+            if item is None:
+                return
+            if item[0] == "state":
+                _, since_ns, future = item
+                try:
+                    state = VoiceState(self.track.segments(since_ns), self.track.open_start_ns, self._busy_s)
+                    self._busy_s = 0.0
+                    future.set_result(state)
+                except Exception as exc:  # a window without voice activity, never a dead thread
+                    log.warning("voice activity state failed (%s: %s)", type(exc).__name__, exc)
+                    future.set_exception(exc)
+                continue
+            _, stamp_ns, pcm, rate = item
+            t0 = time.perf_counter()
+            try:
+                self.track.push(stamp_ns, pcm, rate)
+            except Exception as exc:  # one chunk unscored, never the later ones
+                self.errors += 1
+                log.warning("voice activity failed on a chunk (%s: %s)", type(exc).__name__, exc)
+            self._busy_s += time.perf_counter() - t0
+            self.open_start_ns = onset = self.track.open_start_ns
+            if self.forward is not None:
+                try:
+                    self.forward(stamp_ns, pcm, rate, onset)
+                except Exception as exc:
+                    log.warning("handing a chunk to the recogniser failed (%s: %s)", type(exc).__name__, exc)
+
+
+@dataclass
 class _Stream:
     stream: object
     start_ns: int
@@ -484,8 +565,7 @@ class SpeechTracker:
         self._asr = None
         self._disabled_reason: str | None = None if self.settings.enabled else "disabled in config"
         self._open_start_ns: int | None = None
-        self._voice: VoiceTrack | None = None  # the streaming VAD (backends that stream)
-        self._vad_s = 0.0  # time spent in the streaming VAD since the last window closed
+        self._voice: VoiceThread | None = None  # the streaming VAD on its thread (backends that stream)
         self._worker: StreamWorker | None = None
         self._reported_until_ns = 0  # words ending before this were reported
         self._held: list[tuple[str, int, int]] = []  # finished words not yet reported (they end after a window)
@@ -499,9 +579,10 @@ class SpeechTracker:
         if self._vad is None:
             try:
                 self._vad = self._make_vad()
-                if self._vad.streams:
-                    self._voice = VoiceTrack(self._vad.stream, keep_s=self.settings.buffer_s)
                 self._asr = self._make_recognizer()
+                if self._vad.streams:
+                    track = VoiceTrack(self._vad.stream, keep_s=self.settings.buffer_s)
+                    self._voice = VoiceThread(track, self._to_recogniser if self._asr is not None else None)
             except Exception as exc:  # a missing audio stack disables speech, never the cycle
                 self._disabled_reason = f"{type(exc).__name__}: {exc}"
                 log.warning("speech is off: %s", self._disabled_reason)
@@ -567,40 +648,50 @@ class SpeechTracker:
                 self._asr.reset()
 
     def add(self, chunk: AudioChunk) -> None:
+        """Queue a chunk: scored by the voice thread (streaming backends), which hands it on to
+        the recogniser's thread, or straight to the recogniser's gate (webrtc)."""
         if not self.buffer.add(chunk) or not self._load():
             return
         pcm = np.frombuffer(chunk.data, dtype="<i2").astype(np.int16)
-        voiced_from = None
         if self._voice is not None:
-            t0 = time.perf_counter()
-            self._voice.push(chunk.stamp_ns, pcm, chunk.sample_rate)
-            self._vad_s += time.perf_counter() - t0
-            voiced_from = self._voice.open_start_ns
-        if self._asr is None:
-            return
+            self._voice.audio(chunk.stamp_ns, pcm, chunk.sample_rate)
+        elif self._asr is not None:
+            self._to_recogniser(chunk.stamp_ns, pcm, chunk.sample_rate, None)
+
+    def _to_recogniser(self, stamp_ns: int, pcm: np.ndarray, rate: int, voiced_from: int | None) -> None:
+        """A chunk for the recogniser's gate, with the onset of the voiced segment in progress
+        at it (VoiceGate) or None (EnergyGate); the worker starts with the first chunk."""
         if self._worker is None:
-            chunk_s = max(len(pcm), 1) / chunk.sample_rate
+            chunk_s = max(len(pcm), 1) / rate
             if self._voice is not None:
-                gate = VoiceGate(
+                gate: EnergyGate | VoiceGate = VoiceGate(
                     self.settings.pre_roll_s, keep=int(np.ceil(max(self.settings.pre_roll_s, 1.0) / chunk_s))
                 )
             else:
                 pre = int(np.ceil(max(self.settings.pre_roll_s, 0.3) / chunk_s))
                 gate = EnergyGate(self.settings.gate_db, keep=int(15.0 / chunk_s), pre_roll=pre)
-            self._worker = StreamWorker(self._stream, gate)
-            self._worker.vocabulary = self._vocabulary
-        self._worker.audio(chunk.stamp_ns, pcm, chunk.sample_rate, voiced_from)
+            worker = StreamWorker(self._stream, gate)
+            worker.vocabulary = self._vocabulary
+            self._worker = worker
+        self._worker.audio(stamp_ns, pcm, rate, voiced_from)
 
     def close_window(self, start_ns: int, end_ns: int, mouths: MouthSeries, vocabulary: list[str]) -> SpeechResult:
         """Voice activity of [start_ns, end_ns) and the words recognised in it (see module doc)."""
         result = SpeechResult()
         if not self._load() or self.buffer.sample_rate is None:
             return result
-        if self._voice is not None:  # scored as the chunks came
-            segments = self._voice.segments(start_ns - int(self.settings.max_utterance_s * S))
-            result.timings_ms["vad"] = self._vad_s * 1e3
-            self._vad_s = 0.0
-            onset = self._voice.open_start_ns
+        if self._voice is not None:  # scored as the chunks came, on the voice thread
+            t0 = time.perf_counter()
+            since_ns = start_ns - int(self.settings.max_utterance_s * S)
+            try:
+                state = self._voice.state(since_ns).result(timeout=VOICE_WAIT_S)
+            except Exception as exc:  # behind by more than VOICE_WAIT_S of scoring, or failed
+                log.warning("voice activity not ready for the window (%s): no voice in it", type(exc).__name__)
+                state = VoiceState([], None, 0.0)
+            result.timings_ms["vad"] = state.busy_s * 1e3
+            result.timings_ms["vad_wait"] = (time.perf_counter() - t0) * 1e3
+            segments = state.segments
+            onset = state.open_start_ns
             ongoing = [onset] if onset is not None and end_ns - onset < self.settings.max_utterance_s * S else []
         else:
             t0 = time.perf_counter()
@@ -691,6 +782,10 @@ class SpeechTracker:
         return texts
 
     def close(self) -> None:
+        if self._voice is not None:
+            self._voice.stop()
+            self._voice.thread.join(timeout=VOICE_WAIT_S)
+            self._voice = None
         if self._worker is not None:
             self._worker.stop()
             self._worker = None

@@ -9,6 +9,7 @@ import json
 import subprocess
 import sys
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -268,3 +269,52 @@ def test_tracker_falls_back_to_webrtc_without_the_silero_model(monkeypatch) -> N
     monkeypatch.setattr(vad, "silero_model_path", missing)
     tracker = SpeechTracker(SpeechSettings(asr="none"))
     assert tracker.active and tracker._vad.backend == "webrtc" and tracker._voice is None
+
+
+def test_voice_activity_is_scored_off_the_callers_thread_with_the_same_segments(silero) -> None:
+    """The tracker's ``add`` only queues a chunk: Silero scores it on the voice thread, and
+    each window gets the segments a VAD stream fed on the caller's thread gives at the same
+    point of the audio (no chunk lost, nothing detected differently), speech and silence both."""
+    import threading
+
+    from services.perception.speech import VoiceTrack
+
+    x, _ = in_noise("librivox-0890.wav", "pink", 10.0, seed=6, lead_s=1.0, tail_s=2.0)
+    scored_on: set[str] = set()
+
+    def stream():
+        inner = silero.stream()
+
+        class Watched:
+            def push(self, pcm, rate=RATE):  # noqa: ANN001
+                scored_on.add(threading.current_thread().name)
+                inner.push(pcm, rate)
+
+            def __getattr__(self, name):  # noqa: ANN001
+                return getattr(inner, name)
+
+        return Watched()
+
+    tracker = SpeechTracker(SpeechSettings(asr="none"))
+    tracker._make_vad = lambda: SimpleNamespace(streams=True, stream=stream, backend="silero")
+    assert tracker.active
+    reference = VoiceTrack(silero.stream, keep_s=tracker.settings.buffer_s)
+    chunk, cycle_s, i, windows = RATE * 40 // 1000, 1.0, 0, []
+    try:
+        for w in range(int(np.ceil(len(x) / RATE / cycle_s))):
+            start, end = T0 + int(w * cycle_s * S), T0 + int((w + 1) * cycle_s * S)
+            while i * chunk < len(x) and T0 + i * chunk * S // RATE < end:
+                stamp = T0 + i * chunk * S // RATE
+                pcm = x[i * chunk : (i + 1) * chunk]
+                tracker.add(AudioChunk(index=i, stamp_ns=stamp, sample_rate=RATE, data=pcm.tobytes()))
+                reference.push(stamp, pcm, RATE)
+                i += 1
+            result = tracker.close_window(start, end, {}, [])
+            since = start - int(tracker.settings.max_utterance_s * S)
+            expected = [(max(a, start), min(b, end)) for a, b in reference.segments(since) if b > start and a < end]
+            windows.append((result.voiced, expected))
+    finally:
+        tracker.close()
+    assert all(got == want for got, want in windows), windows
+    assert any(want for _, want in windows) and any(not want for _, want in windows), windows
+    assert scored_on == {"vad"}, scored_on
