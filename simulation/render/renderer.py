@@ -39,6 +39,9 @@ from simulation.render.voice import envelope, pink_noise, synthesize
 
 log = logging.getLogger(__name__)
 UP = np.array([0.0, 0.0, 1.0])
+WALL_CLEARANCE_M = (
+    0.6  # the back wall stands at least this far behind the farthest head (the table reaches 0.35 m past it)
+)
 UPPER_ARM_M, FOREARM_M = 0.29, 0.25  # shoulder-elbow, elbow-wrist of an adult
 
 
@@ -62,7 +65,7 @@ class RenderSettings(BaseModel):
     turn_s: float = Field(0.3, ge=0)
     max_turn_deg: float = 50.0  # head yaw limit on look
     max_tilt_deg: float = 40.0  # head pitch limit on look
-    wall_x: float = 3.0
+    wall_x: float = 3.0  # the back wall, moved back to stand behind the farthest person (see WALL_CLEARANCE_M)
     floor_z: float = -1.0
     table_z: float | None = None  # default: the base of the lowest object, else -0.30
     cache_dir: str | None = None
@@ -182,14 +185,19 @@ class ScenarioRenderer:
     def camera_position(self) -> np.ndarray:
         return self.camera.T_base_cam[:3, 3]
 
+    @property
+    def wall_x(self) -> float:
+        """The back wall: ``RenderSettings.wall_x``, or farther when a person stands beyond it
+        (a person behind the wall would be drawn nowhere, never seen by any camera)."""
+        farthest = max((p.head[0] for p in self.scenario.people), default=0.0)
+        return max(self.settings.wall_x, farthest + WALL_CLEARANCE_M)
+
     def static_background(self) -> Canvas:
         if self._background is None:
             xs = [o.position[0] for o in self.scenario.objects] or [0.6]
             behind = [p.head[0] + 0.35 for p in self.scenario.people]
             table_x = (max(0.15, min(xs) - 0.35), max([x + 0.45 for x in xs] + behind))
-            self._background = background(
-                self.camera, self.table_z, table_x, 0.9, self.settings.wall_x, self.settings.floor_z
-            )
+            self._background = background(self.camera, self.table_z, table_x, 0.9, self.wall_x, self.settings.floor_z)
         return self._background
 
     # ------------------------------------------------------------------ audio
