@@ -61,7 +61,7 @@ class BusConfig(BaseModel):
     # own (3 s, deploy/zenoh/board-router.json5): with the router's access control on, equal
     # leases held a session back for a whole lease after a pulled cable came back. A router
     # keeps the lease of its Zenoh config file.
-    lease_ms: int = Field(1500, ge=500, le=600_000)
+    lease_ms: int = Field(2000, ge=500, le=600_000)
     # message time is never trusted blindly (common/bus.py: safe_callback); 0 turns a check off
     stamp_ahead_s: float = Field(2.0, ge=0, allow_inf_nan=False)  # drop messages stamped further ahead of our clock
     stamp_age_s: float = Field(30.0, ge=0, allow_inf_nan=False)  # drop commands older (STAMP_AGE_TOPICS)
