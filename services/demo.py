@@ -55,15 +55,13 @@ class Recording:
     shifts: dict[int, GazeShift] = field(default_factory=dict)
     joints: list[JointState] = field(default_factory=list)
     arrived_ns: dict[tuple[str, int], int] = field(default_factory=dict)  # (kind, cycle) -> wall clock at arrival
-    between: list[Any] = field(default_factory=list)  # the reflex layer's targets and pursuit shifts (no cycle's)
+    between: list[Any] = field(default_factory=list)  # the reflex layer's targets (no cycle's decision)
     lock: threading.Lock = field(default_factory=threading.Lock)
 
     def add(self, message: Any, _key: str) -> None:
         with self.lock:
-            if (isinstance(message, GazeTarget) and message.source in ("reflex", "pursuit")) or (
-                isinstance(message, GazeShift) and message.pursuit
-            ):
-                self.between.append(message)  # between cycles: not a cycle's decision nor its shift
+            if isinstance(message, GazeTarget) and message.source in ("reflex", "pursuit"):
+                self.between.append(message)  # between cycles: not a cycle's decision
                 return
             if isinstance(message, (SceneObservation, GazeTarget)):
                 self.arrived_ns[(message.kind, message.cycle)] = time.time_ns()

@@ -10,8 +10,9 @@ A reflex target (source ``reflex``) is a target like any other. A pursuit target
 ``pursuit``, with the followed point's velocity) within ``pursuit_tolerance_deg`` of the current
 gaze becomes a smooth-pursuit shift (``GazeShift.pursuit``: the eyes follow the moving point, the
 head turns ``pursuit_head_share`` of the way towards it); farther, a saccade catches up. While a
-person is pursued, a cycle target on the same person within the fixation tolerance confirms the
-pursuit (no new shift).
+person is pursued, a cycle target on the same person near the gaze confirms the pursuit: the
+pursuit goes on (its last shift, the point moved on, under the cycle's number), the cycle's older
+point does not pull the gaze back.
 """
 
 from __future__ import annotations
@@ -24,7 +25,7 @@ import time
 from pathlib import Path
 
 from common.errors import RejectedInput
-from common.messages import GazeShift, GazeTarget, JointState
+from common.messages import GazeShift, GazeTarget, JointState, now_ns
 from services.motion.settings import Settings
 
 log = logging.getLogger(__name__)
@@ -47,7 +48,7 @@ class MotionService:
         self.pursuit_tolerance = math.radians(pursuit_tolerance_deg)
         self.pursuit_head_share, self.pursuit_lead_s = pursuit_head_share, pursuit_lead_s
         self.clock = clock
-        self._pursuing: tuple[str, float] | None = None  # (track, when) of the last pursuit shift
+        self._pursuing: tuple[str, float, GazeShift] | None = None  # (track, when, shift) of the last pursuit
         self.pursuits = 0  # pursuit shifts published
         self._rest = rest_pose
         self._lock = threading.Lock()
@@ -131,21 +132,32 @@ class MotionService:
         with self._lock:
             self._commanded = shift
             self.pursuits += 1
-            self._pursuing = (msg.track_id or "", self.clock())
+            self._pursuing = (msg.track_id or "", self.clock(), shift)
         log.debug("cycle %d: pursuit of %s at %s m/s", msg.cycle, msg.track_id, msg.velocity_3d)
         return shift
 
-    def _confirms_pursuit(self, msg: GazeTarget) -> bool:
-        """A cycle target on the person being pursued, near the gaze: the pursuit goes on."""
+    def _confirms_pursuit(self, msg: GazeTarget) -> GazeShift | None:
+        """A cycle target on the person being pursued, near the gaze: the pursuit goes on (the last
+        pursuit shift, its point moved on by its velocity, under the cycle's number); else None."""
         with self._lock:
             pursuing = self._pursuing
         if pursuing is None or msg.source == "pursuit" or not msg.track_id or msg.track_id != pursuing[0]:
-            return False
-        if self.clock() - pursuing[1] > 0.5 or msg.point_3d is None:
-            return False
+            return None
+        since = self.clock() - pursuing[1]
+        if since > 0.5 or msg.point_3d is None:
+            return None
         gaze_eye, gaze_head = self.gaze_pose()
         error = self.generator.gaze_error(gaze_eye, gaze_head, msg.point_3d)
-        return error <= max(self.fixation_tolerance, self.pursuit_tolerance)
+        if error > max(self.fixation_tolerance, self.pursuit_tolerance):
+            return None
+        last = pursuing[2]
+        velocity = last.target_velocity or (0.0, 0.0, 0.0)
+        point = tuple(float(p + v * since) for p, v in zip(last.target_point, velocity))
+        shift = last.model_copy(update={"cycle": msg.cycle, "target_point": point, "stamp_ns": now_ns()})
+        with self._lock:
+            self._commanded = shift
+            self._pursuing = (pursuing[0], self.clock(), shift)
+        return shift
 
     def on_target(self, msg: GazeTarget, key: str = "") -> GazeShift | None:
         """The shift for one target, or None (hold, or rejected with a logged reason)."""
@@ -154,9 +166,10 @@ class MotionService:
             return None
         eye, head, rest = self.current_pose()
         try:
-            if self._confirms_pursuit(msg):
+            confirmed = self._confirms_pursuit(msg)
+            if confirmed is not None:
                 log.info("cycle %d: %s confirms the pursuit of %s", msg.cycle, msg.source, msg.track_id)
-                return None
+                return confirmed
             pursuit = self._pursuit(msg, eye, head, rest)
             if pursuit is not None:
                 return pursuit

@@ -55,7 +55,9 @@ def test_a_cycle_target_on_the_pursued_person_confirms_the_pursuit():
     )
     assert service.on_target(pursuit).pursuit
     # the cycle's own point lags the walking person; the pursuit goes on without a new shift
-    assert service.on_target(GazeTarget(cycle=2, mark=1, track_id="P1", category="person", point_3d=FACE)) is None
+    confirmed = service.on_target(GazeTarget(cycle=2, mark=1, track_id="P1", category="person", point_3d=FACE))
+    assert confirmed.pursuit and confirmed.cycle == 2 and confirmed.target_velocity == (0.0, 0.5, 0.0)
+    assert confirmed.target_point[1] >= 0.05  # the pursued point (moved on), not the cycle's older one
     other = service.on_target(GazeTarget(cycle=3, mark=2, track_id="P2", category="person", point_3d=(1.3, 0.5, 0.1)))
     assert other is not None and not other.pursuit
 
