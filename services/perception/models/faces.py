@@ -5,7 +5,7 @@ Both ship inside their wheels; nothing is downloaded. Models load on first use.
 BlazeFace sees the whole frame at 192×192 (full range), so a 640×480 frame is shrunk 3.3
 times and faces under about 30 px (a person beyond 3 m) are lost. ``face_tiles`` cuts the
 frame into overlapping square tiles (256 px: shrunk 1.3 times, faces down to ~15 px, a
-person at 5 m); ``detect_in_tiles`` runs a detector on some of them and ``merge_faces``
+person at 5 m; the faintest of those get a closer look, ``confirm_small``); ``detect_in_tiles`` runs a detector on some of them and ``merge_faces``
 joins those faces with the whole-frame ones by non-maximum suppression. The tiles sit
 symmetrically, so a mirrored frame gets mirrored tiles.
 """
@@ -162,6 +162,39 @@ def detect_in_tiles(detector: FaceDetector, rgb: np.ndarray, tiles: Sequence[Til
                 continue
             kps = face.keypoints + (x0, y0) if face.keypoints is not None else None
             out.append(FaceDetection((bx0 + x0, by0 + y0, bx1 + x0, by1 + y0), face.score, kps))
+    return out
+
+
+SMALL_FACE_PX = 24  # tile faces narrower than this may be taken below the detector's score, after a closer look
+SMALL_FACE_MIN_SCORE = 0.3  # the lowest score of such a face (the closer look must then reach the usual one)
+CLOSE_LOOK_FACES = 6  # the crop of that closer look is this many face widths wide (at least half a tile)
+
+
+def confirm_small(
+    detector: FaceDetector, rgb: np.ndarray, faces: list[FaceDetection], tile_px: int
+) -> list[FaceDetection]:
+    """Small faces (under ``SMALL_FACE_PX``) that scored under the detector's own threshold in
+    their tile, kept only when ``detector`` finds them again on a crop around them
+    (``CLOSE_LOOK_FACES`` face widths, at least half a tile, so the face reaches the model at
+    least twice as large as in its tile): a face at the limit of the tile's resolution (a
+    person 4–5 m away) is found at the closer scale, the texture that looked a little like
+    one (brick, foliage, a window pane) mostly is not. The closer look's box and score stand."""
+    h, w = rgb.shape[:2]
+    out = []
+    for face in faces:
+        x0, y0, x1, y1 = face.box
+        fw = x1 - x0
+        side = int(round(max(CLOSE_LOOK_FACES * fw, tile_px / 2)))
+        cx, cy = (x0 + x1) / 2, (y0 + y1) / 2
+        cx0 = int(min(max(0, round(cx - side / 2)), max(0, w - side)))
+        cy0 = int(min(max(0, round(cy - side / 2)), max(0, h - side)))
+        crop = np.ascontiguousarray(rgb[cy0 : cy0 + side, cx0 : cx0 + side])
+        for again in detector.detect(crop):
+            box = (again.box[0] + cx0, again.box[1] + cy0, again.box[2] + cx0, again.box[3] + cy0)
+            if _overlap(face.box, box)[0] > 0.3:
+                kps = again.keypoints + (cx0, cy0) if again.keypoints is not None else None
+                out.append(FaceDetection(box, again.score, kps))
+                break
     return out
 
 

@@ -6,9 +6,13 @@ name.
 Faces are searched on the whole frame and, in turn, on ``face_tiles_per_frame`` of the
 frame's tiles (small faces; all tiles on a still image); pose is read for at most
 ``pose_per_frame`` people per frame, the least recently read first, so the cost of a frame
-stays bounded as people are added. On the final frame, confirmed people whose face was
-missed in this frame but seen within ``HOLD_S`` are kept at their last box (their tile was
-not searched this frame), and large pieces of the person mask that no face claimed become
+stays bounded as people are added. A 256 px tile reaches BlazeFace shrunk to 192 px, so a
+face of 14–15 px (a person 4.5–5 m away at 640×480) arrives at about 11 px, the model's
+limit, and often scores under its threshold: such faint small faces are looked at again on
+a crop around them, twice as large, and kept when found there (``confirm_small``). On the
+final frame, confirmed people whose face was missed in this frame
+but seen within ``HOLD_S`` or within the last sweep of the tiles are kept at their last box
+(their tile was not searched this frame), and large pieces of the person mask that no face claimed become
 body-only people (``PersonObs.face`` None: seen from behind, the face cut off or too small),
 their head estimated from the piece's top.
 """
@@ -33,7 +37,14 @@ from services.perception.models.base import (
     clip_box,
     mask_box,
 )
-from services.perception.models.faces import FACE_DETECTORS, face_tiles, merge_faces
+from services.perception.models.faces import (
+    FACE_DETECTORS,
+    SMALL_FACE_MIN_SCORE,
+    SMALL_FACE_PX,
+    confirm_small,
+    face_tiles,
+    merge_faces,
+)
 from services.perception.models.hands import HAND_MODELS
 from services.perception.models.landmarks import LANDMARK_MODELS
 from services.perception.models.masks import (
@@ -55,7 +66,7 @@ PERSON_DEPTH_BAND_M = (
 )
 BRIDGE_SCORE = 0.5  # confidence given to a face kept by the landmark model when the detector missed it
 BODY_SCORE = 0.5  # confidence of a person found by their body alone
-HOLD_S = 0.5  # a confirmed face missed in the final frame but seen this recently is kept (its tile was not searched)
+HOLD_S = 0.5  # a confirmed face missed in the final frame but seen this recently (or within a tile sweep) is kept
 POSE_BOX_S = 0.5  # a person's last pose box stands in for their body box this long
 WARM_PER_PERSON = 4  # per-person model instances made and run once at warm-up (a scene's first people take them)
 BODY_PROBE_KEY = "_body"  # the pose model instance that looks for bodies without a face
@@ -223,6 +234,14 @@ class FramePipeline:
             from common.errors import ConfigError
 
             raise ConfigError("perception.faces: a face detector is required (mediapipe or haar)")
+        # the tiles' detector also reports small faces under the usual score; they count only
+        # after a closer look by ``faces`` (``confirm_small``)
+        low = min(s.face_min_score, SMALL_FACE_MIN_SCORE)
+        self.tile_faces = (
+            _make(FACE_DETECTORS, "faces", s.faces, min_score=low, model_selection=s.face_range)
+            if low < s.face_min_score
+            else None
+        )
         self.landmarks = _make(LANDMARK_MODELS, "landmarks", s.landmarks, max_faces=s.max_people)
         self.pose = _make(POSE_MODELS, "pose", s.pose, max_people=s.max_people)
         self.hands = _make(HAND_MODELS, "hands", s.hands) if self.pose is not None else None
@@ -231,6 +250,8 @@ class FramePipeline:
         self.people_tracker = Tracker("P", max_age_s=s.person_max_age_s, min_hits=2, min_scale_px=TRACK_MIN_SCALE_PX)
         self._tile_turn = 0
         self._first_frame = True  # the first frame of a scene searches every tile (a single image, a cold start)
+        self._frames = 0  # frames analysed by ``people`` in this scene
+        self._sweep = 1  # frames one sweep of the tiles takes
         self.object_tracker = Tracker("O", max_age_s=s.object_max_age_s, min_hits=1, min_iou=0.2, max_centre_dist=0.5)
 
     # ------------------------------------------------------------------ every sampled frame
@@ -245,9 +266,11 @@ class FramePipeline:
         faces += [face for face, _ in bridged]
         ids = self.people_tracker.update([f.box for f in faces], stamp_ns)
         result.people = [PersonObs(tid, face) for face, tid in zip(faces, ids)]
+        self._frames += 1
         for person in result.people:
             track = self.people_tracker.tracks[person.track_id]
             track.data["body"], track.max_age_s = False, None
+            track.data["frame"] = self._frames
             track.data["score"] = person.score
         known = {id(face): lm for face, lm in bridged}
         if self.landmarks is not None:
@@ -277,10 +300,16 @@ class FramePipeline:
         tiles = face_tiles(w, h, self.settings.face_tile_px) if search is not None else []
         n = len(tiles) if still or self._first_frame else min(len(tiles), self.settings.face_tiles_per_frame)
         self._first_frame = False
+        per = min(len(tiles), self.settings.face_tiles_per_frame)
+        self._sweep = -(-len(tiles) // per) if per else 1
         if n:
             turn = [tiles[(self._tile_turn + k) % len(tiles)] for k in range(n)]
             self._tile_turn = (self._tile_turn + n) % len(tiles)
-            faces += search(rgb, turn)
+            found = (self.tile_faces or self.faces).detect_tiles(rgb, turn)  # type: ignore[attr-defined]
+            threshold = self.settings.face_min_score
+            faces += [f for f in found if f.score >= threshold]
+            faint = [f for f in found if f.score < threshold and f.box[2] - f.box[0] < SMALL_FACE_PX]
+            faces += confirm_small(self.faces, rgb, faint, self.settings.face_tile_px)
         faces = merge_faces(faces)
         if len(faces) <= self.settings.max_people:
             return faces
@@ -390,8 +419,9 @@ class FramePipeline:
         return result
 
     def _hold(self, result: FrameAnalysis) -> None:
-        """Confirmed face tracks missed in this frame but seen within ``HOLD_S`` stay, at their
-        last box (a small face is found only when its tile's turn comes); no landmarks or pose."""
+        """Confirmed face tracks missed in this frame but seen within ``HOLD_S`` or within the
+        last sweep of the tiles stay, at their last box (a small face is found only when its
+        tile's turn comes, and some faces lie in a single tile); no landmarks or pose."""
         tracker = self.people_tracker
         present = {p.track_id for p in result.people}
         for track in sorted(tracker.tracks.values(), key=lambda t: t.first_seen_ns):
@@ -399,7 +429,10 @@ class FramePipeline:
                 break
             if track.id in present or track.data.get("body") or track.hits < tracker.min_hits:
                 continue
-            if track.first_seen_ns > result.stamp_ns or abs(track.age_s(result.stamp_ns)) > HOLD_S:
+            if track.first_seen_ns > result.stamp_ns:
+                continue
+            in_sweep = self._frames - int(track.data.get("frame", -(10**9))) < self._sweep
+            if abs(track.age_s(result.stamp_ns)) > HOLD_S and not in_sweep:
                 continue
             face = FaceDetection(track.box, float(track.data.get("score", BRIDGE_SCORE)))
             result.people.append(PersonObs(track.id, face, body_box=track.data.get("body_box")))
@@ -452,6 +485,7 @@ class FramePipeline:
         self.object_tracker = Tracker("O", max_age_s=s.object_max_age_s, min_hits=1, min_iou=0.2, max_centre_dist=0.5)
         self._tile_turn = 0
         self._first_frame = True  # the first frame of a scene searches every tile (a single image, a cold start)
+        self._frames = 0
         if self.landmarks is not None:
             self.landmarks.forget(set())
 
@@ -461,6 +495,8 @@ class FramePipeline:
 
         grey = np.full((height, width, 3), 127, dtype=np.uint8)
         self.faces.detect(grey)
+        if self.tile_faces is not None:
+            self.tile_faces.detect(grey[:256, :256])
         box = (width * 0.4, height * 0.2, width * 0.6, height * 0.45)
         for model in (self.landmarks, self.pose):
             if model is None:
@@ -487,7 +523,7 @@ class FramePipeline:
             self.objects.detect(grey, depth, PinholeCamera(width, height, 500.0, 500.0, width / 2, height / 2), None)
 
     def close(self) -> None:
-        for model in (self.faces, self.landmarks, self.pose, self.hands, self.masks, self.objects):
+        for model in (self.faces, self.tile_faces, self.landmarks, self.pose, self.hands, self.masks, self.objects):
             if model is not None and hasattr(model, "close"):
                 model.close()
 
