@@ -9,9 +9,10 @@ people:
   - {id: alice, head: [1.2, 0.3, 0.15], present_from: 0, present_until: null}
 objects:
   - {id: cup, label: red cup, position: [0.6, -0.2, -0.25]}
-events:                       # actions: enter, leave, speak, point, look, wave
+events:                       # actions: enter, leave, speak, point, look, wave, move
   - {cycle: 3, actor: alice, action: point, target: cup}
   - {cycle: 3, actor: alice, action: speak, text: "look at the red cup", duration: 2}
+  - {cycle: 5, actor: alice, action: move, to: [1.2, -0.3, 0.15], speed_mps: 0.5}
 expect: {t0: 3, target: cup}  # cue onset cycle; whom/what a human would look at
 ```
 
@@ -19,10 +20,18 @@ Positions are metres in the robot base frame (x forward, y left, z up); ``head``
 centre. ``present_from`` later than 0 is an entrance (an ``enter`` event at cycle c is the
 same as ``present_from: c``; a ``leave`` event the same as ``present_until: c``). A person is
 present in cycles ``present_from <= t < present_until``. ``duration`` (cycles) defaults to 1.
+
+``move`` walks a person's face centre in a straight line, at constant speed, from where it is
+when the cycle starts to ``to`` (m, base frame): at ``speed_mps`` (m/s) when given, else over
+``duration`` cycles. The person stays at ``to`` afterwards (a later ``move`` starts there). Moves
+of one person must not overlap in time. ``head`` is where the person is before their first
+move; ``Scenario.head_at(pid, t)`` is where they are ``t`` seconds into the scenario, the
+position the renderer draws and the observation simulator sees (at the end of each cycle).
 """
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 from typing import Literal
 
@@ -31,7 +40,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_valida
 
 from common.errors import ConfigError, describe_validation
 
-Action = Literal["enter", "leave", "speak", "point", "look", "wave"]
+Action = Literal["enter", "leave", "speak", "point", "look", "wave", "move"]
 TARGETED = ("point", "look")
 
 
@@ -62,6 +71,8 @@ class ScenarioEvent(_Strict):
     target: str | None = None
     text: str | None = None
     duration: int = Field(1, ge=1)
+    to: tuple[float, float, float] | None = None  # move: destination of the face centre (m)
+    speed_mps: float | None = Field(None, gt=0)  # move: walking speed; else over ``duration`` cycles
 
     def active(self, cycle: int) -> bool:
         return self.cycle <= cycle < self.cycle + self.duration
@@ -102,6 +113,17 @@ class Scenario(_Strict):
                 raise ValueError(f"{where}.target: unknown id {ev.target!r}")
             if ev.action == "speak" and not (ev.text and ev.text.strip()):
                 raise ValueError(f"{where}.text: speak needs a text")
+            if ev.action == "move" and ev.to is None:
+                raise ValueError(f"{where}.to: move needs a destination [x, y, z]")
+            if ev.action != "move" and (ev.to is not None or ev.speed_mps is not None):
+                field = "to" if ev.to is not None else "speed_mps"
+                raise ValueError(f"{where}.{field}: only a move has a {field}")
+        last_end: dict[str, float] = {}
+        for start, end, ev, _, _ in self.moves():
+            n = self.events.index(ev)
+            if start < last_end.get(ev.actor, -1.0) - 1e-9:
+                raise ValueError(f"events[{n}].cycle: {ev.actor} is still moving at cycle {ev.cycle}")
+            last_end[ev.actor] = end
         if self.expect is not None:
             if self.expect.target not in ids:
                 raise ValueError(f"expect.target: unknown id {self.expect.target!r}")
@@ -125,6 +147,44 @@ class Scenario(_Strict):
         if o is None:
             raise KeyError(entity_id)
         return o.position
+
+    def moves(self) -> list[tuple[float, float, ScenarioEvent, tuple[float, float, float], tuple[float, float, float]]]:
+        """Every move as (start s, end s, event, from, to), in time order, each from where the
+        person stands when it starts."""
+        at = {p.id: p.head for p in self.people}
+        out = []
+        for ev in sorted((e for e in self.events if e.action == "move"), key=lambda e: e.cycle):
+            assert ev.to is not None
+            start = ev.cycle * self.cycle_s
+            src = at[ev.actor]
+            dist = math.dist(src, ev.to)
+            span = dist / ev.speed_mps if ev.speed_mps is not None else ev.duration * self.cycle_s
+            out.append((start, start + span, ev, src, ev.to))
+            at[ev.actor] = ev.to
+        return out
+
+    def head_at(self, pid: str, t: float) -> tuple[float, float, float]:
+        """A person's face centre ``t`` seconds into the scenario (moves interpolated linearly)."""
+        person = self.person(pid)
+        if person is None:
+            raise KeyError(pid)
+        here = person.head
+        for start, end, ev, src, dst in self.moves():
+            if ev.actor != pid or t < start:
+                continue
+            if t >= end or end <= start:
+                here = dst
+                continue
+            f = (t - start) / (end - start)
+            return (src[0] + f * (dst[0] - src[0]), src[1] + f * (dst[1] - src[1]), src[2] + f * (dst[2] - src[2]))
+        return here
+
+    def head_positions(self, pid: str) -> list[tuple[float, float, float]]:
+        """Every place a person stands: ``head`` and each move's destination."""
+        person = self.person(pid)
+        if person is None:
+            raise KeyError(pid)
+        return [person.head, *(dst for _, _, ev, _, dst in self.moves() if ev.actor == pid)]
 
     def presence(self, pid: str) -> tuple[int, int]:
         """[first, end) cycles in which a person is in the scene (enter/leave events included)."""

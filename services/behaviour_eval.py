@@ -388,6 +388,9 @@ def pursuit_error(seeds: int = 3, **kw: Any) -> dict[str, Any]:
 
 SCENARIO_DIR = Path(__file__).resolve().parent.parent / "simulation" / "scenarios" / "behaviour"
 REACTION_SCENARIOS = {"newcomer": SCENARIO_DIR / "newcomer.yaml", "speaker": SCENARIO_DIR / "speaker.yaml"}
+WALK_SCENARIO = SCENARIO_DIR / "walk.yaml"
+LIVE_SCENARIOS = {**REACTION_SCENARIOS, "walk": WALK_SCENARIO}
+PURSUIT_SETTLE_S = 0.5  # pursuit error counts from this long after a walk starts (as in pursuit_run)
 LIVE_SERVICES = ("memory", "reasoner", "motion", "actuator", "perception")
 TOWARD_DEG = 10.0  # a shift whose target point lies this close to the person's face goes toward them
 MAX_REACTION_S = 4.0  # an onset with no eye movement toward the person this long after it is missed
@@ -416,7 +419,7 @@ def scenario_onsets(scenario: Any, kind: str, fps: float = 15.0) -> list[Onset]:
         offset = renderer._presence_offset(pid, t)  # the renderer's own walk-in
         if offset is None:
             return None
-        head = np.asarray(scenario.person(pid).head, float)
+        head = np.asarray(scenario.head_at(pid, t), float)
         return tuple(float(v) for v in head + np.array([0.0, (1.0 if head[1] >= 0 else -1.0) * offset, 0.0]))
 
     def track(pid: str, t0: float) -> tuple[tuple[float, float, float], ...]:
@@ -449,6 +452,22 @@ def scenario_onsets(scenario: Any, kind: str, fps: float = 15.0) -> list[Onset]:
     else:
         raise ValueError(f"unknown onset kind {kind!r}")
     return onsets
+
+
+def live_pursuit_errors(scenario: Any, origin_ns: int, joints: list[Any], eye_offset: Any) -> list[float]:
+    """Angles (deg) between the gaze ray of each joint state and the face centre the renderer
+    draws at that state's scenario time (``Scenario.head_at``), while a person walks: from
+    ``PURSUIT_SETTLE_S`` after a move starts to its end. The walker is the move's actor."""
+    spans = [(start, end, ev.actor) for start, end, ev, _, _ in scenario.moves()]
+    errors = []
+    for j in joints:
+        t = (j.stamp_ns - origin_ns) / 1e9
+        for start, end, pid in spans:
+            if start + PURSUIT_SETTLE_S <= t <= end:
+                origin, direction = gaze_of(j, eye_offset)
+                errors.append(_angle_deg(direction, np.asarray(scenario.head_at(pid, t)) - origin))
+                break
+    return errors
 
 
 class LiveRecord:
@@ -607,7 +626,12 @@ def run_reaction_trial(
         raise RgsError(f"{scenario.name} ({mode}): perception published no tracks (see {logs / 'perception.log'})")
     origin = int(np.min(origins))  # the least delayed: a frame's stamp is its capture time
     eye_offset = load_robot("head").eye_offset_m
-    reactions = [reaction_of(o, origin, shifts, joints, eye_offset) for o in scenario_onsets(scenario, kind, fps)]
+    if kind == "walk":
+        errors = live_pursuit_errors(scenario, origin, joints, eye_offset)
+        reactions: list[dict[str, Any]] = []
+    else:
+        errors = []
+        reactions = [reaction_of(o, origin, shifts, joints, eye_offset) for o in scenario_onsets(scenario, kind, fps)]
     sources: dict[str, int] = {}
     for t in targets:
         sources[t.source] = sources.get(t.source, 0) + 1
@@ -616,6 +640,7 @@ def run_reaction_trial(
         "kind": kind,
         "mode": mode,
         "reactions": reactions,
+        "pursuit_errors_deg": errors,
         "targets_by_source": sources,
         "shifts": len(shifts),
         "pursuit_shifts": sum(bool(s.pursuit) for s in shifts),
@@ -644,27 +669,32 @@ def reaction_live(args: argparse.Namespace, out: Path) -> dict[str, Any]:
         session = open_session(BusConfig(connect=[endpoint]))
         try:
             for _ in range(args.repeats):
-                for kind in args.onsets:
+                for kind in args.kinds:
                     for mode in ("reflex", "cycle"):
                         n += 1
                         try:
                             trial = run_reaction_trial(
-                                session, endpoint, kind, REACTION_SCENARIOS[kind], mode, n, out, args
+                                session, endpoint, kind, LIVE_SCENARIOS[kind], mode, n, out, args
                             )
                         except RgsError as exc:  # one failed trial is reported; the others still count
                             log.error("trial %d (%s, %s) failed: %s", n, kind, mode, exc)
                             trials.append({"kind": kind, "mode": mode, "error": str(exc), "reactions": []})
                             continue
                         trials.append(trial)
-                        got = [r["ms"] for r in trial["reactions"] if r["ms"] is not None]
-                        print(f"[{n}] {kind} {mode}: reactions ms {got}", flush=True)
+                        if kind == "walk":
+                            e = trial["pursuit_errors_deg"]
+                            got_e = f"p50 {np.percentile(e, 50):.2f} p95 {np.percentile(e, 95):.2f}" if e else "none"
+                            print(f"[{n}] walk {mode}: pursuit error deg {got_e}", flush=True)
+                        else:
+                            got = [r["ms"] for r in trial["reactions"] if r["ms"] is not None]
+                            print(f"[{n}] {kind} {mode}: reactions ms {got}", flush=True)
         finally:
             session.close()
     finally:
         stop_all(procs)
     result: dict[str, Any] = {"reflex": {}, "cycle": {}}
     for mode in ("reflex", "cycle"):
-        for kind in args.onsets:
+        for kind in (k for k in args.kinds if k != "walk"):
             rows = [r for t in trials if t["mode"] == mode and t["kind"] == kind for r in t["reactions"]]
             ms = [r["ms"] for r in rows if r["ms"] is not None]
             p = percentiles(ms)
@@ -677,7 +707,28 @@ def reaction_live(args: argparse.Namespace, out: Path) -> dict[str, Any]:
                 "already_looking": sum(bool(r.get("already")) for r in rows),
                 "failed_trials": sum("error" in t for t in trials if t["mode"] == mode and t["kind"] == kind),
             }
+    for mode in ("reflex", "cycle"):
+        if "walk" in args.kinds:
+            errors = [
+                e for t in trials if t["mode"] == mode and t["kind"] == "walk" for e in t.get("pursuit_errors_deg", [])
+            ]
+            p = percentiles(errors)
+            result[mode]["walk"] = {
+                "p50": p["p50"],
+                "p95": p["p95"],
+                "max": p["max"],
+                "n": p["n"],
+                "failed_trials": sum("error" in t for t in trials if t["mode"] == mode and t["kind"] == "walk"),
+            }
     result["load_average"] = [round(v, 2) for v in os.getloadavg()]
+    for t in trials:  # the per-sample errors are summarised above
+        if t.get("pursuit_errors_deg"):
+            e = np.asarray(t["pursuit_errors_deg"])
+            t["pursuit_errors_deg"] = {
+                "p50": float(np.percentile(e, 50)),
+                "p95": float(np.percentile(e, 95)),
+                "n": len(e),
+            }
     result["trials"] = trials
     return result
 
@@ -700,21 +751,32 @@ def evaluate(args: argparse.Namespace) -> dict[str, Any]:
     keys = ("slope_ms_per_deg", "intercept_ms", "peak_velocity_deg_s", "half_time_share")
 
     def figures(mode: str) -> dict[str, Any] | None:
-        if reaction is None:
+        if reaction is None or not any(k != "walk" for k in reaction[mode]):
             return None
-        return {k: {"p50": v["p50"], "p95": v["p95"]} for k, v in reaction[mode].items()}
+        return {k: {"p50": v["p50"], "p95": v["p95"]} for k, v in reaction[mode].items() if k != "walk"}
+
+    def pursuit_figures(mode: str) -> dict[str, Any]:
+        if reaction is not None and "walk" in reaction[mode]:
+            w = reaction[mode]["walk"]
+            return {"p50": w["p50"], "p95": w["p95"], "live": True}
+        key = "pursuit" if mode == "reflex" else "cycle"
+        return {"p50": pursuit[key]["p50"], "p95": pursuit[key]["p95"], "live": False}
+
+    live_pursuit = reaction is not None and "walk" in reaction["reflex"]
 
     return {
         "reaction_ms": figures("reflex"),
         "fixation_drift_deg": fixation["drift_deg"],
-        "pursuit_error_deg": {"p50": pursuit["pursuit"]["p50"], "p95": pursuit["pursuit"]["p95"]},
+        "pursuit_error_deg": pursuit_figures("reflex"),
+        "pursuit_error_in_process_deg": {"p50": pursuit["pursuit"]["p50"], "p95": pursuit["pursuit"]["p95"]},
         "saccade_main_sequence": {k: ours[k] for k in keys},
         "baseline": {  # today's behaviour before this work, measured in the same run
             "what": "fixation off (fixation_tolerance_deg 0); symmetric minimum-jerk saccades (saccade_profile "
             "min_jerk); cycle-only gaze (reasoner.reflex enabled and pursuit off)",
             "reaction_ms": figures("cycle"),
             "fixation_drift_deg": drift_baseline["drift_deg"],
-            "pursuit_error_deg": {"p50": pursuit["cycle"]["p50"], "p95": pursuit["cycle"]["p95"]},
+            "pursuit_error_deg": pursuit_figures("cycle"),
+            "pursuit_error_in_process_deg": {"p50": pursuit["cycle"]["p50"], "p95": pursuit["cycle"]["p95"]},
             "saccade_main_sequence": {k: baseline[k] for k in keys},
         },
         "targets": {
@@ -732,7 +794,13 @@ def evaluate(args: argparse.Namespace) -> dict[str, Any]:
             "moving in the first shift toward the person (within 10 deg)"
             if reaction is not None
             else "not measured (--no-live)",
-            "pursuit_error_deg": "in process: the reflex layer, the motion service's logic and the actuator's "
+            "pursuit_error_deg": "live: the same services and capture playing simulation/scenarios/behaviour/walk.yaml "
+            "(one person 1.5 m ahead walking sideways at 0.5 m/s, there and back); the angle between the gaze ray of "
+            "every joint state (200 Hz) and the rendered face centre at that state's scenario time, from "
+            f"{PURSUIT_SETTLE_S:g} s after each walk starts to its end"
+            if live_pursuit
+            else "not measured live (--no-live or walk not in --onsets); see pursuit_error_in_process_deg",
+            "pursuit_error_in_process_deg": "in process: the reflex layer, the motion service's logic and the actuator's "
             f"controller on one fake clock; tracks at 10 Hz, {args.track_latency:g} s late, 1 cm noise; the cycle "
             "decides every 1.5 s, 0.3 s after its window",
         },
@@ -747,7 +815,7 @@ def evaluate(args: argparse.Namespace) -> dict[str, Any]:
         "command": "rgs eval behaviour "
         + " ".join(f"--{k} {getattr(args, k)}" for k in ("cycles", "tolerance", "jitter", "threshold", "seed"))
         + ("" if args.live else " --no-live")
-        + (f" --repeats {args.repeats} --onsets {' '.join(args.onsets)}" if args.live else ""),
+        + (f" --repeats {args.repeats} --onsets {' '.join(args.kinds)}" if args.live else ""),
     }
 
 
@@ -787,7 +855,7 @@ def cmd_eval_behaviour(args: argparse.Namespace) -> int:
                 )
         pe, pb = result["pursuit_error_deg"], result["baseline"]["pursuit_error_deg"]
         print(
-            f"pursuit error: p50 {pe['p50']:.2f} deg, p95 {pe['p95']:.2f} deg (cycle only: {pb['p50']:.1f} / {pb['p95']:.1f})"
+            f"pursuit error ({'live' if pe['live'] else 'in process'}): p50 {pe['p50']:.2f} deg, p95 {pe['p95']:.2f} deg (cycle only: {pb['p50']:.1f} / {pb['p95']:.1f})"
         )
         print(
             f"fixation drift over {args.cycles} cycles: {result['fixation_drift_deg']:.3f} deg "
@@ -819,9 +887,10 @@ def register(cli: Any) -> None:
     p.add_argument(
         "--onsets",
         nargs="+",
-        choices=sorted(REACTION_SCENARIOS),
-        default=sorted(REACTION_SCENARIOS),
-        help="live trials",
+        dest="kinds",
+        choices=sorted(LIVE_SCENARIOS),
+        default=sorted(LIVE_SCENARIOS),
+        help="live trials (walk: the pursuit of a walking person)",
     )
     p.add_argument("--repeats", type=int, default=1, help="live trials of each scenario and mode")
     p.add_argument("--fps", type=float, default=15.0, help="frame rate of the rendered scenarios")

@@ -45,7 +45,8 @@ class Detections:
         for person in self.scenario.people:
             if not self._present(person.id, cycle) or d.chance(n.miss_person):
                 continue
-            view = self.camera.person_view(person.id, person.head, d.uniform(n.person_confidence))
+            head = self.scenario.head_at(person.id, (cycle + 1) * self.scenario.cycle_s)  # the final frame
+            view = self.camera.person_view(person.id, head, d.uniform(n.person_confidence))
             if view is not None:
                 views.append(view)
         for obj in self.scenario.objects:

@@ -174,12 +174,13 @@ class ScenarioRenderer:
         x, y, _ = obj.position
         return np.array([x, y, self.table_z + self._object_height(obj) / 2], dtype=np.float64)
 
-    def target_position(self, entity_id: str) -> np.ndarray:
-        """What a look or point aims at: a person's face centre or an object's drawn centre."""
+    def target_position(self, entity_id: str, t: float = 0.0) -> np.ndarray:
+        """What a look or point aims at: a person's face centre (where they are at ``t``) or an
+        object's drawn centre."""
         obj = next((o for o in self.scenario.objects if o.id == entity_id), None)
         if obj is not None:
             return self.object_position(obj)
-        return np.asarray(self.scenario.position_of(entity_id), dtype=np.float64)
+        return np.asarray(self.scenario.head_at(entity_id, t), dtype=np.float64)
 
     @property
     def camera_position(self) -> np.ndarray:
@@ -189,13 +190,13 @@ class ScenarioRenderer:
     def wall_x(self) -> float:
         """The back wall: ``RenderSettings.wall_x``, or farther when a person stands beyond it
         (a person behind the wall would be drawn nowhere, never seen by any camera)."""
-        farthest = max((p.head[0] for p in self.scenario.people), default=0.0)
+        farthest = max((h[0] for p in self.scenario.people for h in self.scenario.head_positions(p.id)), default=0.0)
         return max(self.settings.wall_x, farthest + WALL_CLEARANCE_M)
 
     def static_background(self) -> Canvas:
         if self._background is None:
             xs = [o.position[0] for o in self.scenario.objects] or [0.6]
-            behind = [p.head[0] + 0.35 for p in self.scenario.people]
+            behind = [h[0] + 0.35 for p in self.scenario.people for h in self.scenario.head_positions(p.id)]
             table_x = (max(0.15, min(xs) - 0.35), max([x + 0.45 for x in xs] + behind))
             self._background = background(self.camera, self.table_z, table_x, 0.9, self.wall_x, self.settings.floor_z)
         return self._background
@@ -232,8 +233,8 @@ class ScenarioRenderer:
             pcm = synthesize(ev.text or "", s.voice, 38 + 14 * (who % 4), s.speed_wpm, s.cache_dir)
             x = pcm.astype(np.float64) / 32768.0
             rms = float(np.sqrt(np.mean(x[np.abs(x) > 0.01] ** 2))) if np.any(np.abs(x) > 0.01) else 1.0
-            dist = max(float(np.linalg.norm(np.asarray(sc.person(ev.actor).head) - self.camera_position)), 0.3)  # type: ignore[union-attr]
             start = ev.cycle * sc.cycle_s + s.speech_onset_s
+            dist = max(float(np.linalg.norm(np.asarray(sc.head_at(ev.actor, start)) - self.camera_position)), 0.3)
             a = int(round(start * BUS_RATE))
             seg = x[: max(0, n - a)] * (10 ** (s.speech_dbfs / 20) / rms / dist)
             track[a : a + len(seg)] += seg
@@ -274,7 +275,7 @@ class ScenarioRenderer:
         away = _unit(head - self.camera_position)  # view z: from the camera through the face
         right = _unit(board.right - float(board.right @ away) * away)
         down = np.cross(away, right)
-        d = _unit(self.target_position(ev.target) - head)
+        d = _unit(self.target_position(ev.target, t) - head)
         yaw, pitch = angles_of(np.array([d @ right, d @ down, d @ away]))
         s, turn = self.settings, self.settings.turn_s
         progress = min(_ease(since / turn), _ease(left / turn)) if turn else 1.0
@@ -308,7 +309,7 @@ class ScenarioRenderer:
         offset = self._presence_offset(person.id, t)
         if offset is None:
             return
-        head = np.asarray(person.head, dtype=np.float64)
+        head = np.asarray(self.scenario.head_at(person.id, t), dtype=np.float64)
         side = 1.0 if head[1] >= 0 else -1.0
         head = head + np.array([0.0, side * offset, 0.0])
         variant = index
@@ -332,7 +333,7 @@ class ScenarioRenderer:
         point = self._active(pid, "point", t)
         if point is not None:
             ev, since, left = point
-            target = self.target_position(ev.target)
+            target = self.target_position(ev.target, t)
             head_u = self.camera.project(board.origin)[0]
             which = "image_left" if self.camera.project(target)[0] < head_u else "image_right"
             shoulder = self._shoulder(board, normal, which)
@@ -421,7 +422,7 @@ class ScenarioRenderer:
             for i, o in enumerate(self.scenario.objects)
         ]
         items += [
-            (float(np.linalg.norm(np.asarray(p.head) - cam_pos)), "person", i)
+            (float(np.linalg.norm(np.asarray(self.scenario.head_at(p.id, t)) - cam_pos)), "person", i)
             for i, p in enumerate(self.scenario.people)
         ]
         for _, kind, i in sorted(items, reverse=True):  # far to near, so soft edges blend right
