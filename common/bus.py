@@ -84,8 +84,7 @@ def zenoh_config(bus: BusConfig) -> zenoh.Config:
     _insert(cfg, "transport/shared_memory/enabled", bus.shared_memory)
     init_ms, max_ms = bus.retry_ms
     _insert(cfg, "connect/retry", {"period_init_ms": init_ms, "period_max_ms": max_ms, "period_increase_factor": 1.5})
-    if bus.mode != "router":
-        _insert(cfg, "transport/link/tx/lease", bus.lease_ms)
+    _insert(cfg, "transport/link/tx/lease", bus.lease_ms)
     _apply_security(cfg, bus)
     return cfg
 

@@ -103,8 +103,8 @@ def test_config_translation_and_errors(tmp_path):
     slow = zenoh_config(BusConfig(connect=["tcp/127.0.0.1:7447"], lease_ms=20_000, retry_ms=(200, 2000)))
     assert int(slow.get_json("transport/link/tx/lease")) == 20_000
     assert json.loads(slow.get_json("connect/retry"))["period_init_ms"] == 200
-    router = zenoh_config(BusConfig(mode="router", connect=[], listen=["tcp/127.0.0.1:7447"], lease_ms=700))
-    assert int(router.get_json("transport/link/tx/lease")) != 700  # a router keeps its own file's lease
+    router = zenoh_config(BusConfig(mode="router", connect=[], listen=["tcp/127.0.0.1:7447"]))
+    assert int(router.get_json("transport/link/tx/lease")) == BusConfig().lease_ms  # the same on both ends
     with pytest.raises(ConfigError, match="password_file"):
         zenoh_config(BusConfig(user="pc"))
     pw = tmp_path / "pw"
