@@ -481,10 +481,11 @@ class LiveRecord:
         self.shifts: list[Any] = []
         self.joints: list[Any] = []
         self.origins: list[int] = []  # capture start (ns) from each tracks message: stamp - index / fps
+        self.tracks: list[tuple[int, Any]] = []  # (arrival here, ns; the message)
         self.fps = 15.0
 
     def add(self, message: Any, _key: str) -> None:
-        from common.messages import GazeShift, GazeTarget, JointState, PeopleTracks
+        from common.messages import GazeShift, GazeTarget, JointState, PeopleTracks, now_ns
 
         with self.lock:
             if isinstance(message, JointState):
@@ -494,6 +495,7 @@ class LiveRecord:
             elif isinstance(message, GazeTarget):
                 self.targets.append(message)
             elif isinstance(message, PeopleTracks):
+                self.tracks.append((now_ns(), message))
                 self.origins.append(message.stamp_ns - round(message.frame_index * 1e9 / self.fps))
 
 
@@ -538,8 +540,52 @@ def reaction_of(onset: Onset, origin_ns: int, shifts: list[Any], joints: list[An
             "already": False,
             "shift_cycle": shift.cycle,
             "pursuit": bool(shift.pursuit),
+            "shift_ns": shift.stamp_ns,
+            "moving_ns": moving.stamp_ns,
         }
     return {"person": onset.person, "t_s": onset.t_s, "ms": None, "already": False, "missed": True}
+
+
+STAGES = ("sample", "perception", "reasoner", "motion", "actuator")
+NEAR_FACE_M = 0.3  # a tracked face this close to the onset's person is theirs
+
+
+def reaction_stages(
+    onset: Onset, origin_ns: int, reaction: dict[str, Any], tracks: list[tuple[int, Any]], targets: list[Any]
+) -> dict[str, Any] | None:
+    """Where one reaction's time goes (ms), from the stamps the trial has: ``sample`` onset → the
+    capture stamp of the first tracks frame that shows it (newcomer: the person's face tracked;
+    speaker: voice open and the person's mouth moving, what the reflex waits for); ``perception``
+    that frame's stamp → its tracks message here; ``reasoner`` → the last gaze target before
+    the shift (its ``source`` said); ``motion`` → the shift; ``actuator`` → the first moving
+    joint state. None when there was no reaction. The stages add up to the reaction time."""
+    if reaction.get("ms") is None or "shift_ns" not in reaction:
+        return None
+    t_on = origin_ns + round(onset.t_s * 1e9)
+
+    def shows(msg: Any) -> bool:
+        k = min(max(int((msg.stamp_ns - t_on) / 1e8), 0), len(onset.face) - 1)
+        face = np.asarray(onset.face[k])
+        for p in msg.people:
+            if p.face_3d is None or float(np.linalg.norm(np.asarray(p.face_3d) - face)) > NEAR_FACE_M:
+                continue
+            if onset.kind == "newcomer" or (p.voice and p.mouth_moving):
+                return True
+        return False
+
+    seen = next(
+        ((arrival, m) for arrival, m in sorted(tracks, key=lambda x: x[1].stamp_ns) if m.stamp_ns >= t_on and shows(m)),
+        None,
+    )
+    target = max((t for t in targets if t.stamp_ns <= reaction["shift_ns"]), key=lambda t: t.stamp_ns, default=None)
+    if seen is None or target is None:
+        return None
+    arrival, msg = seen
+    marks = [t_on, msg.stamp_ns, arrival, target.stamp_ns, reaction["shift_ns"], reaction["moving_ns"]]
+    out: dict[str, Any] = {name: round((b - a) / 1e6, 1) for name, a, b in zip(STAGES, marks, marks[1:])}
+    out["target_source"] = target.source
+    out["reflex_pending_ms"] = round(target.latency_s * 1e3, 1)  # of the reasoner stage: the onset held pending
+    return out
 
 
 def run_reaction_trial(
@@ -622,6 +668,7 @@ def run_reaction_trial(
         joints = sorted(record.joints, key=lambda m: m.stamp_ns)
         targets = list(record.targets)
         origins = list(record.origins)
+        tracks = list(record.tracks)
     if not origins:
         raise RgsError(f"{scenario.name} ({mode}): perception published no tracks (see {logs / 'perception.log'})")
     origin = int(np.min(origins))  # the least delayed: a frame's stamp is its capture time
@@ -631,7 +678,11 @@ def run_reaction_trial(
         reactions: list[dict[str, Any]] = []
     else:
         errors = []
-        reactions = [reaction_of(o, origin, shifts, joints, eye_offset) for o in scenario_onsets(scenario, kind, fps)]
+        reactions = []
+        for onset in scenario_onsets(scenario, kind, fps):
+            r = reaction_of(onset, origin, shifts, joints, eye_offset)
+            r["stages_ms"] = reaction_stages(onset, origin, r, tracks, targets)
+            reactions.append(r)
     sources: dict[str, int] = {}
     for t in targets:
         sources[t.source] = sources.get(t.source, 0) + 1
@@ -706,6 +757,12 @@ def reaction_live(args: argparse.Namespace, out: Path) -> dict[str, Any]:
                 "missed": sum(bool(r.get("missed")) for r in rows),
                 "already_looking": sum(bool(r.get("already")) for r in rows),
                 "failed_trials": sum("error" in t for t in trials if t["mode"] == mode and t["kind"] == kind),
+                "stages_ms_p50": {
+                    name: float(np.median(v))
+                    if (v := [r["stages_ms"][name] for r in rows if r.get("stages_ms")])
+                    else None
+                    for name in STAGES
+                },
             }
     for mode in ("reflex", "cycle"):
         if "walk" in args.kinds:
