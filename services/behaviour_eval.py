@@ -19,10 +19,14 @@
   in, or when speech starts (scenario time on the capture's clock: the tracks' frame stamps); the
   reaction ends at the first joint state of the actuator moving in the first shift whose target
   lies within 10° of that person's face. An onset while the gaze is already on the person counts
-  as ``already_looking``; one with no such movement within 4 s as ``missed``.
-* **Pursuit error**: a person walking sideways (0.5 m/s, 1.5 m away) while looked at, through the
-  reflex layer, the motion service's logic and the actuator's controller on one fake clock (see
-  ``pursuit_run``); the angle between the executed gaze ray and the face. Baseline: pursuit off.
+  as ``already_looking``; one with no such movement within 4 s as ``missed``. Each reaction is
+  split into stages from the stamps (``reaction_stages``).
+* **Pursuit error** (live): the same services on ``walk.yaml``, the only person 1.5 m ahead
+  walking sideways at 0.5 m/s (a scenario ``move``), there and back; the angle between the gaze
+  ray of every joint state and the face centre the renderer draws at that state's time, from
+  0.5 s after each walk starts to its end. Baseline: reflex and pursuit off, in the same run.
+  Also in process (``pursuit_error_in_process_deg``): the reflex layer, the motion service's
+  logic and the actuator's controller on one fake clock (``pursuit_run``).
 """
 
 from __future__ import annotations
