@@ -56,11 +56,8 @@ class BusConfig(BaseModel):
     credentials_file: str | None = None  # router side: "user:password" per line
     zenoh_config: str | None = None  # extra Zenoh JSON5 file, applied first
     retry_ms: tuple[int, int] = (100, 500)  # reconnect period: initial, max
-    # the link lease of every session, the router's included: a link silent this long is closed.
-    # Keep it equal on both ends (the board router's file says 3 s too): with a client lease
-    # shorter or longer than its router's, a PC service reconnecting after a pulled cable was
-    # seen to get samples under the wrong keys (depth frames on sensor/audio, colour frames on
-    # sensor/depth; joint states on gaze/target before).
+    # the link lease of every session, the router's included (the board router's file says 3 s
+    # too): a link silent this long is closed, and the client reconnects when it is back
     lease_ms: int = Field(3000, ge=500, le=600_000)
     # message time is never trusted blindly (common/bus.py: safe_callback); 0 turns a check off
     stamp_ahead_s: float = Field(2.0, ge=0, allow_inf_nan=False)  # drop messages stamped further ahead of our clock
