@@ -122,6 +122,8 @@ def open_session(bus: BusConfig) -> zenoh.Session:
 def _qos(topic: str) -> dict[str, Any]:
     if topic in COMMAND_TOPICS:
         return {"congestion_control": zenoh.CongestionControl.BLOCK, "priority": zenoh.Priority.INTERACTIVE_HIGH}
+    if topic == "audio":  # small, and speech needs every chunk: not queued behind frames
+        return {"congestion_control": zenoh.CongestionControl.DROP, "priority": zenoh.Priority.DATA_HIGH}
     if topic in SENSOR_TOPICS:
         return {"congestion_control": zenoh.CongestionControl.DROP, "priority": zenoh.Priority.DATA_LOW}
     return {"congestion_control": zenoh.CongestionControl.DROP, "priority": zenoh.Priority.DATA}

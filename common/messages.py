@@ -403,6 +403,8 @@ class GazeShift(Message):
     # (base frame, m/s) without a saccade, the head follows; False: a saccadic gaze shift
     pursuit: bool = False
     target_velocity: tuple[Speed, Speed, Speed] | None = None
+    # the source of the target this shift answers ('reflex' / 'pursuit' between cycles; '' from older senders)
+    source: Source | Literal[""] = ""
 
 
 class JointState(Message):

@@ -4,7 +4,8 @@ A router and the six services run as separate processes talking over Zenoh, exac
 ``rgs up --profile local`` starts them; the capture node renders a scenario to colour, depth and
 speech; a recorder in this process subscribes to what the services say and writes a report:
 
-* ``timeline.jsonl``  one line per cycle: what perception saw, the target and why, the shift;
+* ``timeline.jsonl``  one line per cycle: what perception saw, the target and why, the shift, and
+  (``between``) the reflex layer's targets and shifts during the cycle;
 * ``frames/cycle_NNN.jpg``  the Set-of-Mark image of each cycle, the chosen mark circled;
 * ``joints.csv`` / ``joints.png``  the simulated head's joint trajectories;
 * ``summary.md``  a table per cycle, the scenario's expectation and whether it was met;
@@ -43,6 +44,7 @@ from simulation import DEMO_SCENARIO
 
 log = logging.getLogger(__name__)
 ORDER = ("memory", "reasoner", "motion", "actuator", "perception")
+BETWEEN = ("reflex", "pursuit")  # target sources of the reflex layer, between the cycles' decisions
 DEFAULT_SCENARIO = DEMO_SCENARIO
 
 
@@ -55,13 +57,13 @@ class Recording:
     shifts: dict[int, GazeShift] = field(default_factory=dict)
     joints: list[JointState] = field(default_factory=list)
     arrived_ns: dict[tuple[str, int], int] = field(default_factory=dict)  # (kind, cycle) -> wall clock at arrival
-    between: list[Any] = field(default_factory=list)  # the reflex layer's targets (no cycle's decision)
+    between: list[Any] = field(default_factory=list)  # the reflex layer's targets and shifts
     lock: threading.Lock = field(default_factory=threading.Lock)
 
     def add(self, message: Any, _key: str) -> None:
         with self.lock:
-            if isinstance(message, GazeTarget) and message.source in ("reflex", "pursuit"):
-                self.between.append(message)  # between cycles: not a cycle's decision
+            if isinstance(message, (GazeTarget, GazeShift)) and message.source in BETWEEN:
+                self.between.append(message)  # between cycles: not a cycle's decision nor its shift
                 return
             if isinstance(message, (SceneObservation, GazeTarget)):
                 self.arrived_ns[(message.kind, message.cycle)] = time.time_ns()
@@ -436,7 +438,17 @@ def _timeline_row(cycle: int, record: Recording, out: Path) -> dict[str, Any]:
             "head_final": shift.head_final.as_tuple(),
             "latency_s": shift.latency_s,
         }
+    between = [_between(m) for m in record.between if m.cycle == cycle]
+    if between:
+        row["between"] = between
     return row
+
+
+def _between(message: GazeTarget | GazeShift) -> dict[str, Any]:
+    """A reflex layer's target or shift of a cycle, for its timeline row."""
+    if isinstance(message, GazeTarget):
+        return {"kind": "target", "source": message.source, "mark": message.mark, "track": message.track_id}
+    return {"kind": "shift", "source": message.source, "code": message.code, "pursuit": message.pursuit}
 
 
 def _plot_joints(out: Path, joints: list[JointState], cycle_s: float) -> None:

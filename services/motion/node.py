@@ -160,7 +160,14 @@ class MotionService:
         return shift
 
     def on_target(self, msg: GazeTarget, key: str = "") -> GazeShift | None:
-        """The shift for one target, or None (hold, or rejected with a logged reason)."""
+        """The shift for one target, or None (hold, or rejected with a logged reason); the shift
+        names the target's source, so a listener tells a reflex's shift from a cycle decision's."""
+        shift = self._plan(msg, key)
+        if shift is not None:
+            shift.source = msg.source
+        return shift
+
+    def _plan(self, msg: GazeTarget, key: str) -> GazeShift | None:
         if msg.point_3d is None:
             log.debug("cycle %d: target without a 3-D point (source %s): holding", msg.cycle, msg.source)
             return None

@@ -44,6 +44,10 @@ def test_demo_runs_end_to_end_and_writes_its_report(tmp_path):
     for row in rows:
         assert row["target"]["source"] in ("rules", "hold")
         assert (out / row["frame"]).exists()
-    assert any("shift" in r and r["shift"]["code"] is not None for r in rows)
+    # the motion model planned shifts from codes: a cycle's own, or the reflex layer's between cycles
+    # (a newcomer the reflex already turned to is only fixated by the cycle's decision)
+    codes = [r["shift"]["code"] for r in rows if "shift" in r]
+    codes += [b["code"] for r in rows for b in r.get("between", []) if b["kind"] == "shift"]
+    assert any(code is not None for code in codes), rows
     assert (out / "joints.png").exists() and len((out / "joints.csv").read_text().splitlines()) > 50
     assert "| cycle |" in (out / "summary.md").read_text()

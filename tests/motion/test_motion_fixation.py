@@ -102,3 +102,13 @@ def test_a_real_motion_process_holds_the_head_on_the_fixated_target(motion_proce
         shift = shifts.get(timeout=20.0)
         assert shift.cycle == cycle and shift.head_final == first.head_final, log()[-2000:]
     assert "fixation: the head stays" in log()
+
+
+def test_every_shift_names_the_source_of_its_target():
+    service = build_service(Settings(code_mode="argmax", fixation_tolerance_deg=5.0))
+    reflex = service.on_target(GazeTarget(cycle=1, mark=1, point_3d=CUP, source="reflex"))
+    assert reflex.code is not None and reflex.source == "reflex"
+    service.on_joint_state(JointState(eye=reflex.eye_final, head=reflex.head_final, mode="fixation", torque_on=True))
+    confirmed = service.on_target(GazeTarget(cycle=1, mark=1, point_3d=CUP, source="rules"))  # the cycle's decision
+    assert confirmed.code is None and confirmed.source == "rules"  # a fixation of what the reflex turned to
+    assert GazeShift.model_validate(confirmed.model_dump()).source == "rules"

@@ -77,7 +77,7 @@ def test_a_recorded_demo_opens_in_foxglove_and_replays_to_the_same_decisions(tmp
         demo.kill()
     assert rec is not None and demo.returncode == 0 and rec.returncode == 0
     counts = {c["topic"]: c for c in mcap_file.channels(path)}
-    cycles = counts["rgs/head/gaze/target"]["messages"]
+    cycles = counts["rgs/head/perception/scene"]["messages"]  # one scene per cycle (gaze/target also has reflexes)
     assert cycles >= 4
     for topic, schema in view_schemas.items():
         if topic == "/head/audio" and topic not in counts:
