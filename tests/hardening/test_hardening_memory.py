@@ -51,13 +51,14 @@ class MemoryProcess:
         return err
 
 
-def history_until(node, last: int, timeout_s: float = 10.0) -> InteractionHistory:
-    """GET the history until its newest cycle is ``last`` (the service got everything sent)."""
+def history_until(node, last: int, timeout_s: float = 10.0, with_target: bool = False) -> InteractionHistory:
+    """GET the history until its newest cycle is ``last`` (the service got everything sent) and,
+    ``with_target``, that cycle's target too (a scene and its target arrive one after the other)."""
     deadline = time.monotonic() + timeout_s
     hist = None
     while time.monotonic() < deadline:
         hist = node.get("history", InteractionHistory, timeout_s=1.0)
-        if hist is not None and hist.last_cycle == last:
+        if hist is not None and hist.last_cycle == last and (not with_target or hist.previous_target is not None):
             return hist
     raise AssertionError(f"history never reached cycle {last}: {hist}")
 
@@ -80,7 +81,7 @@ def test_a_forged_cycle_or_stamp_neither_poisons_the_memory_nor_its_journal(rout
             for c in range(3, 8):
                 scenes.put(scene(c))
                 targets.put(target(c))
-            hist = history_until(node, 7)
+            hist = history_until(node, 7, with_target=True)
             assert [e.cycle for e in hist.entries] == [3, 4, 5, 6, 7]
             assert hist.previous_target.stamp_ns < POISON
     finally:
