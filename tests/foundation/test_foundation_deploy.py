@@ -49,7 +49,13 @@ def test_only_the_pc_may_command_the_servos(board_router):
     board = _client(endpoint, folder, "board", "board-secret")
     viewer = _client(endpoint, folder, "viewer", "viewer-secret")
     seen: queue.Queue = queue.Queue()
-    sub = viewer.declare_subscriber(keys.everything, lambda s: seen.put((str(s.key_expr), s.payload.to_bytes())))
+    heartbeats = f"{keys.prefix}/health/"  # a router's own heartbeat may come at any time
+
+    def keep(sample) -> None:
+        if not str(sample.key_expr).startswith(heartbeats):
+            seen.put((str(sample.key_expr), sample.payload.to_bytes()))
+
+    sub = viewer.declare_subscriber(keys.everything, keep)
     try:
         assert Publisher(pc.declare_publisher(keys.joint_state, **QOS), JointState).wait_for_subscribers(5)
         state = encode(JointState(eye=EyePose(), head=HeadPose()))

@@ -192,7 +192,13 @@ def test_the_board_publishes_its_sensors_and_anyone_reads(board):
     endpoint, folder = board
     viewer, newcomer, sender = (session(endpoint, folder, u) for u in ("viewer", "newcomer", "board"))
     got: queue.Queue[str] = queue.Queue()
-    subs = [s.declare_subscriber(KEYS.everything, lambda x: got.put(str(x.key_expr))) for s in (viewer, newcomer)]
+    heartbeats = f"{KEYS.prefix}/health/"  # the router's own heartbeat may come at any time
+
+    def keep(sample) -> None:
+        if not str(sample.key_expr).startswith(heartbeats):
+            got.put(str(sample.key_expr))
+
+    subs = [s.declare_subscriber(KEYS.everything, keep) for s in (viewer, newcomer)]
     try:
         for key in (KEYS.joint_state, KEYS.color):
             sender.put(key, b"state", **QOS)
