@@ -253,22 +253,19 @@ class MotionGenerator:
             d = self.decode(eye_a, head_a, target_a)
         if not (np.all(np.isfinite(d.eye_final)) and np.all(np.isfinite(d.head_final))):
             raise RejectedInput(f"target {target_a.round(3).tolist()} m gives no finite joint angles")
-        d_eye, d_head = d.eye_final - eye_a, d.head_final - head_a
-        return GazeShift(
-            cycle=cycle,
-            target_point=tuple(target_a.tolist()),
-            eye_start=EyePose(yaw=eye_a[0], pitch=eye_a[1]),
-            head_start=HeadPose(yaw=head_a[0], pitch=head_a[1], roll=head_a[2]),
-            d_eye=EyePose(yaw=d_eye[0], pitch=d_eye[1]),
-            d_head=HeadPose(yaw=d_head[0], pitch=d_head[1], roll=d_head[2]),
-            eye_final=EyePose(yaw=d.eye_final[0], pitch=d.eye_final[1]),
-            head_final=HeadPose(yaw=d.head_final[0], pitch=d.head_final[1], roll=d.head_final[2]),
+        return _gaze_shift(
+            cycle,
+            target_a,
+            eye_a,
+            head_a,
+            d.eye_final,
+            d.head_final,
+            start,
             code=d.code,
             code_probs=d.probs.tolist(),
             refined=self.settings.refine_eyes,
             clamped=d.clamped,
             rest_pose_assumed=rest_pose_assumed,
-            latency_s=time.perf_counter() - start,
         )
 
     def fixate(
@@ -301,20 +298,8 @@ class MotionGenerator:
         inside = np.all(eye_f >= self.limits[:2, 0]) and np.all(eye_f <= self.limits[:2, 1])
         if not (np.all(np.isfinite(eye_f)) and inside):
             return None
-        d_eye, d_head = eye_f - eye_a, head_f - head_a
-        return GazeShift(
-            cycle=cycle,
-            target_point=tuple(target_a.tolist()),
-            eye_start=EyePose(yaw=eye_a[0], pitch=eye_a[1]),
-            head_start=HeadPose(yaw=head_a[0], pitch=head_a[1], roll=head_a[2]),
-            d_eye=EyePose(yaw=d_eye[0], pitch=d_eye[1]),
-            d_head=HeadPose(yaw=d_head[0], pitch=d_head[1], roll=d_head[2]),
-            eye_final=EyePose(yaw=eye_f[0], pitch=eye_f[1]),
-            head_final=HeadPose(yaw=head_f[0], pitch=head_f[1], roll=head_f[2]),
-            code=None,
-            refined=True,
-            rest_pose_assumed=rest_pose_assumed,
-            latency_s=time.perf_counter() - start,
+        return _gaze_shift(
+            cycle, target_a, eye_a, head_a, eye_f, head_f, start, refined=True, rest_pose_assumed=rest_pose_assumed
         )
 
     def gaze_error(self, eye: Sequence[float], head: Sequence[float], target: Sequence[float]) -> float:
@@ -359,22 +344,18 @@ class MotionGenerator:
         if not np.all(np.isfinite(eye_f)):
             return None
         eye_f = np.clip(eye_f, self.limits[:2, 0], self.limits[:2, 1])
-        d_eye, d_head = eye_f - eye_a, head_f - head_a
-        return GazeShift(
-            cycle=cycle,
-            target_point=tuple(target_a.tolist()),
-            eye_start=EyePose(yaw=eye_a[0], pitch=eye_a[1]),
-            head_start=HeadPose(yaw=head_a[0], pitch=head_a[1], roll=head_a[2]),
-            d_eye=EyePose(yaw=d_eye[0], pitch=d_eye[1]),
-            d_head=HeadPose(yaw=d_head[0], pitch=d_head[1], roll=d_head[2]),
-            eye_final=EyePose(yaw=eye_f[0], pitch=eye_f[1]),
-            head_final=HeadPose(yaw=head_f[0], pitch=head_f[1], roll=head_f[2]),
-            code=None,
+        return _gaze_shift(
+            cycle,
+            target_a,
+            eye_a,
+            head_a,
+            eye_f,
+            head_f,
+            start,
             refined=True,
             rest_pose_assumed=rest_pose_assumed,
             pursuit=True,
             target_velocity=tuple(float(x) for x in v),
-            latency_s=time.perf_counter() - start,
         )
 
     @torch.inference_mode()
@@ -389,3 +370,20 @@ class MotionGenerator:
         f = self.model.features(e, h, t)
         probs = torch.softmax(self.model.prior(f), dim=-1)[0]
         return probs.double().numpy(), self.model.decode_all(f)[0].double().numpy()
+
+
+def _gaze_shift(cycle, target, eye, head, eye_final, head_final, started: float, **fields) -> GazeShift:
+    """A GazeShift from its start and final poses (the increments are their difference)."""
+    d_eye, d_head = np.asarray(eye_final) - eye, np.asarray(head_final) - head
+    return GazeShift(
+        cycle=cycle,
+        target_point=tuple(target.tolist()),
+        eye_start=EyePose(yaw=eye[0], pitch=eye[1]),
+        head_start=HeadPose(yaw=head[0], pitch=head[1], roll=head[2]),
+        d_eye=EyePose(yaw=d_eye[0], pitch=d_eye[1]),
+        d_head=HeadPose(yaw=d_head[0], pitch=d_head[1], roll=d_head[2]),
+        eye_final=EyePose(yaw=eye_final[0], pitch=eye_final[1]),
+        head_final=HeadPose(yaw=head_final[0], pitch=head_final[1], roll=head_final[2]),
+        latency_s=time.perf_counter() - started,
+        **fields,
+    )
