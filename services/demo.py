@@ -252,14 +252,29 @@ def run_demo(args: argparse.Namespace) -> int:
         last = record.scenes[max(record.scenes)]
         lag_s = (last.stamp_ns - last.window_end_ns) / 1e9 if last.window_end_ns else float("nan")
         print(
-            f"[demo] note: {len(record.targets)} of {scenario.cycles} cycles came in time; perception published its "
-            f"last scene {lag_s:.1f} s after that window closed (a loaded machine; --grace S waits longer)",
+            f"[demo] note: {len(record.targets)} of {scenario.cycles} cycles came in time ({missing_cycles(record)}); "
+            f"perception published its last scene {lag_s:.1f} s after that window closed "
+            "(a loaded machine; --grace S waits longer)",
             file=sys.stderr,
             flush=True,
         )
     for failure in failures:
         print(f"[demo] FAILED: {failure}", file=sys.stderr, flush=True)
     return 1 if failures else 0
+
+
+def missing_cycles(record: Recording) -> str:
+    """Which cycles up to the last scene lack a scene or a target (``no scene: 2; no target: 1``)."""
+    with record.lock:
+        last = max(record.scenes, default=-1)
+        no_scene = [c for c in range(last + 1) if c not in record.scenes]
+        no_target = [c for c in sorted(record.scenes) if c not in record.targets]
+    parts = [
+        f"{what}: {', '.join(map(str, cycles))}"
+        for what, cycles in (("no scene", no_scene), ("no target", no_target))
+        if cycles
+    ]
+    return "; ".join(parts) or f"none missing up to cycle {last}"
 
 
 class LiveLines:

@@ -112,8 +112,10 @@ class Recorder:
     def _fetch_info(self) -> None:
         from common.codec import encode
 
-        deadline = time.monotonic() + self.info_timeout_s
-        while not self._closed.is_set() and time.monotonic() < deadline:
+        # asked until a capture node answers (it may start long after the recorder, once the
+        # services it feeds are up); past info_timeout_s that is said once
+        deadline, said = time.monotonic() + self.info_timeout_s, False
+        while not self._closed.is_set():
             info = self.node.get("info", CameraInfo, timeout_s=0.5)
             if info is not None:
                 payload = encode(info)
@@ -123,11 +125,14 @@ class Recorder:
                     self.counts.received[key] = self.counts.received.get(key, 0) + 1
                 self._log(self.node.key("info"), info, payload)
                 return
+            late = time.monotonic() > deadline
+            if late and not said:
+                said = True
+                log.info(
+                    "no capture node answered sensor/info in %.0f s: recording without a calibration until one does",
+                    self.info_timeout_s,
+                )
             self._closed.wait(0.5)
-        if not self._closed.is_set():
-            log.info(
-                "no capture node answered sensor/info in %.0f s: recording without a calibration", self.info_timeout_s
-            )
 
     def _read(self, subscriber: Any) -> None:
         """Takes the samples from the subscriber's channel until it is undeclared (what it still

@@ -200,6 +200,8 @@ def test_the_board_publishes_its_sensors_and_anyone_reads(board):
 
     subs = [s.declare_subscriber(KEYS.everything, keep) for s in (viewer, newcomer)]
     try:
+        for s in (viewer, newcomer):
+            flushed(s)  # the router holds both subscriptions before the board puts
         for key in (KEYS.joint_state, KEYS.color):
             sender.put(key, b"state", **QOS)
         assert sorted(got.get(timeout=5) for _ in range(4)) == sorted([KEYS.joint_state, KEYS.color] * 2)

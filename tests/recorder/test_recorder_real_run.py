@@ -35,6 +35,16 @@ SCENE = textwrap.dedent(
 )
 
 
+def _log_tails(logs, lines: int = 15) -> str:
+    """The last lines of the demo's perception and reasoner logs (what a failed run says)."""
+    out = []
+    for name in ("perception", "reasoner"):
+        path = logs / f"{name}.log"
+        if path.is_file():
+            out.append(f"--- {name}.log\n" + "\n".join(path.read_text(errors="replace").splitlines()[-lines:]))
+    return "\n".join(out)
+
+
 @pytest.mark.slow
 def test_a_recorded_demo_opens_in_foxglove_and_replays_to_the_same_decisions(tmp_path, view_schemas, pb_class):
     scenario = tmp_path / "scene.yaml"
@@ -75,7 +85,7 @@ def test_a_recorded_demo_opens_in_foxglove_and_replays_to_the_same_decisions(tmp
             rec.terminate()
             rec.communicate(timeout=30)
         demo.kill()
-    assert rec is not None and demo.returncode == 0 and rec.returncode == 0
+    assert rec is not None and demo.returncode == 0 and rec.returncode == 0, _log_tails(tmp_path / "demo" / "logs")
     counts = {c["topic"]: c for c in mcap_file.channels(path)}
     cycles = counts["rgs/head/perception/scene"]["messages"]  # one scene per cycle (gaze/target also has reflexes)
     assert cycles >= 4
