@@ -259,6 +259,9 @@ class SceneObservation(Message):
     image: bytes | None = None  # after its width and height, which bound its size
     source: Label = ""
     frame_index: NonNegInt | None = None  # the colour frame the image and candidates are from (None: not said)
+    # the colour frames the people models ran on in this window, in order, the final one included
+    # (a replay that gives perception only these reproduces its sampling: ``rgs replay --frames sampled``)
+    sampled_frames: list[NonNegInt] = Field(default_factory=list, max_length=4096)
     timings_ms: dict[Name, float] = Field(default_factory=dict, max_length=256)
 
     @field_validator("image")

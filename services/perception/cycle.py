@@ -354,6 +354,7 @@ class CycleBuilder:
             image_height=p.height,
             source=self.settings.source,
             frame_index=p.final.frame.index,
+            sampled_frames=[s.frame.index for s in w.samples],
         )
         scene.description = describe(scene)
         scene.timings_ms = timings.as_dict() | self._counts(w)

@@ -8,6 +8,8 @@ import json
 from pathlib import Path
 from typing import Any
 
+from common.errors import ConfigError
+
 
 def cmd_view(args: argparse.Namespace) -> int:
     """Serve the robot's traffic as a Foxglove WebSocket view until Ctrl-C (and record it with --out)."""
@@ -30,11 +32,17 @@ def cmd_replay(args: argparse.Namespace) -> int:
 
     from common.bus import open_node
     from common.cli import bus_config
-    from services.recorder.replay import Replayer, parse_topics
+    from services.recorder.evaluate import recorded_decisions
+    from services.recorder.replay import Replayer, parse_topics, sampled_frames
 
     topics = parse_topics(args.topics)
+    frames = None
+    if args.frames == "sampled":
+        frames = sampled_frames(recorded_decisions(args.recording)[0].values())
+        if frames is None:
+            raise ConfigError(f"{args.recording}: no recorded scene names its sampled frames; replay --frames all")
     with open_node(bus_config(args), "replay") as node:
-        replayer = Replayer(node, args.recording, topics, args.rate)
+        replayer = Replayer(node, args.recording, topics, args.rate, frames)
         if args.wait_subscribers:
             replayer.wait_for_subscribers(topics, args.wait_subscribers)
         stop = threading.Event()
@@ -57,6 +65,7 @@ def cmd_eval_replay(args: argparse.Namespace) -> int:
         cycle_s=args.cycle_s,
         tolerance_m=args.tolerance,
         log_level=args.log_level,
+        frames=args.frames,
     )
     for row in report["rows"]:
         rec, new = row["recorded"], row["replayed"] or {}
@@ -94,6 +103,8 @@ def cmd_video(args: argparse.Namespace) -> int:
 
 
 def register(cli: Any) -> None:
+    from services.recorder.replay import FRAMES
+
     p = cli.add("view", "serve a live Foxglove WebSocket view of the robot (the recording's channels)", cmd_view)
     p.add_argument("--port", type=int, default=8765, help="WebSocket port (default 8765)")
     p.add_argument("--host", default="127.0.0.1", help="address to bind (default 127.0.0.1)")
@@ -112,6 +123,12 @@ def register(cli: Any) -> None:
     p.add_argument(
         "--wait-subscribers", type=float, default=0.0, help="wait up to S s for a subscriber on each topic first"
     )
+    p.add_argument(
+        "--frames",
+        choices=FRAMES,
+        default="all",
+        help="colour and depth frames: all, or those perception sampled in the recording (default all)",
+    )
 
     p = cli.add(
         "replay",
@@ -125,6 +142,12 @@ def register(cli: Any) -> None:
     p.add_argument("--cycle-s", dest="cycle_s", type=float, default=1.5, help="perception's cycle length, in s")
     p.add_argument("--tolerance", type=float, default=0.25, help="3-D distance two same targets may differ by, in m")
     p.add_argument("--start-timeout", type=float, default=120.0, help="seconds to wait for each service")
+    p.add_argument(
+        "--frames",
+        choices=FRAMES,
+        default="sampled",
+        help="replay the frames perception sampled in the recording (default; all when it does not name them) or all",
+    )
 
     p = cli.add("recorder", "recorder: samples lost over N cycles, live view CPU at 15 fps", cmd_bench, group="bench")
     p.add_argument("--out", default="out/bench/recorder.json")

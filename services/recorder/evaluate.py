@@ -9,7 +9,9 @@ decisions agree when both hold, or both chose a target of the same category whos
 within ``tolerance_m`` (without 3-D points: the same mark and label). The replay starts at the
 first recorded window's start (``first_window_start``): perception opens its first window at the
 first colour frame it gets and chains the others from it, so the replayed windows hold the
-recorded windows' frames instead of windows shifted by when the recorder happened to start. Only the cycle decisions
+recorded windows' frames instead of windows shifted by when the recorder happened to start, and
+(``frames="sampled"``, the default) perception is given only the frames it sampled in the
+recorded session, so it analyses the same ones (``replay.sampled_frames``). Only the cycle decisions
 are compared (sources ``rules``, ``vlm``, ``hold``): the reasoner's reflex and pursuit targets
 between cycles carry the cycle of the tracks they came from, and which of them lands after the
 cycle decision depends on arrival timing, not on the recorded data.
@@ -165,16 +167,22 @@ def run_eval_replay(
     cycle_s: float = 1.5,
     tolerance_m: float = 0.25,
     log_level: str | None = None,
+    frames: str = "sampled",
 ) -> dict[str, Any]:
-    """Start router + PC services, replay ``path``'s sensors into them, compare the decisions."""
+    """Start router + PC services, replay ``path``'s sensors into them, compare the decisions
+    (``frames``: ``sampled``, the frames perception sampled in the recording when its scenes name
+    them, else all of them; ``all``)."""
     from common.bus import free_local_endpoint, open_node, wait_for_service
     from common.config import BusConfig
     from common.process import start_child, stop_all
-    from services.recorder.replay import SENSOR, Replayer
+    from services.recorder.replay import SENSOR, Replayer, sampled_frames
 
     rec_scenes, rec_targets = recorded_decisions(path)
     if not rec_targets:
         raise RgsError(f"{path} holds no recorded gaze targets to compare with")
+    only = sampled_frames(rec_scenes.values()) if frames == "sampled" else None
+    if frames == "sampled" and only is None:
+        log.warning("%s: no recorded scene names its sampled frames; every frame is replayed", path)
     logs = out / "logs"
     logs.mkdir(parents=True, exist_ok=True)
     endpoint = free_local_endpoint()
@@ -202,7 +210,7 @@ def run_eval_replay(
         with open_node(BusConfig(robot=robot, connect=[endpoint]), "replay") as node:
             node.subscribe("scene", SceneObservation, on_message)
             node.subscribe("target", GazeTarget, on_message)
-            replayer = Replayer(node, path, SENSOR, rate)
+            replayer = Replayer(node, path, SENSOR, rate, only)
             for name in PC_SERVICES:
                 with (logs / f"{name}.log").open("w") as handle:
                     procs[name] = subprocess.Popen(
@@ -236,6 +244,7 @@ def run_eval_replay(
     report.update(
         {
             "recording": str(path),
+            "frames": "all" if only is None else "sampled",
             "replay": result.summary(),
             "recorded_scenes": len(rec_scenes),
             "replayed_scenes": len(new_scenes),

@@ -7,6 +7,12 @@ shifted by one constant offset — the replay's start minus the recording's — 
 their spacing and read as now to a receiver that checks them against its clock. The recorded
 camera calibration is served on sensor/info while the replay runs. A recording of one robot can
 be replayed onto another (``--robot``): keys are mapped by their path below ``rgs/<robot>/``.
+
+``--frames sampled`` replays only the colour and depth frames perception's models ran on in the
+recorded session (its scenes' ``sampled_frames``), and the frame that opens the replay's first
+window: perception samples whatever frame is newest when it is free, so given every frame it
+samples other frames than it did, and a person who enters may be found in other windows;
+given only the recorded ones it analyses the same frames (``rgs eval replay`` does this).
 """
 
 from __future__ import annotations
@@ -14,7 +20,7 @@ from __future__ import annotations
 import logging
 import threading
 import time
-from collections.abc import Iterable
+from collections.abc import Collection, Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -22,12 +28,13 @@ from typing import Any
 from common.codec import decode, from_plain
 from common.errors import ConfigError, DecodeError
 from common.keys import TOPICS
-from common.messages import CameraInfo, Message, to_plain
+from common.messages import CameraInfo, Message, SceneObservation, to_plain
 from services.recorder import mcap_file
 from services.recorder.channels import TOPIC_OF_PATH
 
 log = logging.getLogger(__name__)
 SENSOR = ("color", "depth", "audio")
+FRAMES = ("all", "sampled")  # --frames: every recorded frame, or those perception sampled
 REPLAYABLE = ("color", "depth", "audio", "scene", "target", "shift", "joint_state", "estop")
 
 
@@ -82,11 +89,21 @@ def recorded_info(path: str | Path) -> CameraInfo | None:
     return None
 
 
+def sampled_frames(scenes: Iterable[SceneObservation]) -> set[int] | None:
+    """The colour frames perception sampled in recorded ``scenes`` (their ``sampled_frames``);
+    None when none names them (a recording made before scenes carried them)."""
+    scenes = list(scenes)
+    if not any(scene.sampled_frames for scene in scenes):
+        return None
+    return {index for scene in scenes for index in scene.sampled_frames}
+
+
 @dataclass
 class ReplayResult:
     published: dict[str, int] = field(default_factory=dict)
     skipped: int = 0
     before_start: int = 0
+    not_sampled: int = 0  # colour and depth frames left out by ``frames`` (perception did not sample them)
     seconds: float = 0.0
     recorded_seconds: float = 0.0
     offset_ns: int = 0
@@ -97,6 +114,7 @@ class ReplayResult:
             "per_topic": dict(sorted(self.published.items())),
             "skipped": self.skipped,
             "before_start": self.before_start,
+            "not_sampled": self.not_sampled,
             "seconds": round(self.seconds, 3),
             "recorded_seconds": round(self.recorded_seconds, 3),
             "offset_ns": self.offset_ns,
@@ -104,13 +122,23 @@ class ReplayResult:
 
 
 class Replayer:
-    """Replays ``topics`` of ``path`` on an open Node (``run`` blocks until done or ``stop``)."""
+    """Replays ``topics`` of ``path`` on an open Node (``run`` blocks until done or ``stop``);
+    ``frames``: only the colour and depth frames of these indices (and the first window's
+    opening frame; see the module doc), None: every frame."""
 
-    def __init__(self, node: Any, path: str | Path, topics: Iterable[str] = SENSOR, rate: float = 1.0):
+    def __init__(
+        self,
+        node: Any,
+        path: str | Path,
+        topics: Iterable[str] = SENSOR,
+        rate: float = 1.0,
+        frames: Collection[int] | None = None,
+    ):
         if rate <= 0:
             raise ConfigError(f"--rate must be positive, got {rate}")
         self.node, self.path, self.rate = node, Path(path), rate
         self.topics = tuple(topics)
+        self.frames = None if frames is None else set(frames)
         channels = mcap_file.channels(self.path)  # ConfigError for a missing or broken file
         self.keys = {c["topic"] for c in channels if topic_of_key(c["topic"]) in self.topics}
         if not self.keys:
@@ -149,6 +177,7 @@ class Replayer:
         """Replay until the end or ``stop``; ``from_stamp_ns``: leave out the samples stamped before
         it (recorded stamps), so that the replay starts where a recorded window did."""
         result = ReplayResult()
+        frames = None if self.frames is None else self.frames | set(self._opening_frame(from_stamp_ns))
         start_mono = time.monotonic() + lead_s
         start_ns = time.time_ns() + int(lead_s * 1e9)
         first: int | None = None
@@ -169,6 +198,9 @@ class Replayer:
             if from_stamp_ns is not None and 0 < getattr(message, "stamp_ns", from_stamp_ns) < from_stamp_ns:
                 result.before_start += 1
                 continue
+            if frames is not None and topic in ("color", "depth") and message.index not in frames:
+                result.not_sampled += 1
+                continue
             if first is None:
                 first = sample.log_time_ns
                 result.offset_ns = start_ns - first
@@ -182,5 +214,20 @@ class Replayer:
             self._publisher(topic, message).put(restamp(message, result.offset_ns))
             result.published[topic] = result.published.get(topic, 0) + 1
         result.seconds = max(0.0, time.monotonic() - start_mono)
+        if frames is not None:
+            log.info("replayed the sampled frames only: %d colour and depth frames left out", result.not_sampled)
         result.recorded_seconds = 0.0 if first is None else (last - first) / 1e9
         return result
+
+    def _opening_frame(self, from_stamp_ns: int | None) -> list[int]:
+        """The index of the first colour frame the replay sends (it opens perception's first
+        window, sampled or not), as a list of one (none: the file has no colour frame)."""
+        keys = {k for k in self.keys if topic_of_key(k) == "color"}
+        for sample in mcap_file.raw_samples(self.path, keys):
+            try:
+                frame = decode(sample.payload, None, sample.key)
+            except DecodeError:
+                continue
+            if from_stamp_ns is None or frame.stamp_ns >= from_stamp_ns:
+                return [frame.index]
+        return []

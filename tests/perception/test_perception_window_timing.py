@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import pytest
 
+from common.messages import SceneObservation
 from services.perception.cycle import CycleBuilder
 from services.perception.settings import Settings as PerceptionSettings
 
@@ -110,3 +111,26 @@ def test_a_starved_machine_still_samples_the_window_until_its_last_third(sample)
     builder.close()
     assert w.prepared_early and w.prepared.final.frame.index == 14  # the last sample before 1.0 s
     assert [s.frame.index for s in w.samples] == list(range(0, 15, 2))
+
+
+def test_given_only_the_frames_a_scene_names_a_fresh_builder_samples_the_same(sample):
+    """A replay that sends perception only a recorded scene's ``sampled_frames`` (``rgs replay
+    --frames sampled``) has it analyse the same frames, the final one included."""
+
+    def run(indices) -> SceneObservation:
+        builder = _builder(sample)
+        scenes = []
+        for i in indices:
+            builder.add_depth(depth_frame(sample.depth_raw, i, _stamp(i)))
+            scenes += builder.add_color(color_frame(sample.rgb, i, _stamp(i)))
+        builder.close()
+        return scenes[0]
+
+    recorded = run(range(24))
+    assert 1 < len(recorded.sampled_frames) < 23
+    assert recorded.sampled_frames == sorted(recorded.sampled_frames)
+    assert recorded.sampled_frames[-1] == recorded.frame_index == 22
+    assert len(recorded.sampled_frames) == recorded.timings_ms["frames_sampled"]
+    replayed = run([*recorded.sampled_frames, 23])  # frame 23, the next window's first, closes it
+    assert replayed.sampled_frames == recorded.sampled_frames
+    assert [c.box for c in replayed.candidates] == [c.box for c in recorded.candidates]

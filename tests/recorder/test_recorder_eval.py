@@ -75,3 +75,32 @@ def test_a_replay_from_a_window_start_leaves_out_what_was_stamped_before_it(reco
         time.sleep(0.02)
     assert [m.stamp_ns - result.offset_ns for m in got] == wanted
     assert result.published == {"color": len(wanted)} and result.before_start == len(stamps) - len(wanted)
+
+
+def test_a_replay_of_the_sampled_frames_sends_those_and_the_opening_frame(recorded, make_node):
+    """``--frames sampled``: only the colour and depth frames perception sampled in the recording,
+    and the first colour frame the replay sends (it opens perception's first window)."""
+    from common.codec import decode
+    from common.messages import ColorFrame, DepthFrame
+    from services.recorder import mcap_file
+    from services.recorder.evaluate import recorded_decisions
+    from services.recorder.replay import Replayer, parse_topics, sampled_frames
+
+    path = recorded[0]
+    frames = [decode(s.payload, ColorFrame) for s in mcap_file.raw_samples(path, {"rgs/head/sensor/color"})]
+    assert sampled_frames(recorded_decisions(path)[0].values()) is None  # this traffic's scenes name no frames
+    start = frames[3].stamp_ns
+    chosen = {frames[i].index for i in (1, 5, 6, 9)}  # frame 1 lies before the start: not sent
+    got: dict[str, list[int]] = {"color": [], "depth": []}
+    listener = make_node("listener")
+    for topic, kind in (("color", ColorFrame), ("depth", DepthFrame)):
+        listener.subscribe(topic, kind, lambda msg, _key, topic=topic: got[topic].append(msg.index))
+    replayer = Replayer(make_node("replay"), path, parse_topics("color,depth"), rate=4.0, frames=chosen)
+    assert replayer.wait_for_subscribers(["color", "depth"], 5.0)
+    result = replayer.run(from_stamp_ns=start)
+    wanted = [frames[i].index for i in (3, 5, 6, 9)]
+    deadline = time.monotonic() + 10
+    while (len(got["color"]) < 4 or len(got["depth"]) < 4) and time.monotonic() < deadline:
+        time.sleep(0.02)
+    assert got == {"color": wanted, "depth": wanted}
+    assert result.published == {"color": 4, "depth": 4} and result.not_sampled == 2 * (len(frames) - 3) - 8
