@@ -140,6 +140,11 @@ def compare(
                 "agree": agree(old, new, tolerance_m),
             }
         )
+        if not rows[-1]["agree"]:  # what each run saw, to tell a perception difference from a reasoning one
+            rows[-1]["descriptions"] = {
+                "recorded": rec_scenes[cycle].description if cycle in rec_scenes else None,
+                "replayed": new_scenes[new_cycle].description if new_cycle in new_scenes else None,
+            }
     n = len(rows)
     agreed = sum(r["agree"] for r in rows)
     return {

@@ -71,6 +71,7 @@ POSE_BOX_S = 0.5  # a person's last pose box stands in for their body box this l
 WARM_PER_PERSON = 4  # per-person model instances made and run once at warm-up (a scene's first people take them)
 BODY_PROBE_KEY = "_body"  # the pose model instance that looks for bodies without a face
 TRACK_MIN_SCALE_PX = 32.0  # person tracks gate centre distance in box diagonals, at least this many pixels
+ON_BODY_FACE_RATIO = 0.6  # a face on another person's upper body, narrower than this share of theirs, is on the clothes
 SUPPORT_CLEARANCE_M = 0.025  # mask pixels this close to the table plane (or below it) are table, not person
 
 
@@ -224,6 +225,19 @@ def body_box_from_face(face: Box, width: int, height: int) -> Box:
     return clip_box((cx - 1.6 * fw, face[1] - 0.3 * fh, cx + 1.6 * fw, face[3] + 4.0 * fh), width, height)
 
 
+def on_a_body(face: Box, owner: Box, width: int, height: int) -> bool:
+    """Whether ``face`` lies on the upper body of the person whose face is ``owner`` (below their
+    face, inside the body under it) and is much smaller than theirs. A real face seen there is
+    in front of that person, nearer the camera, so about as large as theirs or larger (heads
+    differ by less than the ratio from a small child up); a much smaller one is a print or a
+    fold on the clothes that the detector took for a face."""
+    if face[2] - face[0] >= ON_BODY_FACE_RATIO * (owner[2] - owner[0]):
+        return False
+    cx, cy = (face[0] + face[2]) / 2, (face[1] + face[3]) / 2
+    body = body_box_from_face(owner, width, height)
+    return face[1] >= owner[3] and body[0] <= cx <= body[2] and cy <= body[3]
+
+
 class FramePipeline:
     """Runs the models on frames and keeps the person and object trackers."""
 
@@ -264,6 +278,7 @@ class FramePipeline:
             faces = self._faces(rgb, still)
         bridged = self._bridge(rgb, faces, stamp_ns, result.timings)
         faces += [face for face, _ in bridged]
+        faces = self._off_bodies(faces, stamp_ns, w, h)
         ids = self.people_tracker.update([f.box for f in faces], stamp_ns)
         result.people = [PersonObs(tid, face) for face, tid in zip(faces, ids)]
         self._frames += 1
@@ -290,6 +305,21 @@ class FramePipeline:
             person.body_box = self._body_box(person, stamp_ns, w, h)
             self.people_tracker.tracks[person.track_id].data["body_box"] = person.body_box
         return result
+
+    def _off_bodies(self, faces: list[FaceDetection], stamp_ns: int, width: int, height: int) -> list[FaceDetection]:
+        """``faces`` without those on another person's upper body (``on_a_body``): the owners are
+        this frame's faces and the faces of tracks seen within ``HOLD_S`` (an owner's face missed
+        in one frame still counts)."""
+        recent = [
+            t.box
+            for t in self.people_tracker.tracks.values()
+            if not t.data.get("body") and (stamp_ns - t.last_seen_ns) / 1e9 <= HOLD_S
+        ]
+        owners = [f.box for f in faces] + recent
+        kept = [f for f in faces if not any(on_a_body(f.box, o, width, height) for o in owners)]
+        if len(kept) < len(faces):
+            log.debug("%d face(s) on another person's body dropped", len(faces) - len(kept))
+        return kept
 
     def _faces(self, rgb: np.ndarray, still: bool) -> list[FaceDetection]:
         """Faces of the whole frame and of this frame's turn of tiles, merged, best first, at
