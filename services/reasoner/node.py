@@ -1,7 +1,8 @@
 """``rgs run reasoner``: perception/scene (+ memory/history) -> gaze/target, once per cycle.
 
-The Zenoh callback only drops the scene into a one-slot mailbox (the newest scene wins; a
-scene replaced before it was reasoned about is counted as skipped); a worker thread fetches the
+The Zenoh callback only drops the scene into a mailbox (``Mailbox``: scenes are reasoned about
+in order, but one that waited a cycle while a newer one came is skipped and counted, so a slow
+VLM never works off a backlog); a worker thread fetches the
 history with a short timeout (going on without it), reasons and publishes.
 
 Between cycles the reflex layer (``reflex.py``, on by default: ``reasoner.reflex``) turns
@@ -16,6 +17,7 @@ import argparse
 import logging
 import threading
 import time
+from collections import deque
 from collections.abc import Callable
 
 from services.reasoner.settings import Settings
@@ -30,26 +32,34 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 class Mailbox:
-    """One slot: ``put`` replaces what is there; ``take`` blocks until something arrives or stop."""
+    """Scenes waiting for the worker, oldest first: ``take`` gives the oldest, except that one
+    that has waited ``stale_s`` while a newer one is in is skipped (counted) — a backlog behind a
+    slow VLM is not worked off, but two scenes that come together (perception catching up after
+    a stall) are both reasoned about, in order. At most ``keep`` wait; the oldest is dropped."""
 
-    def __init__(self) -> None:
+    def __init__(self, stale_s: float = 1.5, keep: int = 4) -> None:
         self._cond = threading.Condition()
-        self._item = None
+        self._items: deque[tuple[float, object]] = deque()
+        self.stale_s, self.keep = stale_s, keep
         self.skipped = 0
 
-    def put(self, item) -> None:
+    def put(self, item, at: float | None = None) -> None:
         with self._cond:
-            if self._item is not None:
+            if len(self._items) >= self.keep:
+                self._items.popleft()
                 self.skipped += 1
-            self._item = item
+            self._items.append((time.monotonic() if at is None else at, item))
             self._cond.notify()
 
     def take(self, stopped: Callable[[], bool], poll_s: float = 0.2):
         with self._cond:
-            while self._item is None and not stopped():
+            while not self._items and not stopped():
                 self._cond.wait(poll_s)
-            item, self._item = self._item, None
-            return item
+            now = time.monotonic()
+            while len(self._items) > 1 and now - self._items[0][0] >= self.stale_s:
+                self._items.popleft()
+                self.skipped += 1
+            return self._items.popleft()[1] if self._items else None
 
 
 def serve(node, settings: Settings, *, reasoner=None) -> threading.Thread:
@@ -64,7 +74,7 @@ def serve(node, settings: Settings, *, reasoner=None) -> threading.Thread:
     if reasoner is None:
         reasoner = Reasoner(settings)
     history_timeout_s = settings.history_timeout_s
-    box = Mailbox()
+    box = Mailbox(stale_s=settings.cycle_s)
     pub = node.publisher("target", GazeTarget)
     # a target is owed for every scene: within the VLM's budget, a cycle and a margin
     node.health.expect_output("target", within_s=settings.budget_s + 1.5 + 2.0, inputs=("scene",))
@@ -79,7 +89,8 @@ def serve(node, settings: Settings, *, reasoner=None) -> threading.Thread:
 
     def on_scene(scene: SceneObservation, key: str) -> None:
         if scenes.check(scene.stamp_ns, scene.cycle) is None:  # refusals are logged (rate-limited) and counted
-            box.put((scene, time.monotonic()))
+            arrived = time.monotonic()
+            box.put((scene, arrived), at=arrived)
         else:
             reasoner.stats["refused_scenes"] += 1
 

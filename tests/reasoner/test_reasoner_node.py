@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import queue
+import time
 
 from common.messages import GazeTarget, InteractionHistory, SceneObservation, now_ns
 from common.scenario import load_suite
@@ -62,9 +63,27 @@ def test_loop_goes_on_without_memory(make_node):
     assert len(targets) == len(cycles) and reasoner.stats["no_history"] == len(cycles)
 
 
-def test_mailbox_keeps_the_newest():
-    box = Mailbox()
+def test_mailbox_gives_scenes_that_come_together_in_order():
+    box = Mailbox(stale_s=1.5)
     box.put(1)
-    box.put(2)
-    assert box.take(lambda: False) == 2 and box.skipped == 1
+    box.put(2)  # perception catching up after a stall: two scenes at once
+    assert box.take(lambda: False) == 1 and box.take(lambda: False) == 2 and box.skipped == 0
     assert box.take(lambda: True) is None
+
+
+def test_mailbox_skips_a_scene_that_waited_a_cycle_while_a_newer_one_came():
+    box = Mailbox(stale_s=1.5)
+    now = time.monotonic()
+    box.put(1, at=now - 3.0)  # behind a slow VLM
+    box.put(2, at=now - 1.6)
+    box.put(3, at=now - 0.1)
+    assert box.take(lambda: False) == 3 and box.skipped == 2
+    box.put(4, at=now - 5.0)  # stale, but nothing newer: still reasoned about
+    assert box.take(lambda: False) == 4 and box.skipped == 2
+
+
+def test_mailbox_holds_at_most_keep_scenes():
+    box = Mailbox(stale_s=10.0, keep=2)
+    for item in (1, 2, 3):
+        box.put(item)
+    assert box.take(lambda: False) == 2 and box.skipped == 1
