@@ -319,6 +319,7 @@ class PeopleTracks(Message):
 # reflex: an orienting target of the fast path on a salient onset (between cycles);
 # pursuit: the person looked at, followed from the tracks as they move
 Source = Literal["vlm", "rules", "hold", "reflex", "pursuit"]
+BETWEEN_CYCLES = ("reflex", "pursuit")  # sources of the reflex layer's targets and shifts, not a cycle's decision
 Regularity = Literal["H1", "H2", "H3", "H4", "idle", "persist", "none"]
 
 
@@ -350,6 +351,11 @@ class GazeTarget(Message):
         if value is not None and not all(math.isfinite(v) for v in value):
             raise ValueError("point_3d must be finite")
         return value
+
+    @property
+    def is_cycle_decision(self) -> bool:
+        """The reasoner's decision for its cycle (not a reflex or pursuit target between cycles)."""
+        return self.source not in BETWEEN_CYCLES
 
 
 MAX_HISTORY = 1024  # cycles of interaction history (the paper keeps 10)

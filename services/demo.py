@@ -39,12 +39,11 @@ import numpy as np
 
 from common.config import BusConfig
 from common.errors import RgsError
-from common.messages import GazeShift, GazeTarget, JointState, SceneObservation
+from common.messages import BETWEEN_CYCLES, GazeShift, GazeTarget, JointState, SceneObservation
 from simulation import DEMO_SCENARIO
 
 log = logging.getLogger(__name__)
 ORDER = ("memory", "reasoner", "motion", "actuator", "perception")
-BETWEEN = ("reflex", "pursuit")  # target sources of the reflex layer, between the cycles' decisions
 DEFAULT_SCENARIO = DEMO_SCENARIO
 
 
@@ -62,7 +61,7 @@ class Recording:
 
     def add(self, message: Any, _key: str) -> None:
         with self.lock:
-            if isinstance(message, (GazeTarget, GazeShift)) and message.source in BETWEEN:
+            if isinstance(message, (GazeTarget, GazeShift)) and message.source in BETWEEN_CYCLES:
                 self.between.append(message)  # between cycles: not a cycle's decision nor its shift
                 return
             if isinstance(message, (SceneObservation, GazeTarget)):

@@ -35,11 +35,6 @@ from services.recorder.replay import topic_of_key
 
 log = logging.getLogger(__name__)
 PC_SERVICES = ("perception", "memory", "reasoner", "motion")
-CYCLE_SOURCES = ("rules", "vlm", "hold")  # a cycle's decision; "reflex" and "pursuit" come between cycles
-
-
-def is_cycle_decision(target: GazeTarget) -> bool:
-    return target.source in CYCLE_SOURCES
 
 
 def recorded_decisions(path: str | Path) -> tuple[dict[int, SceneObservation], dict[int, GazeTarget]]:
@@ -57,7 +52,7 @@ def recorded_decisions(path: str | Path) -> tuple[dict[int, SceneObservation], d
             continue
         if isinstance(message, SceneObservation):
             scenes[message.cycle] = message
-        elif isinstance(message, GazeTarget) and is_cycle_decision(message):
+        elif isinstance(message, GazeTarget) and message.is_cycle_decision:
             targets[message.cycle] = message
     return scenes, targets
 
@@ -201,7 +196,7 @@ def run_eval_replay(
         with lock:
             if isinstance(message, SceneObservation):
                 new_scenes[message.cycle] = message
-            elif is_cycle_decision(message):
+            elif message.is_cycle_decision:
                 new_targets[message.cycle] = message
             else:
                 return
