@@ -112,7 +112,9 @@ def _perceive_audio(args: argparse.Namespace) -> int:
 
 
 def cmd_eval(args: argparse.Namespace) -> int:
+    from common.cli import settings_from_args
     from services.perception.evaluate import evaluate, format_report, pick
+    from services.perception.settings import Settings
 
     scenarios = pick(args.suite, args.limit)
     if not scenarios:
@@ -123,7 +125,8 @@ def cmd_eval(args: argparse.Namespace) -> int:
         got = ", ".join(f"{cue} {t.hits}/{t.cues}" for cue, t in tallies.items() if t.cues)
         print(f"[{n}/{total}] {name}: {got or 'no cues'}", file=sys.stderr)
 
-    report = evaluate(scenarios, fps=args.fps, seed=args.seed, progress=progress)
+    settings = settings_from_args(Settings, "perception", args)  # the config file's perception section
+    report = evaluate(scenarios, fps=args.fps, seed=args.seed, perception=settings, progress=progress)
     report["suite"] = str(args.suite)
     report["limit"] = args.limit
     out = Path(args.out)

@@ -59,6 +59,7 @@ class SceneComposer:
             s.wave_min_amplitude,
             point_min_samples=s.point_min_samples,
             point_min_hold_s=s.point_min_hold_s,
+            look_eye_lead_deg=s.look_eye_lead_deg,
         )
 
     def onset(self, w: Window, stamp_ns: int) -> float:

@@ -4,7 +4,13 @@ Pure functions over the sampled frames of one window and the final frame's candi
 
 * looking: the head's facing direction (face landmarks) from the face's 3-D position, against
   the direction to every other candidate's 3-D anchor; the nearest within ``look_max_deg`` in
-  at least ``min_fraction`` of the person's samples is the one looked at.
+  at least ``min_fraction`` of the person's samples is the one looked at. The head does not
+  turn all the way in a large gaze shift: the eyes carry the gaze up to ``look_eye_lead_deg``
+  further (the head's contribution grows with amplitude past an eye-only range of 16–20°,
+  the eyes saturating near 35°). So where the head has turned away from facing the camera by
+  ``LEAD_MIN_TURN_DEG`` or more and no candidate lies within ``look_max_deg`` of its facing,
+  the nearest within that angle of the arc beyond the facing, in the same turn, up to the lead
+  is taken (never back toward the camera).
 * pointing: an arm raised away from the body towards something, held for a moment. Per
   sample, an arm points when it is not low (wrist at or below the hip), its hand is not open
   (hand model, where it read the hand) and its posture says so: in 3-D when the frame's depth
@@ -39,6 +45,8 @@ from services.perception.models.base import Arm
 from services.perception.models.pipeline import FrameAnalysis, PersonObs
 
 FACE_WIDTH_M = 0.15  # a face box's width, to estimate distance when depth is missing
+LEAD_MIN_TURN_DEG = 10.0  # a head turned less than this from the camera has no telling direction for the eyes' lead
+LEAD_STEP_DEG = 2.5  # the eyes' lead arc is sampled at this step
 POINT_MIN_REACH_M = 0.40  # shoulder→hand in 3-D: an adult arm is ~0.55 m straight, ~0.38 m bent at a right angle
 POINT_MIN_FROM_DOWN_DEG = 45.0  # a hand resting on a knee is ~35° from straight down, a point at a table ~55°
 POINT_MIN_FROM_UP_DEG = 20.0  # an arm straight up is a raised hand (asking to speak), not pointing
@@ -109,19 +117,43 @@ def along_ray(facing_crop: np.ndarray, origin: np.ndarray) -> np.ndarray:
     return R @ np.asarray(facing_crop, dtype=np.float64)
 
 
-def looked_at(person: PersonObs, origin: np.ndarray, targets: list[Target], max_deg: float) -> Target | None:
-    """The target nearest the person's facing direction (corrected for the viewing ray), within ``max_deg``."""
+def gaze_arc(facing: np.ndarray, origin: np.ndarray, lead_deg: float) -> list[np.ndarray]:
+    """Directions the gaze may take given the head's ``facing`` (unit, optical frame) at a face
+    at ``origin``: the facing itself and, when the head has turned ``LEAD_MIN_TURN_DEG`` or more
+    from facing the camera, the directions further along that turn up to ``lead_deg``."""
+    facing = facing / max(float(np.linalg.norm(facing)), 1e-9)
+    to_camera = -np.asarray(origin, dtype=np.float64)
+    to_camera = to_camera / max(float(np.linalg.norm(to_camera)), 1e-9)
+    turn = _angle(to_camera, facing)
+    if lead_deg <= 0 or turn < LEAD_MIN_TURN_DEG or turn > 180.0 - LEAD_MIN_TURN_DEG:
+        return [facing]
+    side = facing - float(facing @ to_camera) * to_camera  # the turn's direction, orthogonal to the camera ray
+    side = side / max(float(np.linalg.norm(side)), 1e-9)
+    steps = int(math.ceil(lead_deg / LEAD_STEP_DEG))
+    angles = [math.radians(min(180.0, turn + lead_deg * k / steps)) for k in range(steps + 1)]
+    return [math.cos(a) * to_camera + math.sin(a) * side for a in angles]
+
+
+def looked_at(
+    person: PersonObs, origin: np.ndarray, targets: list[Target], max_deg: float, lead_deg: float = 0.0
+) -> Target | None:
+    """The target nearest the person's facing direction (corrected for the viewing ray) within
+    ``max_deg``; when none is, the nearest within ``max_deg`` of the eyes' lead beyond it
+    (``gaze_arc``): a target the head faces comes before one the eyes would have to reach."""
     if person.landmarks is None:
         return None
-    facing = along_ray(person.landmarks.facing_cam, origin)
-    best, best_angle = None, max_deg
-    for target in targets:
-        if target.track_id == person.track_id or target.point_cam is None:
-            continue
-        angle = _angle(facing, np.asarray(target.point_cam) - origin)
-        if angle < best_angle:
-            best, best_angle = target, angle
-    return best
+    arc = gaze_arc(along_ray(person.landmarks.facing_cam, origin), origin, lead_deg)
+    others = [t for t in targets if t.track_id != person.track_id and t.point_cam is not None]
+    for gazes in (arc[:1], arc[1:]):
+        best, best_angle = None, max_deg
+        for target in others:
+            to_target = np.asarray(target.point_cam) - origin
+            angle = min((_angle(gaze, to_target) for gaze in gazes), default=math.inf)
+            if angle < best_angle:
+                best, best_angle = target, angle
+        if best is not None:
+            return best
+    return None
 
 
 def _depth_patch(depth_m: np.ndarray, point: np.ndarray, radius: float) -> np.ndarray:
@@ -351,6 +383,7 @@ class EventSettings:
     point_min_samples: int = 3  # a point is held for this many samples at least ...
     point_min_hold_s: float = 0.2  # ... spanning this long (3 samples at 10 Hz: 0.3 s of video) ...
     point_max_gap_s: float = 0.35  # ... with no gap longer than this between pointing samples
+    look_eye_lead_deg: float = 0.0  # how much further than the head the eyes may carry the gaze
 
     def point_hold(self, step_s: float | None) -> tuple[int, float]:
         """(samples a held point needs, longest gap in it, s) when the window's samples came
@@ -396,7 +429,7 @@ def find_events(
             if person.landmarks is not None:
                 with_face += 1
                 origin = face_origin(person, fx, fy, cx, cy, face_depths.get(track_id))
-                target = looked_at(person, origin, targets, settings.look_max_deg)
+                target = looked_at(person, origin, targets, settings.look_max_deg, settings.look_eye_lead_deg)
                 if target is not None:
                     looks[target.mark] += 1
                     first.setdefault(("looking", target.mark), onset(frame))

@@ -24,6 +24,12 @@ class Settings(BaseModel):
     look_max_deg: float = Field(
         20.0, gt=0, description="a person looks at the candidate nearest their facing within this angle, in deg"
     )
+    look_eye_lead_deg: float = Field(
+        25.0,
+        ge=0,
+        description="how much further than the head's turn the eyes may carry a look, in deg "
+        "(eye-only range 16-20 deg, eyes saturating near 35 deg; 0: the head's facing only)",
+    )
     point_max_deg: float = Field(
         15.0, gt=0, description="a person points at the candidate nearest their arm's ray within this angle, in deg"
     )

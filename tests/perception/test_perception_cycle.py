@@ -13,7 +13,7 @@ import pytest
 from common.codec import decode, encode
 from common.messages import AudioChunk, ColorFrame, SceneObservation
 from services.perception.cycle import CycleBuilder
-from services.perception.events import EventSettings, Target, find_events
+from services.perception.events import EventSettings, Target, along_ray, find_events
 from services.perception.models.base import Arm, BodyPose, FaceDetection, FaceLandmarks
 from services.perception.models.pipeline import FrameAnalysis, PersonObs
 from services.perception.settings import Settings as PerceptionSettings
@@ -245,3 +245,38 @@ def test_transcript_of_spoken_words_joins_a_scene(sample, tmp_path):
     heard = " ".join(s.transcript for s in scenes)
     assert "cup" in heard.split(), heard
     assert any(f'"{s.transcript}"' in s.description for s in scenes if s.transcript)
+
+
+def _towards(origin, side, deg: float, dist: float = 1.0) -> np.ndarray:
+    """The point ``dist`` from ``origin`` in the direction turned ``deg`` from the camera towards ``side``."""
+    to_camera = -origin / np.linalg.norm(origin)
+    side = side - (side @ to_camera) * to_camera
+    side = side / np.linalg.norm(side)
+    a = np.radians(deg)
+    return origin + dist * (np.cos(a) * to_camera + np.sin(a) * side)
+
+
+def test_a_look_the_eyes_carry_past_the_head_is_read_on_the_far_target():
+    """The head turned 40° from the camera, the gaze 65°: with the eyes' lead (25°) the target is
+    the one looked at; without it (the head's facing only) nobody is. A target the head faces
+    comes first; the lead never reaches back toward the camera."""
+    fx = fy = 500.0
+    cx, cy = 320.0, 240.0
+    face_box = (170.0, 140.0, 220.0, 190.0)
+    origin = np.array([-0.375, -0.225, 1.5])
+    side = np.array([1.0, 0.0, 0.0])
+    facing_cam = _towards(origin, side, 40.0) - origin
+    to_cam = np.column_stack([along_ray(e, origin) for e in np.eye(3)])  # crop frame -> optical frame
+    facing = to_cam.T @ facing_cam  # as the face mesh reads it in the face's crop
+    far = Target(2, "O1", (420.0, 340.0), tuple(_towards(origin, side, 65.0)))
+    faced = Target(3, "O2", (300.0, 300.0), tuple(_towards(origin, side, 41.0, 0.8)))
+    back = Target(4, "O3", (250.0, 300.0), tuple(_towards(origin, side, 12.0)))
+    samples = [FrameAnalysis(T0 + k * S // 10, k, 640, 480, [_person("P1", face_box, facing)]) for k in range(5)]
+
+    def looked(targets, lead):
+        found = find_events(samples, targets, {"P1": 1.5}, (fx, fy, cx, cy), T0, EventSettings(look_eye_lead_deg=lead))
+        return [f.target.mark for f in found if f.type == "looking"]
+
+    assert looked([far], 0.0) == [] and looked([far], 25.0) == [2]
+    assert looked([far, faced], 25.0) == [3]
+    assert looked([back], 25.0) == []
