@@ -13,6 +13,8 @@ recorded session (its scenes' ``sampled_frames``), and the frame that opens the 
 window: perception samples whatever frame is newest when it is free, so given every frame it
 samples other frames than it did, and a person who enters may be found in other windows;
 given only the recorded ones it analyses the same frames (``rgs eval replay`` does this).
+Where the recording lacks a sampled frame's depth frame (a recorder under load may miss one that
+perception got), the recorded depth frame nearest to it is sent in its place.
 """
 
 from __future__ import annotations
@@ -35,6 +37,7 @@ from services.recorder.channels import TOPIC_OF_PATH
 log = logging.getLogger(__name__)
 SENSOR = ("color", "depth", "audio")
 FRAMES = ("all", "sampled")  # --frames: every recorded frame, or those perception sampled
+STAND_IN_STEPS = 2  # a sampled frame's missing depth frame is stood in for by one this many frames away at most
 REPLAYABLE = ("color", "depth", "audio", "scene", "target", "shift", "joint_state", "estop")
 
 
@@ -177,7 +180,10 @@ class Replayer:
         """Replay until the end or ``stop``; ``from_stamp_ns``: leave out the samples stamped before
         it (recorded stamps), so that the replay starts where a recorded window did."""
         result = ReplayResult()
-        frames = None if self.frames is None else self.frames | set(self._opening_frame(from_stamp_ns))
+        frames = depths = None
+        if self.frames is not None:
+            frames = self.frames | set(self._opening_frame(from_stamp_ns))
+            depths = frames | self._stand_in_depths(frames)
         start_mono = time.monotonic() + lead_s
         start_ns = time.time_ns() + int(lead_s * 1e9)
         first: int | None = None
@@ -198,7 +204,8 @@ class Replayer:
             if from_stamp_ns is not None and 0 < getattr(message, "stamp_ns", from_stamp_ns) < from_stamp_ns:
                 result.before_start += 1
                 continue
-            if frames is not None and topic in ("color", "depth") and message.index not in frames:
+            wanted = frames if topic == "color" else depths if topic == "depth" else None
+            if wanted is not None and message.index not in wanted:
                 result.not_sampled += 1
                 continue
             if first is None:
@@ -218,6 +225,26 @@ class Replayer:
             log.info("replayed the sampled frames only: %d colour and depth frames left out", result.not_sampled)
         result.recorded_seconds = 0.0 if first is None else (last - first) / 1e9
         return result
+
+    def _stand_in_depths(self, frames: set[int]) -> set[int]:
+        """For a sampled colour frame whose own depth frame the recording lacks (the recorder
+        missed it), the recorded depth frame of the nearest index (at most ``STAND_IN_STEPS``
+        frames away): live, perception took the depth nearest in time the same way."""
+        from common.codec import unpack
+
+        keys = {k for k in self.keys if topic_of_key(k) == "depth"}
+        have: set[int] = set()
+        for sample in mcap_file.raw_samples(self.path, keys):
+            try:
+                have.add(int(unpack(sample.payload)["index"]))
+            except (DecodeError, KeyError, TypeError, ValueError):
+                continue
+        out: set[int] = set()
+        for index in frames - have:
+            # the later one first: perception builds a window's scene once a depth frame at or after its final frame is in
+            near = [index + d for step in range(1, STAND_IN_STEPS + 1) for d in (step, -step) if index + d in have]
+            out.update(near[:1])
+        return out
 
     def _opening_frame(self, from_stamp_ns: int | None) -> list[int]:
         """The index of the first colour frame the replay sends (it opens perception's first

@@ -104,3 +104,44 @@ def test_a_replay_of_the_sampled_frames_sends_those_and_the_opening_frame(record
         time.sleep(0.02)
     assert got == {"color": wanted, "depth": wanted}
     assert result.published == {"color": 4, "depth": 4} and result.not_sampled == 2 * (len(frames) - 3) - 8
+
+
+def test_a_sampled_frame_whose_depth_the_recording_lacks_gets_the_nearest_depth(bus_config, tmp_path, make_node):
+    """A recorder under load may miss a depth frame perception got; replaying the sampled frames,
+    the recorded depth frame nearest to the missing one is sent in its place."""
+    import numpy as np
+
+    from common.messages import ColorFrame, DepthFrame, now_ns
+    from services.recorder.replay import Replayer, parse_topics
+
+    path = tmp_path / "frames.mcap"
+    t0 = now_ns()
+    pixel = np.zeros((8, 8), np.uint16)
+    handle = start_recording(bus_config, path, info_timeout_s=0.1)
+    try:
+        with open_node(bus_config, "capture") as node:
+            color, depth = node.publisher("color", ColorFrame), node.publisher("depth", DepthFrame)
+            assert color.wait_for_subscribers(10.0) and depth.wait_for_subscribers(10.0)
+            for i in range(8):
+                stamp = t0 + i * 66_000_000
+                color.put(ColorFrame(index=i, stamp_ns=stamp, width=8, height=8, encoding="rgb8", data=bytes(192)))
+                if i not in (3, 4):  # the recorder "missed" depth frames 3 and 4
+                    depth.put(
+                        DepthFrame(index=i, stamp_ns=stamp, width=8, height=8, depth_scale=0.001, data=pixel.tobytes())
+                    )
+            deadline = time.monotonic() + 10
+            while sum(handle.session.recorder.counts.recorded.values()) < 14 and time.monotonic() < deadline:
+                time.sleep(0.02)
+    finally:
+        handle.stop()
+    got: dict[str, list[int]] = {"color": [], "depth": []}
+    listener = make_node("listener")
+    for topic, kind in (("color", ColorFrame), ("depth", DepthFrame)):
+        listener.subscribe(topic, kind, lambda msg, _key, topic=topic: got[topic].append(msg.index))
+    replayer = Replayer(make_node("replay"), path, parse_topics("color,depth"), rate=4.0, frames={0, 4, 6})
+    assert replayer.wait_for_subscribers(["color", "depth"], 5.0)
+    replayer.run()
+    deadline = time.monotonic() + 10
+    while (len(got["color"]) < 3 or len(got["depth"]) < 3) and time.monotonic() < deadline:
+        time.sleep(0.02)
+    assert got == {"color": [0, 4, 6], "depth": [0, 5, 6]}  # frame 4's depth: frame 5's (3 is missing too)
