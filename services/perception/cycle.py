@@ -13,7 +13,9 @@ closes: the final frame's masks, objects, anchors, the marked image and the desc
 ``camera.py``: intrinsics and depth).
 
 A window with no colour frame publishes nothing and stops the clock; the next frame starts
-it again (cycle numbers continue). A frame that cannot be decoded, or depth that does not
+it again (cycle numbers continue). A colour frame stamped before the open window's start came
+after its own window was closed on sensor time (a camera delivering late): it is dropped
+(``late_frames``), not counted into the next window. A frame that cannot be decoded, or depth that does not
 match the colour frame, is logged and skipped; the cycle goes on.
 """
 
@@ -67,6 +69,7 @@ class CycleBuilder:
         self.clock = WindowClock(s.cycle_s, s.grace_s, s.sample_hz, self._final, self._depth_ready, self._finish)
         self.composer = SceneComposer(s, self.pipeline)
         self.published = 0
+        self.late_frames = 0  # colour frames that came after their window had closed (dropped)
         self.depth: deque[DepthFrame] = deque(maxlen=8)
         self.mouths: dict[str, deque[tuple[int, float]]] = {}
         self.last_marks: list[tuple[MarkInstance, PlacedMark]] = []
@@ -135,6 +138,10 @@ class CycleBuilder:
         the window are only counted, and the scene is ready soon after the window's end."""
         scenes = self.clock.advance(frame.stamp_ns)
         w = self.clock.open(frame.stamp_ns)
+        if frame.stamp_ns < w.start_ns:  # its window was closed on sensor time before it came
+            self.late_frames += 1
+            log.debug("colour frame %d came after its window closed: dropped", frame.index)
+            return scenes
         w.frames += 1
         step_ns = self.clock.frame_step(frame.stamp_ns)
         if w.prepared is not None:

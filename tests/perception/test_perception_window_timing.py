@@ -134,3 +134,19 @@ def test_given_only_the_frames_a_scene_names_a_fresh_builder_samples_the_same(sa
     replayed = run([*recorded.sampled_frames, 23])  # frame 23, the next window's first, closes it
     assert replayed.sampled_frames == recorded.sampled_frames
     assert [c.box for c in replayed.candidates] == [c.box for c in recorded.candidates]
+
+
+def test_a_frame_that_comes_after_its_window_closed_opens_no_window(sample):
+    """A late camera: window 0 is closed on sensor time (``tick``) before its last frame comes;
+    that frame is dropped, not counted into window 1, which gets no scene of its own."""
+    builder = _builder(sample)
+    scenes = []
+    for i in range(20):  # frames of the first 1.33 s
+        builder.add_depth(depth_frame(sample.depth_raw, i, _stamp(i)))
+        scenes += builder.add_color(color_frame(sample.rgb, i, _stamp(i)))
+    scenes += builder.tick(T0 + int(1.6 * S))  # past the end and its grace: window 0 closes
+    assert [s.cycle for s in scenes] == [0]
+    scenes += builder.add_color(color_frame(sample.rgb, 21, _stamp(21)))  # stamped inside window 0
+    scenes += builder.tick(T0 + int(4.0 * S))  # window 1 ends with no frame of its own
+    builder.close()
+    assert [s.cycle for s in scenes] == [0] and builder.late_frames == 1

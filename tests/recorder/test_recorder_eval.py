@@ -88,9 +88,12 @@ def test_a_replay_of_the_sampled_frames_sends_those_and_the_opening_frame(record
 
     path = recorded[0]
     frames = [decode(s.payload, ColorFrame) for s in mcap_file.raw_samples(path, {"rgs/head/sensor/color"})]
+    depths = [decode(s.payload, DepthFrame) for s in mcap_file.raw_samples(path, {"rgs/head/sensor/depth"})]
     assert sampled_frames(recorded_decisions(path)[0].values()) is None  # this traffic's scenes name no frames
-    start = frames[3].stamp_ns
-    chosen = {frames[i].index for i in (1, 5, 6, 9)}  # frame 1 lies before the start: not sent
+    # frames whose depth frame the recorder has too (a loaded recorder may miss one)
+    both = [f for f in frames if f.index in {d.index for d in depths}]
+    start = both[3].stamp_ns
+    chosen = {both[i].index for i in (1, 5, 6, 9)}  # both[1] lies before the start: not sent
     got: dict[str, list[int]] = {"color": [], "depth": []}
     listener = make_node("listener")
     for topic, kind in (("color", ColorFrame), ("depth", DepthFrame)):
@@ -98,12 +101,13 @@ def test_a_replay_of_the_sampled_frames_sends_those_and_the_opening_frame(record
     replayer = Replayer(make_node("replay"), path, parse_topics("color,depth"), rate=4.0, frames=chosen)
     assert replayer.wait_for_subscribers(["color", "depth"], 5.0)
     result = replayer.run(from_stamp_ns=start)
-    wanted = [frames[i].index for i in (3, 5, 6, 9)]
+    wanted = [both[i].index for i in (3, 5, 6, 9)]
     deadline = time.monotonic() + 10
     while (len(got["color"]) < 4 or len(got["depth"]) < 4) and time.monotonic() < deadline:
         time.sleep(0.02)
     assert got == {"color": wanted, "depth": wanted}
-    assert result.published == {"color": 4, "depth": 4} and result.not_sampled == 2 * (len(frames) - 3) - 8
+    after = [f for f in frames + depths if f.stamp_ns >= start]  # what the recorder has of them
+    assert result.published == {"color": 4, "depth": 4} and result.not_sampled == len(after) - 8
 
 
 def test_a_sampled_frame_whose_depth_the_recording_lacks_gets_the_nearest_depth(bus_config, tmp_path, make_node):
