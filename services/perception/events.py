@@ -142,18 +142,23 @@ def looked_at(
     (``gaze_arc``): a target the head faces comes before one the eyes would have to reach."""
     if person.landmarks is None:
         return None
-    arc = gaze_arc(along_ray(person.landmarks.facing_cam, origin), origin, lead_deg)
+    facing = along_ray(person.landmarks.facing_cam, origin)
     others = [t for t in targets if t.track_id != person.track_id and t.point_cam is not None]
-    for gazes in (arc[:1], arc[1:]):
-        best, best_angle = None, max_deg
-        for target in others:
-            to_target = np.asarray(target.point_cam) - origin
-            angle = min((_angle(gaze, to_target) for gaze in gazes), default=math.inf)
-            if angle < best_angle:
-                best, best_angle = target, angle
-        if best is not None:
-            return best
-    return None
+    faced = _nearest(others, origin, [facing], max_deg)
+    if faced is not None or lead_deg <= 0:
+        return faced
+    return _nearest(others, origin, gaze_arc(facing, origin, lead_deg)[1:], max_deg)
+
+
+def _nearest(targets: list[Target], origin: np.ndarray, gazes: list[np.ndarray], max_deg: float) -> Target | None:
+    """The target whose direction from ``origin`` lies nearest any of ``gazes``, within ``max_deg``."""
+    best, best_angle = None, max_deg
+    for target in targets:
+        to_target = np.asarray(target.point_cam) - origin
+        angle = min((_angle(gaze, to_target) for gaze in gazes), default=math.inf)
+        if angle < best_angle:
+            best, best_angle = target, angle
+    return best
 
 
 def _depth_patch(depth_m: np.ndarray, point: np.ndarray, radius: float) -> np.ndarray:

@@ -61,18 +61,12 @@ def first_window_start(path: str | Path, scenes: dict[int, SceneObservation]) ->
     """The start (recorded stamp) of the first recorded window that began after the recording's
     first colour frame: perception opens its first window at the first colour frame it gets and
     chains the next ones from it, so a replay from there gives it the recorded windows."""
-    from common.codec import decode
+    from services.recorder.replay import first_color_frame
 
-    keys = {c["topic"] for c in mcap_file.channels(path) if topic_of_key(c["topic"]) == "color"}
-    first_frame = None
-    for sample in mcap_file.raw_samples(path, keys):
-        try:
-            first_frame = decode(sample.payload, None, sample.key).stamp_ns
-        except DecodeError:
-            continue
-        break
-    if first_frame is None:
+    frame = first_color_frame(path)
+    if frame is None:
         return None
+    first_frame = frame.stamp_ns
     starts = [s.window_start_ns for s in scenes.values() if s.window_start_ns and s.window_start_ns >= first_frame]
     return min(starts) if starts else None
 

@@ -14,7 +14,8 @@ window: perception samples whatever frame is newest when it is free, so given ev
 samples other frames than it did, and a person who enters may be found in other windows;
 given only the recorded ones it analyses the same frames (``rgs eval replay`` does this).
 Where the recording lacks a sampled frame's depth frame (a recorder under load may miss one that
-perception got), the recorded depth frame nearest to it is sent in its place.
+perception got), the first recorded depth frame after it (within ``STAND_IN_STEPS``) is sent in
+its place.
 """
 
 from __future__ import annotations
@@ -180,10 +181,11 @@ class Replayer:
         """Replay until the end or ``stop``; ``from_stamp_ns``: leave out the samples stamped before
         it (recorded stamps), so that the replay starts where a recorded window did."""
         result = ReplayResult()
-        frames = depths = None
+        frames: set[int] | None = None
+        depth_for: set[int] = set()  # sampled frames whose depth (or a stand-in) has gone out
         if self.frames is not None:
-            frames = self.frames | set(self._opening_frame(from_stamp_ns))
-            depths = frames | self._stand_in_depths(frames)
+            opening = first_color_frame(self.path, from_stamp_ns)
+            frames = self.frames | ({opening.index} if opening is not None else set())
         start_mono = time.monotonic() + lead_s
         start_ns = time.time_ns() + int(lead_s * 1e9)
         first: int | None = None
@@ -204,8 +206,7 @@ class Replayer:
             if from_stamp_ns is not None and 0 < getattr(message, "stamp_ns", from_stamp_ns) < from_stamp_ns:
                 result.before_start += 1
                 continue
-            wanted = frames if topic == "color" else depths if topic == "depth" else None
-            if wanted is not None and message.index not in wanted:
+            if frames is not None and not _wanted(topic, message, frames, depth_for):
                 result.not_sampled += 1
                 continue
             if first is None:
@@ -226,35 +227,29 @@ class Replayer:
         result.recorded_seconds = 0.0 if first is None else (last - first) / 1e9
         return result
 
-    def _stand_in_depths(self, frames: set[int]) -> set[int]:
-        """For a sampled colour frame whose own depth frame the recording lacks (the recorder
-        missed it), the recorded depth frame of the nearest index (at most ``STAND_IN_STEPS``
-        frames away): live, perception took the depth nearest in time the same way."""
-        from common.codec import unpack
 
-        keys = {k for k in self.keys if topic_of_key(k) == "depth"}
-        have: set[int] = set()
-        for sample in mcap_file.raw_samples(self.path, keys):
-            try:
-                have.add(int(unpack(sample.payload)["index"]))
-            except (DecodeError, KeyError, TypeError, ValueError):
-                continue
-        out: set[int] = set()
-        for index in frames - have:
-            # the later one first: perception builds a window's scene once a depth frame at or after its final frame is in
-            near = [index + d for step in range(1, STAND_IN_STEPS + 1) for d in (step, -step) if index + d in have]
-            out.update(near[:1])
-        return out
+def _wanted(topic: str, message: Any, frames: set[int], depth_for: set[int]) -> bool:
+    """Whether a sampled-frame replay sends this sample: every non-frame sample; a colour frame
+    perception sampled; a depth frame of one, or, for a sampled frame whose own depth frame the
+    recording lacks, the first recorded depth frame after it within ``STAND_IN_STEPS`` (live,
+    perception took the depth nearest in time). ``depth_for`` records the frames served."""
+    if topic == "color":
+        return message.index in frames
+    if topic != "depth":
+        return True
+    served = {message.index - k for k in range(STAND_IN_STEPS + 1)} & (frames - depth_for)
+    depth_for |= served
+    return bool(served)
 
-    def _opening_frame(self, from_stamp_ns: int | None) -> list[int]:
-        """The index of the first colour frame the replay sends (it opens perception's first
-        window, sampled or not), as a list of one (none: the file has no colour frame)."""
-        keys = {k for k in self.keys if topic_of_key(k) == "color"}
-        for sample in mcap_file.raw_samples(self.path, keys):
-            try:
-                frame = decode(sample.payload, None, sample.key)
-            except DecodeError:
-                continue
-            if from_stamp_ns is None or frame.stamp_ns >= from_stamp_ns:
-                return [frame.index]
-        return []
+
+def first_color_frame(path: str | Path, from_stamp_ns: int | None = None) -> Message | None:
+    """The first colour frame of a recording (stamped at or after ``from_stamp_ns`` when given)."""
+    keys = {c["topic"] for c in mcap_file.channels(path) if topic_of_key(c["topic"]) == "color"}
+    for sample in mcap_file.raw_samples(path, keys):
+        try:
+            frame = decode(sample.payload, None, sample.key)
+        except DecodeError:
+            continue
+        if from_stamp_ns is None or frame.stamp_ns >= from_stamp_ns:
+            return frame
+    return None
