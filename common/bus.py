@@ -53,6 +53,7 @@ SENSOR_TOPICS = frozenset({"color", "depth", "audio"})
 # recording's or a simulated suite's time, and the memory keeps old targets as history. A
 # subscriber that acts on a decision asks for the age check itself (StampLimits.command).
 STAMP_AGE_TOPICS = frozenset({"shift", "estop", "joint_state"})
+DATA_PRIORITIES = ("data_high", "data", "data_low")  # those of every non-command topic (_qos)
 WARN_EVERY_S = 5.0  # at most one warning line per key and cause in this time (with the count)
 HEARTBEAT_MISSING_S = 3.0  # a live token without a heartbeat for this long is a stalled service
 
@@ -85,6 +86,8 @@ def zenoh_config(bus: BusConfig) -> zenoh.Config:
     init_ms, max_ms = bus.retry_ms
     _insert(cfg, "connect/retry", {"period_init_ms": init_ms, "period_max_ms": max_ms, "period_increase_factor": 1.5})
     _insert(cfg, "transport/link/tx/lease", bus.lease_ms)
+    for priority in DATA_PRIORITIES:
+        _insert(cfg, f"transport/link/tx/queue/size/{priority}", bus.tx_queue_batches)
     _apply_security(cfg, bus)
     return cfg
 

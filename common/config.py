@@ -59,6 +59,10 @@ class BusConfig(BaseModel):
     # the link lease of every session, the router's included (the board router's file says 3 s
     # too): a link silent this long is closed, and the client reconnects when it is back
     lease_ms: int = Field(3000, ge=500, le=600_000)
+    # batches (64 kB each) a link may queue per data priority before it drops a sample: a raw
+    # 640x480 depth frame is 10 of them, and Zenoh's default of 2 dropped depth frames whenever
+    # a process was starved for a moment (docs/results.md, Recording)
+    tx_queue_batches: int = Field(16, ge=1, le=16)
     # message time is never trusted blindly (common/bus.py: safe_callback); 0 turns a check off
     stamp_ahead_s: float = Field(2.0, ge=0, allow_inf_nan=False)  # drop messages stamped further ahead of our clock
     stamp_age_s: float = Field(30.0, ge=0, allow_inf_nan=False)  # drop commands older (STAMP_AGE_TOPICS)

@@ -5,6 +5,9 @@
   (``services.recorder.traffic``: 15 fps JPEG colour and depth, 40 ms audio, 50 Hz joint states,
   a scene, a target and a shift per cycle), then stops the recorder and reads the file back with
   the ``mcap`` reader: samples published vs recorded, per key.
+  ``--load N`` runs N busy processes beside it (a loaded host: every process is starved now and
+  then); ``--queue-batches 2,16`` repeats the count with each link queue length
+  (``bus.tx_queue_batches``; Zenoh's default is 2) for a baseline in the same run.
 * **view**: the recorder as a view only (``--port``), a Foxglove WebSocket client subscribed to
   every view channel (images, depth, 3-D scene, transforms, plots; not the raw RGS channels), ``--view-seconds`` of 15 fps traffic: the view process's CPU time (user +
   system, from /proc) over the wall time, in percent of one core, and what the client received.
@@ -48,7 +51,9 @@ def _stop(proc: subprocess.Popen) -> dict[str, Any]:
     return json.loads(lines[-1]) if lines else {}
 
 
-def bench_loss(endpoint: str, folder: Path, cycles: int, frames_per_cycle: int, rate: float) -> dict[str, Any]:
+def bench_loss(
+    endpoint: str, folder: Path, cycles: int, frames_per_cycle: int, rate: float, queue_batches: int | None = None
+) -> dict[str, Any]:
     from common.bus import open_node
     from common.config import BusConfig
     from services.recorder import mcap_file
@@ -56,8 +61,9 @@ def bench_loss(endpoint: str, folder: Path, cycles: int, frames_per_cycle: int, 
 
     path = folder / "loss.mcap"
     proc = _recorder(endpoint, ["--out", str(path)])
+    bus = BusConfig(connect=[endpoint], **({"tx_queue_batches": queue_batches} if queue_batches else {}))
     try:
-        with open_node(BusConfig(connect=[endpoint]), "traffic") as node:
+        with open_node(bus, "traffic") as node:
             traffic = Traffic(node, frames_per_cycle=frames_per_cycle)
             if not traffic.wait_for(20.0):
                 raise RgsError("the recorder did not subscribe in 20 s")
@@ -74,6 +80,7 @@ def bench_loss(endpoint: str, folder: Path, cycles: int, frames_per_cycle: int, 
     }
     return {
         "cycles": cycles,
+        "tx_queue_batches": bus.tx_queue_batches,
         "frames_per_cycle": frames_per_cycle,
         "rate": rate,
         "seconds": round(published.seconds, 2),
@@ -132,27 +139,63 @@ def bench_view(endpoint: str, seconds: float, frames_per_cycle: int) -> dict[str
     }
 
 
-def run_bench(args: argparse.Namespace) -> dict[str, Any]:
+def _router(queue_batches: int | None) -> tuple[str, subprocess.Popen]:
+    """A router (and, through the environment, the recorder it serves) with that link queue length."""
     from common.bus import free_local_endpoint
-    from common.process import start_child, stop_all
+    from common.process import start_child
 
+    if queue_batches:
+        os.environ["RGS_TX_QUEUE_BATCHES"] = str(queue_batches)
     endpoint = free_local_endpoint()
-    procs = {
-        "router": start_child([sys.executable, "-m", "services", "router", f"--listen={endpoint}"], "listening on")
-    }
+    return endpoint, start_child([sys.executable, "-m", "services", "router", f"--listen={endpoint}"], "listening on")
+
+
+def _busy(n: int) -> list[subprocess.Popen]:
+    """``n`` processes that spin on a core each (the load of ``--load``)."""
+    return [subprocess.Popen([sys.executable, "-c", "while True: pass"]) for _ in range(n)]
+
+
+def run_bench(args: argparse.Namespace) -> dict[str, Any]:
+    from common.process import stop_all
+
     started = time.time()
+    queues = list(args.queue_batches or [None])
+    before = os.environ.get("RGS_TX_QUEUE_BATCHES")
+    losses = []
+    busy = _busy(args.load)
     try:
-        with tempfile.TemporaryDirectory() as tmp:
-            loss = bench_loss(endpoint, Path(tmp), args.cycles, args.frames_per_cycle, args.rate)
+        for q in queues:
+            endpoint, router = _router(q)
+            try:
+                with tempfile.TemporaryDirectory() as tmp:
+                    losses.append(bench_loss(endpoint, Path(tmp), args.cycles, args.frames_per_cycle, args.rate, q))
+            finally:
+                stop_all({"router": router})
+    finally:
+        for proc in busy:
+            proc.kill()
+            proc.wait()
+        if before is None:
+            os.environ.pop("RGS_TX_QUEUE_BATCHES", None)
+        else:
+            os.environ["RGS_TX_QUEUE_BATCHES"] = before
+    load_after_loss = os.getloadavg()
+    endpoint, router = _router(None)
+    try:
         view = bench_view(endpoint, args.view_seconds, args.frames_per_cycle)
     finally:
-        stop_all(procs)
+        stop_all({"router": router})
     return {
         "bench": "recorder",
         "command": "rgs bench recorder " + " ".join(sys.argv[3:]),
         "date": time.strftime("%Y-%m-%d %H:%M", time.localtime(started)),
         "load_average": os.getloadavg(),
+        "load_average_after_loss": load_after_loss,
+        "busy_processes": args.load,
         "cpus": os.cpu_count(),
-        "loss": loss,
+        "loss": losses[-1],
+        "loss_by_queue_batches": [
+            {"tx_queue_batches": x["tx_queue_batches"], "published": x["published"], "lost": x["lost"]} for x in losses
+        ],
         "view": view,
     }

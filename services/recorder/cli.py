@@ -90,7 +90,7 @@ def cmd_bench(args: argparse.Namespace) -> int:
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(result, indent=2) + "\n")
-    print(json.dumps({k: v for k, v in result.items() if k in ("loss", "view")}, indent=2))
+    print(json.dumps({k: v for k, v in result.items() if k in ("loss", "loss_by_queue_batches", "view")}, indent=2))
     print(f"wrote {out}")
     return 0
 
@@ -155,6 +155,13 @@ def register(cli: Any) -> None:
     p.add_argument("--frames-per-cycle", type=int, default=15, help="colour frames per cycle (15 fps, 1 s cycles)")
     p.add_argument("--rate", type=float, default=1.0, help="traffic pace × real time for the loss count")
     p.add_argument("--view-seconds", type=float, default=20.0, help="seconds of 15 fps traffic for the view's CPU")
+    p.add_argument("--load", type=int, default=0, help="busy processes beside the loss count (a loaded host)")
+    p.add_argument(
+        "--queue-batches",
+        type=lambda v: [int(x) for x in v.split(",")],
+        default=None,
+        help="count the loss once per link queue length, e.g. 2,16 (bus.tx_queue_batches; default: as configured)",
+    )
 
     p = cli.add(
         "video", "the annotated video of a recording (marked frame, target, head and eyes)", cmd_video, group="plot"

@@ -100,6 +100,10 @@ def test_config_translation_and_errors(tmp_path):
     # tried at least every retry_ms[1] (not after TCP's retransmission back-off)
     assert int(cfg.get_json("transport/link/tx/lease")) == BusConfig().lease_ms
     assert json.loads(cfg.get_json("connect/retry"))["period_max_ms"] == BusConfig().retry_ms[1]
+    # a depth frame is 10 batches: the data queues hold more than one before a sample is dropped
+    queues = json.loads(cfg.get_json("transport/link/tx/queue/size"))
+    assert queues["data_low"] == queues["data"] == queues["data_high"] == BusConfig().tx_queue_batches > 10
+    assert queues["control"] == 2  # Zenoh's own default elsewhere
     slow = zenoh_config(BusConfig(connect=["tcp/127.0.0.1:7447"], lease_ms=20_000, retry_ms=(200, 2000)))
     assert int(slow.get_json("transport/link/tx/lease")) == 20_000
     assert json.loads(slow.get_json("connect/retry"))["period_init_ms"] == 200
