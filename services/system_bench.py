@@ -97,6 +97,7 @@ def run_pipeline(args: argparse.Namespace, out: Path) -> dict[str, Any]:
         wait_for_end,
         wait_for_services,
     )
+    from services.system_live import wait_for_first_scene
     from simulation.render.voice import require_engine
 
     scenario = bench_scenario(args.cycles, args.cycle_s)
@@ -116,6 +117,7 @@ def run_pipeline(args: argparse.Namespace, out: Path) -> dict[str, Any]:
         "capture": [
             *("--source", "scenario", "--scenario", str(scenario_file), "--seed", str(args.seed)),
             *("--realtime", "--wait-subscribers", "30"),
+            *(() if args.render_realtime else ("--prerender",)),
         ],
     }
     record = Recording()
@@ -142,13 +144,16 @@ def run_pipeline(args: argparse.Namespace, out: Path) -> dict[str, Any]:
                 cmd = service_command("capture", endpoint, robot, extra["capture"], args.log_level)
                 procs["capture"] = start_logged(cmd, logs / "capture.log")
                 print(f"[bench] {args.cycles} cycles of {args.cycle_s:g} s ...", flush=True)
+                watch = lambda: check_running(procs, logs, may_end=("capture",))  # noqa: E731
+                # the clock starts once the capture plays (after rendering every frame, by default)
+                wait_for_first_scene(procs["capture"], record, args.start_timeout + 4 * args.cycles, watch)
                 wait_for_end(
                     procs["capture"],
                     record,
                     scenario.cycles,
                     scenario.cycles * scenario.cycle_s + args.grace,
                     quiet_s=scenario.cycle_s + 10.0,  # a perception behind the camera still closes windows
-                    check=lambda: check_running(procs, logs, may_end=("capture",)),
+                    check=watch,
                 )
                 time.sleep(0.3)  # the last shift's first joint states
             except RgsError as exc:
@@ -156,6 +161,9 @@ def run_pipeline(args: argparse.Namespace, out: Path) -> dict[str, Any]:
     finally:
         stop_all(procs)
     rows = [cycle_row(c, record) for c in range(scenario.cycles)]
+    for row in rows:  # perception's own account of each window (where its time went, frames skipped)
+        scene = record.scenes.get(row["cycle"])
+        row["perception_timings_ms"] = dict(scene.timings_ms) if scene is not None else None
     lost = {
         "no_scene": [c for c in range(scenario.cycles) if c not in record.scenes],
         "no_target": [c for c in range(scenario.cycles) if c not in record.targets],
@@ -171,6 +179,7 @@ def run_pipeline(args: argparse.Namespace, out: Path) -> dict[str, Any]:
         "cycles": scenario.cycles,
         "cycle_s": scenario.cycle_s,
         "reasoner": "rules",
+        "capture_render": "realtime" if args.render_realtime else "ahead",
         "failure": failure,
         "latency": {stage: percentiles([r["latency_ms"][stage] for r in rows]) for stage in STAGES},
         "lost_cycles": len(lost_cycles),
@@ -388,6 +397,12 @@ def register(cli: Any) -> None:
         choices=("all", "pipeline", "transport"),
         default="all",
         help="what to measure on one machine: the running system, the transport alone, or both (default)",
+    )
+    p.add_argument(
+        "--render-realtime",
+        action="store_true",
+        help="the capture renders each frame as it plays it (about a core taken from the services, which a"
+        " camera on its own board does not take); default: every frame is rendered before the clock starts",
     )
     p.add_argument("--json", action="store_true", help="also print the result as JSON")
     p.add_argument("--start-timeout", type=float, default=90.0, help="seconds to wait for each service")

@@ -132,8 +132,8 @@ class CycleBuilder:
 
         ``now_ns`` (the live service: sensor time as the frame is taken) lets the window's end
         come first: when analysing this frame and then preparing the scene's image side would
-        run past the window's end (at the running cost of each) and the window is in its last
-        ``FINAL_LEAD`` (a third), the frame is not sampled and
+        run past the window's end (at the longest recent cost of each; on a starved machine
+        only in the window's last ``FINAL_LEAD``, a third), the frame is not sampled and
         the window's last sampled frame becomes its final frame, prepared now; later frames of
         the window are only counted, and the scene is ready soon after the window's end."""
         scenes = self.clock.advance(frame.stamp_ns)

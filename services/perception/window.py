@@ -71,16 +71,24 @@ class Prepared:
 
 
 class CostEstimate:
-    """A running estimate (exponential average) of how long a step takes, in s (``prior`` until measured)."""
+    """A running estimate of how long a step takes, in s (``prior`` until measured): ``s`` the
+    exponential average, ``high`` the longest of the recent ``keep`` (what a deadline plans for:
+    on shared cores one step in a few takes twice the average)."""
 
-    def __init__(self, prior: float, weight: float = 0.3):
+    def __init__(self, prior: float, weight: float = 0.3, keep: int = 6):
         self.weight = weight
         self.s = prior
         self.measured = False
+        self._recent: deque[float] = deque(maxlen=keep)
 
     def add(self, seconds: float) -> None:
         self.s = (1 - self.weight) * self.s + self.weight * seconds if self.measured else seconds
         self.measured = True
+        self._recent.append(seconds)
+
+    @property
+    def high(self) -> float:
+        return max(self._recent) if self._recent else self.s
 
 
 class WindowClock:
@@ -129,11 +137,14 @@ class WindowClock:
 
     def no_time_for_a_sample(self, w: Window, now_ns: int) -> bool:
         """Whether a sample now and the scene's image side after it would end past the window's
-        end, in the window's last ``FINAL_LEAD`` (a starved machine does not give up on a window
+        end (at the longest recent cost of each), in the window's last part: the two costs when
+        they fit in half the window (a sample begun before that part would leave the image side
+        no room), else the last ``FINAL_LEAD`` (a starved machine does not give up on a window
         after its first sample: the final frame stays within the last part of the window)."""
-        if w.end_ns - now_ns > FINAL_LEAD * (w.end_ns - w.start_ns):
-            return False
-        return now_ns + int((self.sample_cost.s + self.prepare_cost.s) * 1e9) > w.end_ns
+        need_s = self.sample_cost.high + self.prepare_cost.high
+        length_s = (w.end_ns - w.start_ns) / 1e9
+        lead_s = need_s if need_s <= length_s / 2 else FINAL_LEAD * length_s
+        return w.end_ns - now_ns < lead_s * 1e9
 
     def advance(self, stamp_ns: int) -> list[SceneObservation]:
         """Close the windows a colour frame stamped ``stamp_ns`` is past."""

@@ -20,7 +20,8 @@ class Cost:
     """A step cost fixed by the test (the builder measures real ones as it goes)."""
 
     def __init__(self, s: float):
-        self.s, self.measured = s, True
+        self.s = self.high = s
+        self.measured = True
 
     def add(self, seconds: float) -> None:
         pass
@@ -73,6 +74,29 @@ def test_with_sensor_time_the_scene_is_prepared_before_the_window_ends(sample):
     assert scene.frame_index == final.index and scene.timings_ms["prepared_early"] == 1.0
     assert sum(c.category == "person" for c in scene.candidates) == 1 and scene.image
     assert scene.timings_ms["final_age"] == pytest.approx((end - _stamp(final.index)) / 1e6, abs=1e-3)
+
+
+def test_a_busy_worker_leaves_the_image_side_room_before_the_window_ends(sample):
+    """The worker is busy for each step's cost and then takes the newest frame (as the live
+    inbox does): the window's last sample must not begin so late that the image side after it
+    ends past the window's end (sampling on into the window's last third did, by 60 ms)."""
+    builder = _builder(sample)
+    sample_s, prepare_s = 0.21, 0.5
+    builder.sample_cost, builder.prepare_cost = Cost(sample_s), Cost(prepare_s)
+    end = T0 + int(1.5 * S)
+    now, taken, ready = T0 + S // 100, -1, None
+    while ready is None and taken < 30:
+        taken = max(i for i in range(30) if _stamp(i) <= now)
+        w = builder.window or builder.clock.open(_stamp(taken))
+        samples = len(w.samples)
+        builder.add_depth(depth_frame(sample.depth_raw, taken, _stamp(taken)))
+        builder.add_color(color_frame(sample.rgb, taken, _stamp(taken)), now_ns=now)
+        if w.prepared is not None:
+            ready = now + int(prepare_s * S)
+        now += int(sample_s * S) if len(w.samples) > samples else S // 100
+    builder.close()
+    assert ready is not None and ready <= end
+    assert len(w.samples) >= 4  # it still samples the first half of the window
 
 
 def test_a_frame_that_skips_a_window_keeps_the_clock_in_phase(sample):
