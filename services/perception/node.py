@@ -18,6 +18,11 @@ colour frame has been off for a few seconds the clock restarts on them. Each sce
 in sensor time) and the inputs skipped or dropped since the previous scene (``skipped_color``,
 ``skipped_depth``, ``dropped_audio``). sensor/info (CameraInfo) is fetched with retries on its
 own thread; until it answers, the robot model's camera is used.
+
+With ``every_frame`` (a replay of the frames a recorded perception sampled: each is to be
+analysed) the inbox queues colour and depth frames instead (bounded), the worker hands them
+over in stamp order, windows close on the frames' own stamps (sensor time only once nothing
+is pending) and no image side is prepared early.
 """
 
 from __future__ import annotations
@@ -40,6 +45,7 @@ log = logging.getLogger(__name__)
 SERVICE = "perception"
 STREAMS = ("color", "depth", "audio", "info")
 Arrival = tuple[Any, int]  # (message, local monotonic ns at arrival)
+EVERY_FRAME_KEEP = 300  # colour and depth frames queued each with every_frame (20 s at 15 fps)
 
 
 @dataclass
@@ -48,11 +54,16 @@ class Pending:
 
     info: Arrival | None = None
     audio: list[Arrival] = field(default_factory=list)
-    depth: Arrival | None = None
-    color: Arrival | None = None
+    depth: list[Arrival] = field(default_factory=list)
+    color: list[Arrival] = field(default_factory=list)
 
     def items(self) -> list[Arrival]:
-        return [a for a in (self.info, *self.audio, self.depth, self.color) if a is not None]
+        # frames in stamp order, a depth frame before the colour frame of its stamp
+        frames = sorted(
+            [(a[0].stamp_ns, 0, i, a) for i, a in enumerate(self.depth)]
+            + [(a[0].stamp_ns, 1, i, a) for i, a in enumerate(self.color)]
+        )
+        return ([self.info] if self.info is not None else []) + self.audio + [f[-1] for f in frames]
 
     def __len__(self) -> int:
         return len(self.items())
@@ -65,10 +76,12 @@ class SamplingInbox:
     before the worker took it; memory stays bounded however fast frames come.
     """
 
-    def __init__(self, audio_keep: int = 750):
+    def __init__(self, audio_keep: int = 750, frames_keep: int = 1):
         self.audio_keep = audio_keep  # 30 s of 40 ms chunks
+        self.frames_keep = frames_keep  # colour and depth frames held each (1: the newest only)
         self._cond = threading.Condition()
-        self._slots: dict[str, Arrival | None] = {"color": None, "depth": None, "info": None}
+        self._slots: dict[str, Arrival | None] = {"info": None}
+        self._frames: dict[str, deque[Arrival]] = {"color": deque(), "depth": deque()}
         self._audio: deque[Arrival] = deque()
         self.received = dict.fromkeys(STREAMS, 0)
         self.skipped = dict.fromkeys(STREAMS, 0)
@@ -96,14 +109,17 @@ class SamplingInbox:
         arrival = (message, time.monotonic_ns() if arrived_ns is None else arrived_ns)
         with self._cond:
             self.received[stream] += 1
-            if stream == "audio":
-                lost = len(self._audio) >= self.audio_keep
-                if lost:
-                    self._audio.popleft()
-                self._audio.append(arrival)
+            if stream == "info":
+                lost = self._slots["info"] is not None
+                self._slots["info"] = arrival
             else:
-                lost = self._slots[stream] is not None
-                self._slots[stream] = arrival
+                held, keep = (
+                    (self._audio, self.audio_keep) if stream == "audio" else (self._frames[stream], self.frames_keep)
+                )
+                lost = len(held) >= keep
+                if lost:
+                    held.popleft()
+                held.append(arrival)
                 if stream == "color":
                     self._color_seen.append((message.stamp_ns, arrival[1]))
             if lost:
@@ -112,21 +128,24 @@ class SamplingInbox:
         return lost
 
     def _empty(self) -> bool:
-        return not self._audio and all(v is None for v in self._slots.values())
+        return len(self) == 0
 
     def take(self, timeout_s: float | None = None) -> Pending:
         """Everything pending (waiting up to ``timeout_s`` for something to come), the inbox emptied."""
         with self._cond:
             if self._empty() and timeout_s != 0:
                 self._cond.wait_for(lambda: not self._empty(), timeout_s)
-            pending = Pending(self._slots["info"], list(self._audio), self._slots["depth"], self._slots["color"])
-            self._audio.clear()
-            self._slots = dict.fromkeys(self._slots)
+            color, depth = self._frames["color"], self._frames["depth"]
+            pending = Pending(self._slots["info"], list(self._audio), list(depth), list(color))
+            for held in (self._audio, color, depth):
+                held.clear()
+            self._slots["info"] = None
             return pending
 
     def __len__(self) -> int:
         with self._cond:
-            return len(self._audio) + sum(v is not None for v in self._slots.values())
+            held = len(self._audio) + len(self._frames["color"]) + len(self._frames["depth"])
+            return held + (self._slots["info"] is not None)
 
     def counts(self) -> dict[str, dict[str, int]]:
         with self._cond:
@@ -209,7 +228,7 @@ class PerceptionService:
         self.node = node
         self.builder = builder
         self.settings = settings
-        self.inbox = SamplingInbox(audio_keep)
+        self.inbox = SamplingInbox(audio_keep, frames_keep=EVERY_FRAME_KEEP if settings.every_frame else 1)
         self.clock = SensorClock()
         self.stamps = StampGuard(behind_s=max(3.0, 2 * settings.cycle_s))
         self._rejected_reported: dict[str, int] = {}
@@ -263,7 +282,7 @@ class PerceptionService:
                     log.exception("perception failed on %s; input dropped", type(message).__name__)
             try:
                 now = self.clock.now_ns()
-                if now is not None:
+                if now is not None and not (self.settings.every_frame and len(self.inbox)):
                     self._publish(self.builder.tick(now))
             except Exception:
                 log.exception("perception failed on a tick")
@@ -302,7 +321,8 @@ class PerceptionService:
         if isinstance(message, ColorFrame):
             self.clock.observe(message.stamp_ns, arrived_ns)
             self._publish(self.builder.advance(message.stamp_ns))  # before the frame is analysed
-            self._publish(self.builder.add_color(message, now_ns=self.clock.now_ns()))
+            now = None if self.settings.every_frame else self.clock.now_ns()  # None: nothing prepared early
+            self._publish(self.builder.add_color(message, now_ns=now))
             self._publish_tracks()
         elif isinstance(message, DepthFrame):
             self._publish(self.builder.add_depth(message))

@@ -21,6 +21,12 @@ class Settings(BaseModel):
     )
     jpeg_quality: int = Field(80, ge=10, le=100, description="JPEG quality of the marked image, 10-100")
     announce_initial: bool = Field(False, description="'entered' events for people already there in the first cycle")
+    every_frame: bool = Field(
+        False,
+        description="analyse every colour frame given, in order (queued while busy, never skipped), each window's "
+        "image side built at its end: for a replay of the frames a recorded perception sampled; off (live): the "
+        "newest frame is sampled, never a backlog",
+    )
     look_max_deg: float = Field(
         20.0, gt=0, description="a person looks at the candidate nearest their facing within this angle, in deg"
     )

@@ -11,7 +11,9 @@ first recorded window's start (``first_window_start``): perception opens its fir
 first colour frame it gets and chains the others from it, so the replayed windows hold the
 recorded windows' frames instead of windows shifted by when the recorder happened to start, and
 (``frames="sampled"``, the default) perception is given only the frames it sampled in the
-recorded session, so it analyses the same ones (``replay.sampled_frames``). Only the cycle decisions
+recorded session, so it analyses the same ones (``replay.sampled_frames``); it runs with
+``every_frame`` then, so a frame that comes while it is busy waits for it instead of replacing
+the one before (live it would: the newest frame wins). Only the cycle decisions
 are compared (sources ``rules``, ``vlm``, ``hold``): the reasoner's reflex and pursuit targets
 between cycles carry the cycle of the tracks they came from, and which of them lands after the
 cycle decision depends on arrival timing, not on the recorded data.
@@ -146,8 +148,10 @@ def compare(
     }
 
 
-def _command(name: str, endpoint: str, robot: str, level: str | None) -> list[str]:
-    extra = {"memory": ["--no-log"], "reasoner": ["--backend", "rules"], "perception": [], "motion": []}[name]
+def _command(name: str, endpoint: str, robot: str, level: str | None, every_frame: bool = False) -> list[str]:
+    """A PC service's command line (``every_frame``: perception analyses every frame it is given)."""
+    perception = ["--every-frame"] if every_frame else []
+    extra = {"memory": ["--no-log"], "reasoner": ["--backend", "rules"], "perception": perception, "motion": []}[name]
     cmd = [sys.executable, "-m", "services", "run", name, f"--connect={endpoint}", f"--robot={robot}", *extra]
     return cmd + (["--log-level", level] if level else [])
 
@@ -208,7 +212,9 @@ def run_eval_replay(
             for name in PC_SERVICES:
                 with (logs / f"{name}.log").open("w") as handle:
                     procs[name] = subprocess.Popen(
-                        _command(name, endpoint, robot, log_level), stdout=handle, stderr=subprocess.STDOUT
+                        _command(name, endpoint, robot, log_level, every_frame=only is not None),
+                        stdout=handle,
+                        stderr=subprocess.STDOUT,
                     )
             for name in PC_SERVICES:
                 deadline = time.monotonic() + start_timeout_s

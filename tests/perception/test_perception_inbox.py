@@ -44,7 +44,7 @@ def test_a_flood_of_frames_keeps_the_newest_and_never_grows():
     assert len(inbox) == 2
     assert grown - settled < 4 * FRAME_BYTES and peak - settled < 8 * FRAME_BYTES  # queued: 190 MB
     pending = inbox.take(timeout_s=0)
-    assert pending.color[0].index == 2999 and pending.depth[0].index == 2999
+    assert [a[0].index for a in pending.color] == [2999] and [a[0].index for a in pending.depth] == [2999]
     counts = inbox.counts()
     assert counts["received"]["color"] == counts["received"]["depth"] == 3000
     assert counts["skipped"]["color"] == counts["skipped"]["depth"] == 2999
@@ -58,7 +58,7 @@ def test_audio_is_kept_in_order_and_bounded():
         inbox.put(color(i))
     pending = inbox.take(timeout_s=0)
     assert [a.index for a, _ in pending.audio] == list(range(30))  # every chunk, in order
-    assert pending.color[0].index == 29
+    assert [a[0].index for a in pending.color] == [29]
     assert [type(m) for m, _ in pending.items()] == [AudioChunk] * 30 + [ColorFrame]  # audio before the frame
     for i in range(30, 100):  # the worker stalls for 2.8 s of audio
         inbox.put(audio(i))
@@ -130,6 +130,8 @@ class GatedBuilder:
         self.colors: list[int] = []
         self.audio: list[int] = []
         self.depths: list[int] = []
+        self.order: list[tuple[str, int]] = []
+        self.now: list[int | None] = []
         self.done = threading.Event()
 
     def advance(self, stamp_ns: int) -> list[SceneObservation]:
@@ -137,6 +139,8 @@ class GatedBuilder:
 
     def add_color(self, frame: ColorFrame, now_ns: int | None = None) -> list[SceneObservation]:
         self.colors.append(frame.index)
+        self.order.append(("color", frame.index))
+        self.now.append(now_ns)
         if len(self.colors) == 1:
             self.busy.set()
             self.gate.wait(30)
@@ -146,6 +150,7 @@ class GatedBuilder:
 
     def add_depth(self, frame: DepthFrame) -> list[SceneObservation]:
         self.depths.append(frame.index)
+        self.order.append(("depth", frame.index))
         return []
 
     def add_audio(self, chunk: AudioChunk) -> None:
@@ -161,10 +166,9 @@ class GatedBuilder:
         return None
 
 
-def test_a_busy_worker_takes_the_newest_frame_and_the_scene_counts_what_it_skipped(make_node):
+def _gated_service(make_node, settings: Settings):
     builder = GatedBuilder()
     node = make_node("perception")
-    settings = Settings(info_timeout_s=0.05, info_retry_s=5.0)
     service = PerceptionService(node, builder, settings)
     service.stamps = StampGuard(ahead_s=60.0)  # 20 s of stamps come in an instant here: what is tested is the inbox
     listener = make_node("listener")
@@ -173,6 +177,12 @@ def test_a_busy_worker_takes_the_newest_frame_and_the_scene_counts_what_it_skipp
     listener.subscribe("scene", SceneObservation, lambda s, k: (scenes.append(s), got.set()))
     service.start()
     assert service.publisher.wait_for_subscribers(10)
+    return builder, node, service, scenes, got
+
+
+def test_a_busy_worker_takes_the_newest_frame_and_the_scene_counts_what_it_skipped(make_node):
+    settings = Settings(info_timeout_s=0.05, info_retry_s=5.0)
+    builder, node, service, scenes, got = _gated_service(make_node, settings)
     try:
         service._arrived(color(0), "color")  # as the Zenoh callback hands it over
         assert builder.busy.wait(30)
@@ -193,3 +203,27 @@ def test_a_busy_worker_takes_the_newest_frame_and_the_scene_counts_what_it_skipp
     timings = scenes[0].timings_ms
     assert timings["skipped_color"] == 299 and timings["skipped_depth"] == 299 and timings["dropped_audio"] == 0
     assert "window_to_scene" in timings
+
+
+def test_with_every_frame_a_busy_worker_gets_every_frame_in_stamp_order(make_node):
+    """A replay of the frames a recorded perception sampled: each one is to be analysed, so
+    frames wait while the worker is busy, and none is prepared against the live clock."""
+    settings = Settings(info_timeout_s=0.05, info_retry_s=5.0, every_frame=True)
+    builder, node, service, scenes, got = _gated_service(make_node, settings)
+    try:
+        service._arrived(color(0), "color")
+        assert builder.busy.wait(30)
+        for i in range(1, 31):  # 2 s of frames while the models are busy
+            service._arrived(color(i), "color")  # the colour frame may come before its depth frame
+            service._arrived(depth(i), "depth")
+        assert len(service.inbox) == 60
+        builder.gate.set()
+        assert builder.done.wait(30) and got.wait(30)
+        assert service.wait_handled(1 + 30 * 2, 30)
+    finally:
+        node.stop()
+        service.join()
+    assert builder.colors == list(range(31)) and builder.depths == list(range(1, 31))
+    assert builder.order[1:] == [(kind, i) for i in range(1, 31) for kind in ("depth", "color")]
+    assert set(builder.now) == {None}  # no image side prepared early on the live clock
+    assert sum(s.timings_ms["skipped_color"] for s in scenes) == 0
