@@ -92,23 +92,34 @@ def zenoh_config(bus: BusConfig) -> zenoh.Config:
     return cfg
 
 
+def read_password(bus: BusConfig) -> str:
+    """The password of ``bus.user``, from ``bus.password_file`` (ConfigError naming the field)."""
+    if not bus.password_file:
+        raise ConfigError("bus.password_file: required when bus.user is set")
+    try:
+        return Path(bus.password_file).read_text().strip()
+    except OSError as exc:
+        raise ConfigError(f"bus.password_file: cannot read {bus.password_file}: {exc}") from None
+
+
+def _tls(endpoints: list[str]) -> bool:
+    return any(ep.startswith("tls/") for ep in endpoints)
+
+
 def _apply_security(cfg: zenoh.Config, bus: BusConfig) -> None:
     if bus.tls:
         tls: dict[str, Any] = {"root_ca_certificate": bus.tls.root_ca_certificate, "enable_mtls": bus.tls.enable_mtls}
         if bus.tls.certificate and bus.tls.private_key:
-            side = "listen" if bus.mode == "router" else "connect"
-            tls[f"{side}_certificate"] = bus.tls.certificate
-            tls[f"{side}_private_key"] = bus.tls.private_key
+            # the certificate goes with the side that speaks TLS: a router listening on tls/, a
+            # session dialling tls/ (a PC's router joining the board's, a client)
+            sides = [side for side, eps in (("listen", bus.listen), ("connect", bus.connect)) if _tls(eps)]
+            for side in sides or ["listen" if bus.mode == "router" else "connect"]:
+                tls[f"{side}_certificate"] = bus.tls.certificate
+                tls[f"{side}_private_key"] = bus.tls.private_key
         _insert(cfg, "transport/link/tls", tls)
     if bus.user:
-        if not bus.password_file:
-            raise ConfigError("bus.password_file: required when bus.user is set")
-        try:
-            password = Path(bus.password_file).read_text().strip()
-        except OSError as exc:
-            raise ConfigError(f"bus.password_file: cannot read {bus.password_file}: {exc}") from None
         _insert(cfg, "transport/auth/usrpwd/user", bus.user)
-        _insert(cfg, "transport/auth/usrpwd/password", password)
+        _insert(cfg, "transport/auth/usrpwd/password", read_password(bus))
     if bus.credentials_file:
         _insert(cfg, "transport/auth/usrpwd/dictionary_file", bus.credentials_file)
 

@@ -1,5 +1,6 @@
 #!/usr/bin/env bash
-# PC: perception, memory, reasoner and motion, connected to the board's router.
+# PC: its own router (joins the board's router as user pc), perception, memory, reasoner and
+# motion (join the PC's router on loopback).
 # Set the board's address in deploy/config/pc.yaml (or pass --connect tcp/BOARD_IP:7447) and put
 # the pc user's password in deploy/zenoh/pc.password.
 set -euo pipefail

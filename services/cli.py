@@ -15,14 +15,16 @@ import json
 import logging
 import subprocess
 import sys
+import tempfile
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager, nullcontext
 from pathlib import Path
 from typing import Any
 
 from common.cli import bus_config, bus_flags, forward_bus_flags, guarded, json_default
-from common.config import DEFAULT_ENDPOINT
+from common.config import DEFAULT_ENDPOINT, BusConfig
 from common.errors import RgsError
 from common.logging_setup import setup_logging
 from common.process import start_child, stop_all
@@ -60,8 +62,13 @@ SERVICES: dict[str, str] = {
 PROFILES: dict[str, list[str]] = {
     "local": ["router", "capture", "perception", "memory", "reasoner", "motion", "actuator"],
     "board": ["router", "capture", "actuator"],
-    "pc": ["perception", "memory", "reasoner", "motion"],
+    "pc": ["pc-router", "perception", "memory", "reasoner", "motion"],
 }
+# a profile's routers: "router" is the robot's own (the board's, or the one of a single machine);
+# "pc-router" joins it from the PC (as the file's bus.connect, user and password say), so that
+# traffic between the PC's services stays on the PC and only what the other side reads crosses
+# the link; the PC's services dial it on loopback with the same user and password
+ROUTERS = ("router", "pc-router")
 Handler = Callable[[argparse.Namespace], int]
 
 
@@ -91,10 +98,29 @@ def cmd_router(args: argparse.Namespace) -> int:
 
     listen = args.listen or [DEFAULT_ENDPOINT]
     bus = bus_config(args, mode="router", listen=listen, connect=args.connect or [], zenoh_config=args.zenoh_config)
-    with open_node(bus, "router") as node:
+    with (
+        _own_user_accepted(bus) if args.accept_own_user else nullcontext(bus) as bus,
+        open_node(bus, args.name) as node,
+    ):
         print(f"rgs router for robot {bus.robot!r} listening on {', '.join(listen)}", flush=True)
         node.wait_until_stopped()
     return 0
+
+
+@contextmanager
+def _own_user_accepted(bus: BusConfig) -> Iterator[BusConfig]:
+    """A router that authenticates as ``bus.user`` also accepts the sessions that present that
+    user and password, and only those (a router with a user of its own asks every session for
+    credentials: the PC's router, which the PC's services join with the file they share)."""
+    if not bus.user or bus.credentials_file:
+        yield bus
+        return
+    with tempfile.TemporaryDirectory(prefix="rgs-router-") as folder:  # 0700, removed on exit
+        path = Path(folder) / "credentials.txt"
+        from common.bus import read_password
+
+        path.write_text(f"{bus.user}:{read_password(bus)}\n")
+        yield bus.model_copy(update={"credentials_file": str(path)})
 
 
 def _load_service(name: str) -> Any:
@@ -223,12 +249,16 @@ def _local_endpoint(endpoint: str) -> str:
 
 
 def _child_command(name: str, args: argparse.Namespace, listen: list[str]) -> list[str]:
-    if name == "router":
-        cmd = ["router", *[f"--listen={ep}" for ep in listen]]
+    if name in ROUTERS:
+        cmd = ["router", f"--name={name}", *[f"--listen={ep}" for ep in listen]]
+        if name == "pc-router":  # it joins the board's router: the file's (or --connect's) endpoints
+            cmd += ["--accept-own-user", *[f"--connect={ep}" for ep in bus_config(args).connect]]
         return cmd + (["--zenoh-config", args.zenoh_config] if args.zenoh_config else [])
     # with its own router, a profile's services dial it; otherwise file/env/flags decide
-    with_router = "router" in PROFILES[args.profile]
-    connect = args.connect or ([_local_endpoint(ep) for ep in listen] if with_router else [])
+    local = [_local_endpoint(ep) for ep in listen]
+    if "pc-router" in PROFILES[args.profile]:
+        return ["run", name, *[f"--connect={ep}" for ep in local]]
+    connect = args.connect or (local if "router" in PROFILES[args.profile] else [])
     return ["run", name, *[f"--connect={ep}" for ep in connect]]
 
 
@@ -254,7 +284,7 @@ def cmd_up(args: argparse.Namespace) -> int:
 
 
 def _start(name: str, cmd: list[str]) -> subprocess.Popen:
-    proc = start_child(cmd, "listening on" if name == "router" else None)
+    proc = start_child(cmd, "listening on" if name in ROUTERS else None)
     print(f"started {name} (pid {proc.pid})", flush=True)
     return proc
 
@@ -276,7 +306,10 @@ class Backoff:
 
 
 def _supervise(
-    procs: dict[str, subprocess.Popen], commands: dict[str, list[str]], stop: threading.Event, restart: bool
+    procs: dict[str, subprocess.Popen],
+    commands: dict[str, list[str]],
+    stop: threading.Event,
+    restart: bool,
 ) -> None:
     """Report each child that exits; restart it after its backoff (or, without restart, wait for all)."""
     backoff = {name: Backoff() for name in procs}
@@ -313,6 +346,12 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = cli.add("router", "run a Zenoh router process", cmd_router)
     p.add_argument("--zenoh-config", metavar="JSON5", help="Zenoh config file (access control, TLS), applied first")
+    p.add_argument("--name", default="router", help="its name in rgs status (default router; the PC's: pc-router)")
+    p.add_argument(
+        "--accept-own-user",
+        action="store_true",
+        help="accept the sessions that present this router's own bus.user and password (the PC's router)",
+    )
     p = cli.add("run", "run one service", cmd_run)
     services = p.add_subparsers(dest="service", required=True, metavar="SERVICE")
     for name in SERVICES:

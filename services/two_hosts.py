@@ -6,11 +6,12 @@ in another, joined by a veth pair that ``tc tbf`` shapes like a real link.
 
 * the board (namespace ``ID-board``, 10.47.0.1): ``rgs up --profile board`` (the router with the
   access control of ``deploy/zenoh/board-router.json5`` and test credentials, the capture
-  rendering the bundled demo scene in real time with the depth settings of
-  ``deploy/config/board.yaml``, the actuator on Feetech servos simulated on a pty by
+  playing the bundled demo scene in real time with the depth settings of
+  ``deploy/config/board.yaml`` (rendered ahead, then played in real time and looped: a camera's
+  board costs the host nothing), the actuator on Feetech servos simulated on a pty by
   ``rgs servo-sim``) and an observer that reads the loop on the board's router as user viewer;
-* the PC (namespace ``ID-pc``, 10.47.0.2): ``rgs up --profile pc`` (perception, memory,
-  reasoner, motion) connected to the board's router over the link.
+* the PC (namespace ``ID-pc``, 10.47.0.2): ``rgs up --profile pc`` (the PC's router, joined to
+  the board's over the link as user pc, and perception, memory, reasoner, motion on it).
 
 Figures: ``end_to_end_ms`` is a window's end (the scene's ``window_end_ns``, the capture's
 clock) to the first joint state in mode ``shift`` the actuator stamped after that cycle's
@@ -339,7 +340,10 @@ def write_setup(folder: Path, endpoint_ip: str, depth_decimation: int | None = N
 
     board["bus"] |= {"connect": [f"tcp/127.0.0.1:{PORT}"], "password_file": str(folder / "board.password")}
     board["bus"]["shared_memory"] = False
-    board["capture"] |= {"source": "scenario", "scenario": str(DEMO_SCENARIO), "realtime": True, "loop": True}
+    # rendered before the clock starts, then played in real time and looped: a camera takes no
+    # core of the board's host (rendering takes about one, and the namespaces share two)
+    capture = {"source": "scenario", "scenario": str(DEMO_SCENARIO), "realtime": True, "loop": True, "prerender": True}
+    board["capture"] |= capture
     if depth_decimation is not None:
         board["capture"]["depth_decimation"] = depth_decimation
     # the servo simulator's pty; every control tick's state is published (the end of the latency)
@@ -546,7 +550,7 @@ def _settings_used(files: dict[str, dict[str, Any]]) -> dict[str, Any]:
     actuator = load_settings(ActuatorSettings, "actuator", files["board"], env={})
     return {
         "capture": {
-            "source": f"{capture.source} (bundled demo scene, looped, real time)",
+            "source": f"{capture.source} (bundled demo scene, rendered ahead, looped, real time)",
             "fps": capture.fps,
             "size": [capture.width, capture.height],
             "color_encoding": capture.color_encoding,

@@ -1,4 +1,5 @@
-# PC: perception, memory, reasoner, motion, connected to the board's router.
+# PC: its own router, connected to the board's router with these bus settings (the PC's
+# services join the PC's router on loopback), perception, memory, reasoner, motion.
 # Replace BOARD_IP with the board's address. Start with deploy/pc.sh.
 bus:
   robot: head

@@ -116,6 +116,15 @@ def test_config_translation_and_errors(tmp_path):
     cfg = zenoh_config(BusConfig(user="pc", password_file=str(pw), tls=TlsConfig(root_ca_certificate="ca.pem")))
     assert "pc" in cfg.get_json("transport/auth/usrpwd/user")
     assert "ca.pem" in cfg.get_json("transport/link/tls/root_ca_certificate")
+    # the certificate goes with the side that speaks TLS: a router that dials the board's over tls/
+    # (the PC's) presents it when connecting, the board's router when listening
+    mtls = TlsConfig(root_ca_certificate="ca.pem", certificate="pc.pem", private_key="pc.key", enable_mtls=True)
+    pc_router = zenoh_config(
+        BusConfig(mode="router", listen=["tcp/127.0.0.1:7447"], connect=["tls/10.0.0.1:7448"], tls=mtls)
+    )
+    assert "pc.pem" in pc_router.get_json("transport/link/tls/connect_certificate")
+    board = zenoh_config(BusConfig(mode="router", listen=["tls/0.0.0.0:7448"], connect=[], tls=mtls))
+    assert "pc.pem" in board.get_json("transport/link/tls/listen_certificate")
     with pytest.raises(ConfigError, match="cannot open"):
         from common.bus import open_session
 

@@ -51,7 +51,8 @@ def test_up_local_profile_starts_every_service_and_stops_them_all(tmp_path, free
 
 
 @pytest.mark.slow
-def test_up_restarts_a_killed_service(tmp_path, router_process):
+def test_up_restarts_a_killed_service(tmp_path, router_process, free_endpoint):
+    """The PC profile: its own router joins the robot's (``router_process``), its services join it."""
     config = tmp_path / "rgs.yaml"
     config.write_text(f"memory: {{log_path: {tmp_path / 'memory.log'}}}\n")
     out = tmp_path / "up.out"
@@ -65,6 +66,8 @@ def test_up_restarts_a_killed_service(tmp_path, router_process):
             "pc",
             "--connect",
             router_process,
+            "--listen",
+            free_endpoint(),
             "--config",
             str(config),
         ],
@@ -86,7 +89,7 @@ def test_up_restarts_a_killed_service(tmp_path, router_process):
         if proc.poll() is None:
             os.killpg(proc.pid, signal.SIGKILL)
     text = out.read_text()
-    assert "memory exited with -9" in text
+    assert "started pc-router" in text and "memory exited with -9" in text
     assert len(_started_pids(out, "memory")) == 2
     assert "all services stopped" in text
 
@@ -95,3 +98,64 @@ def _started_pids(out, name: str) -> list[int]:
     """The pids ``rgs up`` printed for ``name``, in order."""
     prefix = f"started {name} (pid "
     return [int(line[len(prefix) :].rstrip(")")) for line in out.read_text().splitlines() if line.startswith(prefix)]
+
+
+def test_the_pc_profile_routes_through_its_own_router(tmp_path):
+    """The PC's router joins the board's as the file says; the PC's services join the PC's router
+    on loopback (with the same user and password, which it accepts)."""
+    from services.cli import _child_command, build_parser
+
+    config = tmp_path / "pc.yaml"
+    config.write_text("bus: {connect: [tcp/10.1.2.3:7447], user: pc, password_file: pc.password}\n")
+    listen = ["tcp/0.0.0.0:7447"]
+    args = build_parser().parse_args(["up", "--profile", "pc", "--config", str(config)])
+    router = _child_command("pc-router", args, listen)
+    assert router[:2] == ["router", "--name=pc-router"] and "--listen=tcp/0.0.0.0:7447" in router
+    assert "--accept-own-user" in router and "--connect=tcp/10.1.2.3:7447" in router
+    assert _child_command("memory", args, listen) == ["run", "memory", "--connect=tcp/127.0.0.1:7447"]
+    moved = build_parser().parse_args(
+        ["up", "--profile", "pc", "--config", str(config), "--connect", "tcp/10.9.9.9:7447"]
+    )
+    assert "--connect=tcp/10.9.9.9:7447" in _child_command("pc-router", moved, listen)
+    board = build_parser().parse_args(["up", "--profile", "board"])
+    assert _child_command("actuator", board, listen) == ["run", "actuator", "--connect=tcp/127.0.0.1:7447"]
+
+
+def test_a_router_with_a_user_of_its_own_accepts_that_user_only(tmp_path, free_endpoint):
+    """``rgs router --accept-own-user`` (the PC's router): the sessions that present its user and
+    password join it; another password is refused, and so is a session without credentials."""
+    from common.config import ConfigError
+
+    (tmp_path / "pc.password").write_text("s3cret\n")
+    (tmp_path / "bad.password").write_text("guess\n")
+    config = tmp_path / "pc.yaml"
+    config.write_text(f"bus: {{user: pc, password_file: {tmp_path / 'pc.password'}}}\n")
+    endpoint = free_endpoint()
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "services",
+            "router",
+            "--accept-own-user",
+            "--listen",
+            endpoint,
+            "--config",
+            str(config),
+        ],
+        stdout=subprocess.PIPE,
+        text=True,
+    )
+    try:
+        assert "listening on" in proc.stdout.readline()
+        own = BusConfig(connect=[endpoint], user="pc", password_file=str(tmp_path / "pc.password"))
+        open_session(own).close()
+        for other in (
+            own.model_copy(update={"password_file": str(tmp_path / "bad.password")}),
+            BusConfig(connect=[endpoint]),
+        ):
+            with pytest.raises(ConfigError, match="cannot open"):
+                open_session(other)
+    finally:
+        proc.terminate()
+        proc.wait(timeout=30)
