@@ -750,7 +750,9 @@ def wait_for_service(
 
     sub = session.liveliness().declare_subscriber(key, on_change, history=alive)
     try:
-        if not alive and service not in alive_services(session, keys, min(timeout_s, 0.5)):
+        # already gone: no DELETE will come (the query ends once the routers have answered; a
+        # short cut-off took a slow answer through two routers for "gone")
+        if not alive and service not in alive_services(session, keys, min(timeout_s, 5.0)):
             return True
         return done.wait(timeout_s)
     finally:

@@ -113,6 +113,7 @@ def _service_command(name: str, endpoint: str, args: argparse.Namespace, out: Pa
             "--realtime",
             "--wait-subscribers",
             "30",
+            *(["--prerender"] if getattr(args, "prerender", False) else []),
         ],
     }[name]
     return service_command(name, endpoint, args.robot or "head", extra, args.log_level)
@@ -222,6 +223,10 @@ def run_demo(args: argparse.Namespace) -> int:
                     live.poll()
                     check_running(procs, logs, may_end=("capture",))
 
+                if getattr(args, "prerender", False):  # the scenario's clock starts once every frame is rendered
+                    from services.system_live import wait_for_first_scene
+
+                    wait_for_first_scene(procs["capture"], record, args.start_timeout, check)
                 wait_for_end(
                     procs["capture"],
                     record,
@@ -635,6 +640,12 @@ def register(cli: Any) -> None:
     )
     p.add_argument("--start-timeout", type=float, default=90.0, help="seconds to wait for each service")
     p.add_argument("--grace", type=float, default=20.0, help="seconds past the scenario's length before giving up")
+    p.add_argument(
+        "--prerender",
+        action="store_true",
+        help="render every frame before the scenario's clock starts (a slow machine's cores then go to the"
+        " services, as beside a camera; memory: about 1.5 MB a frame)",
+    )
     p.add_argument(
         "--cycles",
         type=int,

@@ -6,6 +6,7 @@ import os
 import signal
 import subprocess
 import sys
+import time
 
 import pytest
 
@@ -81,7 +82,11 @@ def test_up_restarts_a_killed_service(tmp_path, router_process, free_endpoint):
         assert wait_for_service(session, Keys(), "memory", 120), "memory did not come up"
         os.kill(_started_pids(out, "memory")[0], signal.SIGKILL)
         assert wait_for_service(session, Keys(), "memory", 60, alive=False), "the killed memory stayed listed"
-        assert wait_for_service(session, Keys(), "memory", 60), "memory was not restarted"
+        deadline = time.monotonic() + 60  # rgs up's own account of the restart, not only the bus's
+        while len(_started_pids(out, "memory")) < 2 and time.monotonic() < deadline:
+            time.sleep(0.1)
+        assert len(_started_pids(out, "memory")) == 2, "rgs up did not start memory again"
+        assert wait_for_service(session, Keys(), "memory", 60), "the restarted memory did not join the bus"
         proc.send_signal(signal.SIGINT)
         proc.wait(timeout=60)
     finally:

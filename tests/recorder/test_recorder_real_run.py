@@ -53,7 +53,10 @@ def test_a_recorded_demo_opens_in_foxglove_and_replays_to_the_same_decisions(tmp
     path = tmp_path / "demo.mcap"
     demo = subprocess.Popen(
         [sys.executable, "-m", "services", "demo", "--scenario", str(scenario), "--out", str(tmp_path / "demo")]
-        + ["--listen", endpoint, "--no-record"],  # recorded here by rgs record instead
+        + ["--listen", endpoint, "--no-record"]  # recorded here by rgs record instead
+        # rendered before the clock starts: what is tested is the recording and its replay, and on a
+        # loaded machine the real-time renderer stalled for seconds (windows without frames)
+        + ["--prerender"],
         stdout=subprocess.PIPE,
         text=True,
     )
