@@ -73,6 +73,14 @@ def cmd_eval_replay(args: argparse.Namespace) -> int:
             f"cycle {row['cycle']:3d}: recorded [{rec['mark']}] {rec['label']:<14} replayed "
             f"[{new.get('mark')}] {new.get('label', ''):<14} {'agree' if row['agree'] else 'DIFFER'}"
         )
+    behind = report["recorded_behind"]
+    if behind:
+        print(
+            f"note: in {len(behind)} recorded cycles ({behind[0]}..{behind[-1]}) the recorded perception published its"
+            " scene a cycle or more after the window ended (a machine too busy for it): disagreements there are"
+            " the recording's",
+            flush=True,
+        )
     agreement = report["agreement"]
     print(
         f"agreement {report['agreed']}/{report['cycles']} cycles"

@@ -104,6 +104,15 @@ def match_cycles(
     return out
 
 
+def recorded_behind(scenes: dict[int, SceneObservation], cycle_s: float) -> list[int]:
+    """The recorded cycles whose scene came a whole cycle or more after its window ended (the
+    recorded perception's own ``window_to_scene``): there it ran behind its camera, on a machine
+    too busy for it, and its decisions are not what the frames show; a replay that disagrees
+    there says more about the recording than about the services."""
+    late_ms = cycle_s * 1e3
+    return sorted(c for c, s in scenes.items() if s.timings_ms.get("window_to_scene", 0.0) >= late_ms)
+
+
 def compare(
     rec_scenes: dict[int, SceneObservation],
     rec_targets: dict[int, GazeTarget],
@@ -144,6 +153,7 @@ def compare(
         "agreement": round(agreed / n, 4) if n else None,
         "unmatched": sum(r["replayed"] is None for r in rows),
         "tolerance_m": tolerance_m,
+        "recorded_behind": recorded_behind(rec_scenes, cycle_s),
         "rows": rows,
     }
 

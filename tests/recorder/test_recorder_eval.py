@@ -149,3 +149,24 @@ def test_a_sampled_frame_whose_depth_the_recording_lacks_gets_the_nearest_depth(
     while (len(got["color"]) < 3 or len(got["depth"]) < 3) and time.monotonic() < deadline:
         time.sleep(0.02)
     assert got == {"color": [0, 4, 6], "depth": [0, 5, 6]}  # frame 4's depth: frame 5's (3 is missing too)
+
+
+def test_the_comparison_names_the_cycles_where_the_recorded_perception_ran_behind():
+    """A recording made on a machine too busy for its perception: the cycles whose scene came a
+    whole cycle after its window are named, so a disagreement there is read as the recording's."""
+    from common.messages import SceneObservation
+    from services.recorder.evaluate import compare
+
+    S = 1_000_000_000
+
+    def scene(cycle: int, lag_ms: float) -> SceneObservation:
+        start = cycle * 3 * S // 2
+        s = SceneObservation(cycle=cycle, window_start_ns=start, window_end_ns=start + 3 * S // 2)
+        s.timings_ms["window_to_scene"] = lag_ms
+        return s
+
+    recorded = {c: scene(c, lag) for c, lag in enumerate([40.0, 60.0, 2100.0, 1600.0, 90.0])}
+    targets = {c: _target(c, "rules", 1, "person in blue", (1.0, 0.0, 0.1)) for c in recorded}
+    report = compare(recorded, targets, recorded, targets, offset_ns=0, cycle_s=1.5)
+    assert report["recorded_behind"] == [2, 3] and report["agreement"] == 1.0
+    assert compare({0: scene(0, 40.0)}, {0: targets[0]}, {}, {}, 0, 1.5)["recorded_behind"] == []
