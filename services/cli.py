@@ -112,13 +112,13 @@ def _own_user_accepted(bus: BusConfig) -> Iterator[BusConfig]:
     """A router that authenticates as ``bus.user`` also accepts the sessions that present that
     user and password, and only those (a router with a user of its own asks every session for
     credentials: the PC's router, which the PC's services join with the file they share)."""
+    from common.bus import read_password
+
     if not bus.user or bus.credentials_file:
         yield bus
         return
     with tempfile.TemporaryDirectory(prefix="rgs-router-") as folder:  # 0700, removed on exit
         path = Path(folder) / "credentials.txt"
-        from common.bus import read_password
-
         path.write_text(f"{bus.user}:{read_password(bus)}\n")
         yield bus.model_copy(update={"credentials_file": str(path)})
 
@@ -306,10 +306,7 @@ class Backoff:
 
 
 def _supervise(
-    procs: dict[str, subprocess.Popen],
-    commands: dict[str, list[str]],
-    stop: threading.Event,
-    restart: bool,
+    procs: dict[str, subprocess.Popen], commands: dict[str, list[str]], stop: threading.Event, restart: bool
 ) -> None:
     """Report each child that exits; restart it after its backoff (or, without restart, wait for all)."""
     backoff = {name: Backoff() for name in procs}

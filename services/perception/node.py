@@ -127,14 +127,16 @@ class SamplingInbox:
             self._cond.notify()
         return lost
 
-    def _empty(self) -> bool:
-        return len(self) == 0
+    def _held(self) -> int:
+        """Inputs waiting (the caller holds the lock)."""
+        frames = len(self._frames["color"]) + len(self._frames["depth"])
+        return len(self._audio) + frames + (self._slots["info"] is not None)
 
     def take(self, timeout_s: float | None = None) -> Pending:
         """Everything pending (waiting up to ``timeout_s`` for something to come), the inbox emptied."""
         with self._cond:
-            if self._empty() and timeout_s != 0:
-                self._cond.wait_for(lambda: not self._empty(), timeout_s)
+            if not self._held() and timeout_s != 0:
+                self._cond.wait_for(self._held, timeout_s)
             color, depth = self._frames["color"], self._frames["depth"]
             pending = Pending(self._slots["info"], list(self._audio), list(depth), list(color))
             for held in (self._audio, color, depth):
@@ -144,8 +146,7 @@ class SamplingInbox:
 
     def __len__(self) -> int:
         with self._cond:
-            held = len(self._audio) + len(self._frames["color"]) + len(self._frames["depth"])
-            return held + (self._slots["info"] is not None)
+            return self._held()
 
     def counts(self) -> dict[str, dict[str, int]]:
         with self._cond:

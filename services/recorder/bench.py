@@ -23,10 +23,14 @@ import subprocess
 import sys
 import tempfile
 import time
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
 from common.errors import RgsError
+
+QUEUE_ENV = "RGS_TX_QUEUE_BATCHES"  # bus.tx_queue_batches of the children (common.config env layer)
 
 
 def cpu_seconds(pid: int) -> float:
@@ -139,15 +143,29 @@ def bench_view(endpoint: str, seconds: float, frames_per_cycle: int) -> dict[str
     }
 
 
-def _router(queue_batches: int | None) -> tuple[str, subprocess.Popen]:
-    """A router (and, through the environment, the recorder it serves) with that link queue length."""
+@contextmanager
+def _router(queue_batches: int | None = None) -> Iterator[str]:
+    """A router's endpoint; with ``queue_batches``, the children started meanwhile (the router,
+    the recorder) get that link queue length through the environment (``bus.tx_queue_batches``)."""
     from common.bus import free_local_endpoint
-    from common.process import start_child
+    from common.process import start_child, stop_all
 
+    before = os.environ.get(QUEUE_ENV)
     if queue_batches:
-        os.environ["RGS_TX_QUEUE_BATCHES"] = str(queue_batches)
+        os.environ[QUEUE_ENV] = str(queue_batches)
     endpoint = free_local_endpoint()
-    return endpoint, start_child([sys.executable, "-m", "services", "router", f"--listen={endpoint}"], "listening on")
+    try:
+        cmd = [sys.executable, "-m", "services", "router", f"--listen={endpoint}"]
+        router = start_child(cmd, "listening on")
+        try:
+            yield endpoint
+        finally:
+            stop_all({"router": router})
+    finally:
+        if before is None:
+            os.environ.pop(QUEUE_ENV, None)
+        else:
+            os.environ[QUEUE_ENV] = before
 
 
 def _busy(n: int) -> list[subprocess.Popen]:
@@ -156,35 +174,20 @@ def _busy(n: int) -> list[subprocess.Popen]:
 
 
 def run_bench(args: argparse.Namespace) -> dict[str, Any]:
-    from common.process import stop_all
-
     started = time.time()
-    queues = list(args.queue_batches or [None])
-    before = os.environ.get("RGS_TX_QUEUE_BATCHES")
     losses = []
     busy = _busy(args.load)
     try:
-        for q in queues:
-            endpoint, router = _router(q)
-            try:
-                with tempfile.TemporaryDirectory() as tmp:
-                    losses.append(bench_loss(endpoint, Path(tmp), args.cycles, args.frames_per_cycle, args.rate, q))
-            finally:
-                stop_all({"router": router})
+        for q in args.queue_batches or [None]:
+            with _router(q) as endpoint, tempfile.TemporaryDirectory() as tmp:
+                losses.append(bench_loss(endpoint, Path(tmp), args.cycles, args.frames_per_cycle, args.rate, q))
     finally:
         for proc in busy:
             proc.kill()
             proc.wait()
-        if before is None:
-            os.environ.pop("RGS_TX_QUEUE_BATCHES", None)
-        else:
-            os.environ["RGS_TX_QUEUE_BATCHES"] = before
     load_after_loss = os.getloadavg()
-    endpoint, router = _router(None)
-    try:
+    with _router() as endpoint:
         view = bench_view(endpoint, args.view_seconds, args.frames_per_cycle)
-    finally:
-        stop_all({"router": router})
     return {
         "bench": "recorder",
         "command": "rgs bench recorder " + " ".join(sys.argv[3:]),
