@@ -49,6 +49,7 @@ import yaml
 
 from common.benchmark import percentiles
 from common.errors import RgsError
+from common.process import cpu_seconds
 
 log = logging.getLogger(__name__)
 SERVICES = ("memory", "reasoner", "perception")
@@ -64,15 +65,6 @@ STAGES = (
     "speech_asr_wait",
 )
 COUNTS = ("skipped_color", "skipped_depth", "dropped_audio", "frames_received", "frames_sampled")
-
-
-def cpu_seconds(pid: int) -> float | None:
-    """CPU time (user + system) a process has used so far, from /proc (None where there is none)."""
-    try:
-        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
-        return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
-    except (OSError, ValueError, IndexError):
-        return None
 
 
 def relabel(scenario: Any, scenes: list[Any], fps: float, seed: int, seconds: float) -> Any:

@@ -10,7 +10,9 @@
   (``bus.tx_queue_batches``; Zenoh's default is 2) for a baseline in the same run.
 * **view**: the recorder as a view only (``--port``), a Foxglove WebSocket client subscribed to
   every view channel (images, depth, 3-D scene, transforms, plots; not the raw RGS channels), ``--view-seconds`` of 15 fps traffic: the view process's CPU time (user +
-  system, from /proc) over the wall time, in percent of one core, and what the client received.
+  system, from /proc) over the wall time, in percent of one core, and what the client received;
+  measured twice in the same run: with glibc's allocator defaults (``RGS_KEEP_FREED_MEMORY=0``,
+  the baseline) and as RGS runs (``common.process.keep_freed_memory``).
 """
 
 from __future__ import annotations
@@ -29,18 +31,14 @@ from pathlib import Path
 from typing import Any
 
 from common.errors import RgsError
+from common.process import KEEP_FREED_MEMORY_ENV, cpu_seconds, minor_faults
 
 QUEUE_ENV = "RGS_TX_QUEUE_BATCHES"  # bus.tx_queue_batches of the children (common.config env layer)
 
 
-def cpu_seconds(pid: int) -> float:
-    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
-    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
-
-
-def _recorder(endpoint: str, extra: list[str]) -> subprocess.Popen:
+def _recorder(endpoint: str, extra: list[str], env: dict[str, str] | None = None) -> subprocess.Popen:
     cmd = [sys.executable, "-m", "services.recorder", f"--connect={endpoint}", "--log-level", "WARNING", *extra]
-    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, text=True)
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, text=True, env={**os.environ, **(env or {})})
     line = proc.stdout.readline() if proc.stdout else ""
     if '"recording"' not in line:
         proc.kill()
@@ -97,7 +95,7 @@ def bench_loss(
     }
 
 
-def bench_view(endpoint: str, seconds: float, frames_per_cycle: int) -> dict[str, Any]:
+def bench_view(endpoint: str, seconds: float, frames_per_cycle: int, keep_freed_memory: bool = True) -> dict[str, Any]:
     import socket
 
     from common.bus import open_node
@@ -108,7 +106,7 @@ def bench_view(endpoint: str, seconds: float, frames_per_cycle: int) -> dict[str
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         port = s.getsockname()[1]
-    proc = _recorder(endpoint, ["--port", str(port)])
+    proc = _recorder(endpoint, ["--port", str(port)], {KEEP_FREED_MEMORY_ENV: "1" if keep_freed_memory else "0"})
     client = None
     try:
         with open_node(BusConfig(connect=[endpoint]), "traffic") as node:
@@ -124,9 +122,9 @@ def bench_view(endpoint: str, seconds: float, frames_per_cycle: int) -> dict[str
             time.sleep(1.0)
             client.subscribe_all(skip=("rgs/",))
             cycles = max(1, round(seconds * traffic.fps / frames_per_cycle))
-            cpu0, t0 = cpu_seconds(proc.pid), time.monotonic()
+            cpu0, faults0, t0 = cpu_seconds(proc.pid) or 0.0, minor_faults(proc.pid) or 0, time.monotonic()
             published = traffic.publish(cycles)
-            cpu1, t1 = cpu_seconds(proc.pid), time.monotonic()
+            cpu1, faults1, t1 = cpu_seconds(proc.pid) or 0.0, minor_faults(proc.pid) or 0, time.monotonic()
             time.sleep(0.5)
             received = dict(client.counts)
     finally:
@@ -134,10 +132,12 @@ def bench_view(endpoint: str, seconds: float, frames_per_cycle: int) -> dict[str
             client.close()
         _stop(proc)
     return {
+        "keep_freed_memory": keep_freed_memory,
         "fps": traffic.fps,
         "seconds": round(t1 - t0, 2),
         "published": published.total,
         "cpu_percent_of_one_core": round(100 * (cpu1 - cpu0) / (t1 - t0), 2),
+        "page_faults_per_s": round((faults1 - faults0) / (t1 - t0)),
         "channels_received": len(received),
         "received_per_topic": dict(sorted(received.items())),
     }
@@ -186,8 +186,11 @@ def run_bench(args: argparse.Namespace) -> dict[str, Any]:
             proc.kill()
             proc.wait()
     load_after_loss = os.getloadavg()
-    with _router() as endpoint:
-        view = bench_view(endpoint, args.view_seconds, args.frames_per_cycle)
+    views = []
+    for keep in (False, True):  # glibc's allocator defaults first: the baseline
+        with _router() as endpoint:
+            views.append(bench_view(endpoint, args.view_seconds, args.frames_per_cycle, keep))
+    default, view = (v["cpu_percent_of_one_core"] for v in views)
     return {
         "bench": "recorder",
         "command": "rgs bench recorder " + " ".join(sys.argv[3:]),
@@ -200,5 +203,9 @@ def run_bench(args: argparse.Namespace) -> dict[str, Any]:
         "loss_by_queue_batches": [
             {"tx_queue_batches": x["tx_queue_batches"], "published": x["published"], "lost": x["lost"]} for x in losses
         ],
-        "view": view,
+        "view": views[1],
+        "view_default_allocator": {
+            k: views[0][k] for k in ("seconds", "cpu_percent_of_one_core", "page_faults_per_s", "channels_received")
+        },
+        "view_cpu_ratio_to_default_allocator": round(view / default, 3) if default else None,
     }

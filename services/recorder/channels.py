@@ -10,7 +10,7 @@ Every sample under ``rgs/<robot>/**`` goes to two places:
 | RGS key | Foxglove topic | schema |
 |---|---|---|
 | sensor/color | ``/<robot>/color`` | ``foxglove.CompressedImage`` (raw rows are JPEG-encoded) |
-| sensor/depth | ``/<robot>/depth`` | ``foxglove.RawImage`` (``16UC1``, the depth scale in the JSON below) |
+| sensor/depth | ``/<robot>/depth`` | ``foxglove.RawImage`` (``16UC1``, png16 frames decoded; the depth scale in the JSON below) |
 | sensor/audio | ``/<robot>/audio`` | ``foxglove.RawAudio`` (``pcm-s16``) |
 | sensor/info | ``/<robot>/camera_info`` | ``foxglove.CameraCalibration`` |
 | perception/scene | ``/<robot>/marked`` | ``foxglove.CompressedImage`` (the Set-of-Mark image) |
@@ -42,6 +42,8 @@ from typing import Any
 import numpy as np
 
 from common.codec import encoding_of
+from common.errors import RejectedInput
+from common.frames import decode_depth
 from common.geometry import eye_rotation, head_rotation
 from common.keys import TOPICS, Keys
 from common.messages import (
@@ -335,6 +337,13 @@ class FoxgloveChannels:
     def _depth(self, msg: DepthFrame, t: int) -> None:
         from foxglove.messages import RawImage
 
+        data = msg.data
+        if msg.encoding != "raw16":  # png16 from a board on a narrow link: the view shows the values
+            try:
+                data = decode_depth(msg).astype("<u2", copy=False).tobytes()
+            except RejectedInput as exc:
+                log.warning("depth frame not shown in the view: %s", exc)
+                return
         self._typed("depth", "RawImageChannel").log(
             RawImage(
                 timestamp=_timestamp(msg.stamp_ns),
@@ -343,7 +352,7 @@ class FoxgloveChannels:
                 height=msg.height,
                 encoding="16UC1",
                 step=msg.width * 2,
-                data=msg.data,
+                data=data,
             ),
             log_time=t,
         )

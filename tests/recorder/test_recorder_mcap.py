@@ -161,3 +161,42 @@ def test_rgs_record_writes_an_mcap_file_from_a_real_router(router_process, tmp_p
     counts = {c["topic"]: c["messages"] for c in mcap_file.channels(out)}
     assert {k: counts[k] for k in published.per_key} == published.per_key
     assert counts["rgs/head/sensor/info"] >= 1  # asked of the capture side's queryable
+
+
+def test_png16_depth_from_a_board_is_shown_as_its_values(tmp_path, pb_class):
+    """A board on a narrow link sends depth as lossless 16-bit PNG, decimated: the view's RawImage
+    holds the decoded values at the sent size, the raw channel the PNG as it came."""
+    import foxglove
+
+    from common.codec import encode
+    from common.frames import encode_depth
+    from common.messages import DepthFrame
+    from services.recorder.channels import FoxgloveChannels
+    from services.recorder.record import open_mcap
+
+    depth = np.random.default_rng(0).integers(0, 5000, (240, 320), dtype=np.uint16)
+    msg = DepthFrame(
+        stamp_ns=1,
+        index=0,
+        width=320,
+        height=240,
+        depth_scale=0.001,
+        encoding="png16",
+        data=encode_depth(depth, "png16"),
+    )
+    broken = msg.model_copy(update={"index": 1, "data": b"\x89PNG not a png"})
+    context = foxglove.Context()
+    writer = open_mcap(context, tmp_path / "png16.mcap")
+    channels = FoxgloveChannels(context, "head")
+    for frame in (msg, broken):  # the broken one is kept raw, left out of the view, never raised
+        channels.add("rgs/head/sensor/depth", frame, encode(frame), log_time_ns=1 + frame.index)
+    writer.close()
+    seen = {}
+    with (tmp_path / "png16.mcap").open("rb") as f:
+        for schema, channel, message in make_reader(f).iter_messages():
+            seen.setdefault(channel.topic, []).append((schema, message))
+    assert len(seen["rgs/head/sensor/depth"]) == 2
+    [(schema, message)] = seen["/head/depth"]
+    image = pb_class(schema).FromString(message.data)
+    assert (image.encoding, image.width, image.height, image.step) == ("16UC1", 320, 240, 640)
+    assert np.array_equal(np.frombuffer(image.data, "<u2").reshape(240, 320), depth)
