@@ -33,7 +33,7 @@ from pydantic.fields import FieldInfo
 from common.config import BusConfig, env_prefix, load_settings, read_config_file
 from common.errors import RgsError
 from common.logging_setup import setup_logging
-from common.process import keep_freed_memory
+from common.process import configure_process
 
 S = TypeVar("S", bound=BaseModel)
 Parser = argparse.ArgumentParser | argparse._ArgumentGroup
@@ -329,5 +329,5 @@ def run_service(module: ModuleType, name: str, argv: Sequence[str] | None = None
     module.add_arguments(parser)
     args = parser.parse_args(argv)
     setup_logging(args.log_level)
-    keep_freed_memory()
+    configure_process()
     return guarded(module.main, args, prog=name)

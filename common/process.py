@@ -1,4 +1,4 @@
-"""Processes: the allocator setting every RGS process starts with; what /proc says a process used;
+"""Processes: the allocator and BLAS settings every RGS process starts with; what /proc says a process used;
 the launcher's and the demo's child processes (start one, stop them all)."""
 
 from __future__ import annotations
@@ -46,6 +46,35 @@ def keep_freed_memory() -> bool:
     )
     log.debug("allocator keeps freed memory: %s", kept)
     return kept
+
+
+BLAS_THREADS_ENV = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
+
+
+def configure_process() -> None:
+    """What every RGS process sets before its work: the allocator, the BLAS threads."""
+    keep_freed_memory()
+    limit_blas_threads()
+
+
+def limit_blas_threads() -> bool:
+    """One BLAS thread per process (numpy's and scipy's OpenBLAS) unless the user chose a number.
+
+    OpenBLAS starts a thread per core and after each call lets them spin on sched_yield for a
+    while; the small products of RGS (poses, rays, 3-D points) gain nothing from them, and on 2
+    cores each process's spinning thread takes the core the others need (perception's took about
+    9 % of one). Set in the environment, which each OpenBLAS reads as it loads (and the children
+    inherit), and at run time for one already loaded. Skipped where OPENBLAS_NUM_THREADS,
+    OMP_NUM_THREADS or MKL_NUM_THREADS is set.
+    """
+    if any(os.environ.get(k) for k in BLAS_THREADS_ENV):
+        return False
+    os.environ["OPENBLAS_NUM_THREADS"] = "1"
+    if "numpy" in sys.modules:
+        from threadpoolctl import threadpool_limits
+
+        threadpool_limits(limits=1, user_api="blas")
+    return True
 
 
 def _stat(pid: int) -> list[str] | None:

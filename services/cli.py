@@ -27,7 +27,7 @@ from common.cli import bus_config, bus_flags, forward_bus_flags, guarded, json_d
 from common.config import DEFAULT_ENDPOINT, BusConfig
 from common.errors import RgsError
 from common.logging_setup import setup_logging
-from common.process import keep_freed_memory, start_child, stop_all
+from common.process import configure_process, start_child, stop_all
 
 log = logging.getLogger("rgs")
 
@@ -379,7 +379,7 @@ def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     setup_logging(args.log_level)
-    keep_freed_memory()
+    configure_process()
     return guarded(args.func, args)
 
 

@@ -112,11 +112,12 @@ def test_a_recorded_demo_opens_in_foxglove_and_replays_to_the_same_decisions(tmp
     assert result.returncode == 0, result.stderr[-2000:]
     report = json.loads((tmp_path / "eval" / "replay_eval.json").read_text())
     assert report["cycles"] == cycles
-    # the replay runs the PC services on the recorded sensors: most decisions must come back ...
-    assert report["agreement"] >= 0.5, report["rows"]
-    # ... and the target is all but none: perception samples the newest frame when it is free, so
-    # which frames a replayed window analyses depends on timing; below the target is reported, not hidden
-    if report["agreement"] < 0.95:
-        pytest.xfail(
-            f"replay agreement {report['agreement']:.2f}, target 0.95 (perception's sampling depends on timing)"
-        )
+    # the replay runs the PC services on the recorded sensors, analysing the frames the recorded
+    # perception sampled (every_frame): the decisions come back, but for the cycles where the
+    # recorded perception itself ran a cycle or more behind its camera (recorded_behind), whose
+    # decisions are not what the frames show
+    behind = set(report["recorded_behind"])
+    kept_up = [r for r in report["rows"] if r["cycle"] not in behind]
+    assert len(kept_up) >= cycles - 1, report["recorded_behind"]
+    agreement = sum(r["agree"] for r in kept_up) / len(kept_up)
+    assert agreement >= 0.95, [r for r in kept_up if not r["agree"]]
