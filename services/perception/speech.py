@@ -76,6 +76,11 @@ class SpeechSettings(BaseModel):
     asr: str = Field(
         "pocketsphinx", description="speech recogniser: pocketsphinx | whisper | none (voice activity only)"
     )
+    asr_process: bool = Field(
+        True,
+        description="pocketsphinx decodes in a process of its own (its binding keeps the interpreter lock while"
+        " decoding, which stalls the image side); off: in a thread of the service",
+    )
     asr_model: str | None = Field(
         None,
         description="model folder of a recogniser that needs one (whisper: a CTranslate2 model)",
@@ -605,7 +610,9 @@ class SpeechTracker:
             return None
         from services.perception.audio import make_recognizer
 
-        kwargs = {"model_dir": self.settings.asr_model} if self.settings.asr_model else {}
+        kwargs: dict[str, object] = {"model_dir": self.settings.asr_model} if self.settings.asr_model else {}
+        if self.settings.asr == "pocketsphinx":
+            kwargs["own_process"] = self.settings.asr_process
         return make_recognizer(self.settings.asr, **kwargs)
 
     def _words_for(self, scene_vocabulary: list[str]) -> list[str]:

@@ -39,6 +39,7 @@ import numpy as np
 from common.audio import BUS_RATE, resample
 from common.errors import ConfigError, RejectedInput
 from common.optional import require
+from services.perception.audio.decoder_process import DecoderHost
 
 log = logging.getLogger(__name__)
 
@@ -536,7 +537,9 @@ class PocketSphinxRecognizer:
     ``max_hmm_per_frame`` bounds the search per 10 ms frame (speed); ``pad_s`` of faint
     dither is added around each utterance so its edges decode cleanly. The combined language
     model mixes the scene LM (weight ``scene_weight``) with the ``background_words`` most
-    frequent words of the general model as unigrams. Further keyword options are
+    frequent words of the general model as unigrams. ``own_process``: the decoders run in a
+    process of their own (``decoder_process``; pocketsphinx keeps the interpreter lock while it
+    decodes, which stalls every other thread of this one). Further keyword options are
     pocketsphinx decoder settings (``fwdflat``, ``bestpath``, ``beam``, ...).
     """
 
@@ -551,11 +554,13 @@ class PocketSphinxRecognizer:
         background_words: int = 5000,
         scene_weight: float = 0.8,
         cmn_lookahead_s: float = 2.5,
+        own_process: bool = False,
         **decoder_options: object,
     ):
         self._ps = require("pocketsphinx", "pip install pocketsphinx")
         self._maxhmmpf = int(max_hmm_per_frame)
         self._options = decoder_options
+        self._host = DecoderHost() if own_process else None
         self._decoder = self._new_decoder()
         self._common = list(common_words)
         self._background_words, self._scene_weight = int(background_words), float(scene_weight)
@@ -569,15 +574,19 @@ class PocketSphinxRecognizer:
         self._stream_lock = threading.Lock()
         self.decoder_errors = 0  # stream decoders that failed and were replaced
 
-    def _new_decoder(self, **files: str) -> object:
+    def _new_decoder(self, stream: bool = False, **files: str) -> object:
         """A decoder on the general LM, or on the given ``lm`` and ``dict`` files. The general
         LM's flat-lexicon second pass at an utterance's end is off: on the read-speech
         recordings it did not lower the word error, and it delays the words at a segment's
-        end; the small scene and combined LMs keep it (it is cheap there and it helps them)."""
+        end; the small scene and combined LMs keep it (it is cheap there and it helps them).
+        A ``stream``'s decoder runs in the decoder process with ``own_process``; the one for
+        dictionary lookups and batch ``transcribe`` stays here (lookups are many and short)."""
         general = {} if files else {"fwdflat": False}
-        return self._ps.Decoder(
-            samprate=BUS_RATE, loglevel="FATAL", maxhmmpf=self._maxhmmpf, **{**general, **self._options, **files}
-        )
+        options = {"samprate": BUS_RATE, "loglevel": "FATAL", "maxhmmpf": self._maxhmmpf}
+        options.update({**general, **self._options, **files})
+        if stream and self._host is not None:
+            return self._host.decoder(**options)
+        return self._ps.Decoder(**options)
 
     def known(self, word: str) -> bool:
         """Whether the pronunciation dictionary has ``word``."""
@@ -592,7 +601,11 @@ class PocketSphinxRecognizer:
         return lines
 
     def _scene_decoder(
-        self, vocabulary: list[str], cache: dict[str, object] | None = None, combined: bool = False
+        self,
+        vocabulary: list[str],
+        cache: dict[str, object] | None = None,
+        combined: bool = False,
+        stream: bool = False,
     ) -> object:
         """A decoder on the scene LM of ``vocabulary`` (``combined``: mixed with the general
         model's most frequent words) with a dictionary of its words only.
@@ -622,7 +635,7 @@ class PocketSphinxRecognizer:
             lexicon = sorted(set(words) | set(background or ()))
             with open(dic, "w") as f:
                 f.write("\n".join(line for w in lexicon for line in self.pronunciations(w)) + "\n")
-            decoder = self._new_decoder(lm=lm, dict=dic)
+            decoder = self._new_decoder(stream=stream, lm=lm, dict=dic)
         scene[key] = decoder
         while len(scene) > self.max_cached:
             scene.pop(next(iter(scene)))
@@ -669,7 +682,7 @@ class PocketSphinxRecognizer:
 
     def _general_stream_decoder(self) -> object:
         if self._stream_default is None:
-            self._stream_default = self._new_decoder()
+            self._stream_default = self._new_decoder(stream=True)
         return self._stream_default
 
     def stream(
@@ -706,7 +719,7 @@ class PocketSphinxRecognizer:
 
             def scene_decoder() -> object:
                 with self._lock:
-                    return self._scene_decoder(combined, cache=self._stream_scene, combined=True)
+                    return self._scene_decoder(combined, cache=self._stream_scene, combined=True, stream=True)
 
             general = started(self._general_stream_decoder, on_finish=self._carry_cmn)
             try:
@@ -719,7 +732,7 @@ class PocketSphinxRecognizer:
             if not vocabulary:
                 return self._general_stream_decoder()
             with self._lock:
-                return self._scene_decoder(vocabulary, cache=self._stream_scene)
+                return self._scene_decoder(vocabulary, cache=self._stream_scene, stream=True)
 
         return started(decoder, on_finish=self._carry_cmn)
 

@@ -1,0 +1,124 @@
+"""pocketsphinx decoders in a process of their own (services.perception.audio.decoder_process):
+the same words as in this process, the interpreter lock free while they decode, faults."""
+
+from __future__ import annotations
+
+import shutil
+import threading
+import time
+
+import numpy as np
+import pytest
+
+from services.perception.audio.asr import PocketSphinxRecognizer
+from services.perception.audio.decoder_process import DecoderError, DecoderHost
+
+RATE = 16000
+needs_voice = pytest.mark.skipif(shutil.which("espeak-ng") is None, reason="espeak-ng is not installed")
+
+
+def _speech(text: str) -> np.ndarray:
+    from simulation.render.voice import synthesize
+
+    rng = np.random.default_rng(3)
+    pcm = synthesize(text).astype(np.float64) * 0.4
+    x = rng.normal(0.0, 40.0, len(pcm) + RATE)
+    x[RATE // 2 : RATE // 2 + len(pcm)] += pcm
+    return np.clip(x, -32768, 32767).astype(np.int16)
+
+
+def _decode(recognizer: PocketSphinxRecognizer, audio: np.ndarray) -> list[list[str]]:
+    """The words of a general + combined stream pair fed in 40 ms chunks."""
+    pair = recognizer.stream(combined=["red cup", "blue book"])
+    for stream in pair:
+        for i in range(0, len(audio), RATE // 25):
+            stream.feed(audio[i : i + RATE // 25])
+    return [[w for w, _, _ in stream.finish()] for stream in pair]
+
+
+@needs_voice
+def test_the_decoder_process_hears_what_this_process_hears():
+    audio = _speech("look at the red cup please")
+    local = _decode(PocketSphinxRecognizer(), audio)
+    remote = _decode(PocketSphinxRecognizer(own_process=True), audio)
+    assert remote == local and "cup" in remote[1]
+
+
+def _python_progress_during(decode) -> int:
+    """Loops a second Python thread makes while ``decode`` runs in this one."""
+    count, stop = [0], threading.Event()
+
+    def spin() -> None:
+        while not stop.is_set():
+            count[0] += 1
+
+    spinner = threading.Thread(target=spin)
+    spinner.start()
+    time.sleep(0.05)
+    try:
+        before = count[0]
+        decode()
+        return count[0] - before
+    finally:
+        stop.set()
+        spinner.join()
+
+
+def test_decoding_leaves_the_interpreter_lock_to_other_threads():
+    """One process_raw call on 4 s of audio: in this process no other thread runs Python during
+    it (the binding keeps the lock); in the decoder process the other thread runs throughout."""
+    audio = np.random.default_rng(0).normal(0, 2000, 4 * RATE).astype(np.int16).tobytes()
+    options = {"samprate": RATE, "loglevel": "FATAL"}
+
+    def decode_with(decoder) -> float:
+        decoder.start_utt()
+        started = time.perf_counter()
+        decoder.process_raw(audio, False, False)
+        took = time.perf_counter() - started
+        decoder.end_utt()
+        return took
+
+    import pocketsphinx
+
+    host = DecoderHost()
+    try:
+        local, remote = pocketsphinx.Decoder(**options), host.decoder(**options)
+        took = {}
+        here = _python_progress_during(lambda: took.update(here=decode_with(local)))
+        there = _python_progress_during(lambda: took.update(there=decode_with(remote)))
+    finally:
+        host.close()
+    assert took["here"] > 0.05 and took["there"] > 0.05, took  # long enough to tell
+    assert there > 20 * max(here, 1_000), (here, there, took)
+
+
+def test_a_failed_call_names_the_error_and_the_decoder_goes_on():
+    host = DecoderHost()
+    try:
+        decoder = host.decoder(samprate=RATE, loglevel="FATAL")
+        with pytest.raises(DecoderError, match="RuntimeError"):
+            decoder.end_utt()  # no utterance was started
+        decoder.start_utt()
+        decoder.process_raw(bytes(3200), False, False)
+        decoder.end_utt()
+        assert decoder.hyp() is None or isinstance(decoder.hyp().hypstr, str)
+    finally:
+        host.close()
+
+
+def test_a_killed_decoder_process_fails_its_stream_and_the_next_stream_works():
+    recognizer = PocketSphinxRecognizer(own_process=True)
+    host = recognizer._host
+    audio = np.random.default_rng(1).normal(0, 300, RATE).astype(np.int16)
+    stream = recognizer.stream()
+    stream.feed(audio[: RATE // 2])
+    host._proc.kill()
+    host._proc.wait(timeout=5)
+    with pytest.raises(DecoderError):
+        stream.feed(audio[RATE // 2 :])  # its utterance was in the process that died
+    assert recognizer.decoder_errors == 1
+    again = recognizer.stream()  # a new process, a new decoder
+    again.feed(audio)
+    again.finish()
+    assert host.alive() and host.generation == 2
+    recognizer._host.close()
