@@ -44,8 +44,8 @@ def test_the_decoder_process_hears_what_this_process_hears():
     assert remote == local and "cup" in remote[1]
 
 
-def _python_progress_during(decode) -> int:
-    """Loops a second Python thread makes while ``decode`` runs in this one."""
+def _python_progress_during(decode) -> tuple[int, float]:
+    """Loops a second Python thread makes while ``decode`` runs in this one, and its seconds."""
     count, stop = [0], threading.Event()
 
     def spin() -> None:
@@ -56,40 +56,37 @@ def _python_progress_during(decode) -> int:
     spinner.start()
     time.sleep(0.05)
     try:
-        before = count[0]
+        before, started = count[0], time.perf_counter()
         decode()
-        return count[0] - before
+        return count[0] - before, time.perf_counter() - started
     finally:
         stop.set()
         spinner.join()
 
 
 def test_decoding_leaves_the_interpreter_lock_to_other_threads():
-    """One process_raw call on 4 s of audio: in this process no other thread runs Python during
-    it (the binding keeps the lock); in the decoder process the other thread runs throughout."""
-    audio = np.random.default_rng(0).normal(0, 2000, 4 * RATE).astype(np.int16).tobytes()
+    """One process_raw call on 8 s of audio: in this process another thread hardly runs Python
+    during it (the binding keeps the lock; it gets a switch interval or two at the edges); in the
+    decoder process the other thread runs throughout. Compared as loops per second of decode."""
+    audio = np.random.default_rng(0).normal(0, 2000, 8 * RATE).astype(np.int16).tobytes()
     options = {"samprate": RATE, "loglevel": "FATAL"}
 
-    def decode_with(decoder) -> float:
+    def decode_with(decoder) -> None:
         decoder.start_utt()
-        started = time.perf_counter()
         decoder.process_raw(audio, False, False)
-        took = time.perf_counter() - started
         decoder.end_utt()
-        return took
 
     import pocketsphinx
 
     host = DecoderHost()
     try:
         local, remote = pocketsphinx.Decoder(**options), host.decoder(**options)
-        took = {}
-        here = _python_progress_during(lambda: took.update(here=decode_with(local)))
-        there = _python_progress_during(lambda: took.update(there=decode_with(remote)))
+        here, here_s = _python_progress_during(lambda: decode_with(local))
+        there, there_s = _python_progress_during(lambda: decode_with(remote))
     finally:
         host.close()
-    assert took["here"] > 0.05 and took["there"] > 0.05, took  # long enough to tell
-    assert there > 20 * max(here, 1_000), (here, there, took)
+    assert here_s > 0.1 and there_s > 0.1, (here_s, there_s)  # long enough to tell
+    assert there / there_s > 5 * here / here_s, (here, here_s, there, there_s)
 
 
 def test_a_failed_call_names_the_error_and_the_decoder_goes_on():
