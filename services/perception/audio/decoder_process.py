@@ -134,6 +134,8 @@ class DecoderHost:
 
     def _exchange(self, ident: int, method: str, args: tuple[Any, ...]) -> Any:
         """One call (the lock held): a child that does not answer is left for the next call to replace."""
+        if self._conn is None:
+            raise DecoderError("the speech decoder process has ended")
         try:
             self._conn.send((ident, method, args))
             ok, value = self._conn.recv()
