@@ -98,23 +98,7 @@ def cmd_bench(args: argparse.Namespace) -> int:
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(result, indent=2) + "\n")
-    print(
-        json.dumps(
-            {
-                k: v
-                for k, v in result.items()
-                if k
-                in (
-                    "loss",
-                    "loss_by_queue_batches",
-                    "view",
-                    "view_default_allocator",
-                    "view_cpu_ratio_to_default_allocator",
-                )
-            },
-            indent=2,
-        )
-    )
+    print(json.dumps({k: v for k, v in result.items() if k.startswith(("loss", "view"))}, indent=2))
     print(f"wrote {out}")
     return 0
 

@@ -98,7 +98,7 @@ def test_a_failed_call_names_the_error_and_the_decoder_goes_on():
         decoder.start_utt()
         decoder.process_raw(bytes(3200), False, False)
         decoder.end_utt()
-        assert decoder.hyp() is None or isinstance(decoder.hyp().hypstr, str)
+        assert all(isinstance(segment.word, str) for segment in decoder.seg())
     finally:
         host.close()
 

@@ -41,17 +41,11 @@ class Segment(NamedTuple):
     prob: float
 
 
-class Hypothesis(NamedTuple):
-    hypstr: str
-
-
 def _result(method: str, value: Any) -> Any:
     """A decoder method's result as plain values that cross the pipe (this file is the child's
     __main__, so its own classes would not unpickle in the parent)."""
     if method == "seg":
         return [(s.word, int(s.start_frame), int(s.end_frame), float(s.prob)) for s in value or ()]
-    if method == "hyp":
-        return None if value is None else str(value.hypstr)
     return value
 
 
@@ -166,7 +160,8 @@ class DecoderHost:
 
 
 class RemoteDecoder:
-    """A pocketsphinx decoder living in ``host``'s process: the methods the recogniser calls."""
+    """A pocketsphinx decoder living in ``host``'s process: the methods a recognition stream calls
+    (lookups and batch decoding stay on the recogniser's decoder in the service)."""
 
     def __init__(self, host: DecoderHost, options: dict[str, Any]):
         self._host = host
@@ -195,13 +190,6 @@ class RemoteDecoder:
 
     def seg(self) -> list[Segment]:
         return [Segment(*s) for s in self._call("seg")]
-
-    def hyp(self) -> Hypothesis | None:
-        text = self._call("hyp")
-        return None if text is None else Hypothesis(text)
-
-    def lookup_word(self, word: str) -> str | None:
-        return self._call("lookup_word", word)
 
 
 if __name__ == "__main__":
