@@ -5,7 +5,7 @@ from __future__ import annotations
 import subprocess
 import sys
 from collections.abc import Callable, Iterator
-from contextlib import ExitStack
+from contextlib import ExitStack, contextmanager
 
 import pytest
 
@@ -31,24 +31,38 @@ def free_endpoint() -> Callable[[], str]:
     return free_local_endpoint
 
 
-@pytest.fixture
-def router_process(free_endpoint) -> Iterator[str]:
-    """Endpoint of an ``rgs router`` running as its own process (stopped with SIGTERM)."""
-    endpoint = free_endpoint()
+@contextmanager
+def running_router() -> Iterator[str]:
+    """An ``rgs router`` running as its own process on a free port (stopped with SIGTERM): its endpoint."""
+    endpoint = free_local_endpoint()
     proc = subprocess.Popen(
         [sys.executable, "-m", "services", "router", "--listen", endpoint],
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
     )
-    line = proc.stdout.readline()
+    line = proc.stdout.readline() if proc.stdout else ""
     if "listening on" not in line:
         proc.kill()
-        raise RuntimeError(f"rgs router did not start: {line!r} {proc.stderr.read()}")
+        raise RuntimeError(f"rgs router did not start: {line!r} {proc.stderr.read() if proc.stderr else ''}")
     yield endpoint
     proc.terminate()
     if proc.wait(timeout=10) != 0:
         raise RuntimeError(f"rgs router exited with {proc.returncode} on SIGTERM")
+
+
+@pytest.fixture
+def router_process() -> Iterator[str]:
+    """Endpoint of an ``rgs router`` process of the test's own."""
+    with running_router() as endpoint:
+        yield endpoint
+
+
+@pytest.fixture(scope="module")
+def module_router_process() -> Iterator[str]:
+    """Endpoint of an ``rgs router`` process shared by a module's cases."""
+    with running_router() as endpoint:
+        yield endpoint
 
 
 @pytest.fixture

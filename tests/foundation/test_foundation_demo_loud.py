@@ -1,7 +1,7 @@
-"""``rgs demo`` fails loudly: the real demo processes, from outside.
+"""``rgs demo`` (the quick start's first command) fails loudly: the real demo processes, from outside.
 
-It exits 0 with ``summary.json`` when all goes well (while any Zenoh client on ``--listen`` hears
-the gaze keys), non-zero naming a service that dies, non-zero when the expectation is not met,
+It exits 0 with its report and ``summary.json`` when all goes well (while any Zenoh client on
+``--listen`` hears the gaze keys), non-zero naming a service that dies, non-zero when the expectation is not met,
 and with one line saying what to install when no speech engine is there at all."""
 
 from __future__ import annotations
@@ -19,6 +19,8 @@ from pathlib import Path
 
 import pytest
 
+from tests.scenes import newcomer_scene
+
 ROOT = Path(__file__).resolve().parents[2]
 SCENE = textwrap.dedent(
     """
@@ -34,6 +36,7 @@ SCENE = textwrap.dedent(
     """
 )
 NEVER_THERE = "expect: {t0: 0, target: ghost}\n"  # ghost enters after the run
+NEWCOMER = newcomer_scene("demo-newcomer")
 
 
 def _scenario(tmp_path: Path, extra: str = "") -> Path:
@@ -103,7 +106,9 @@ def test_demo_exits_0_with_its_summary_while_an_outside_client_hears_the_gaze_ke
     import zenoh
 
     endpoint, out = _free_endpoint(), tmp_path / "demo"
-    demo = Demo("--scenario", str(_scenario(tmp_path)), "--out", str(out), "--listen", endpoint)
+    scenario = tmp_path / "newcomer.yaml"
+    scenario.write_text(NEWCOMER)
+    demo = Demo("--scenario", str(scenario), "--out", str(out), "--listen", endpoint)
     demo.wait_line("[demo] router on")
     config = zenoh.Config()
     config.insert_json5("mode", '"client"')
@@ -119,16 +124,34 @@ def test_demo_exits_0_with_its_summary_while_an_outside_client_hears_the_gaze_ke
     assert code == 0, stdout[-3000:] + stderr[-3000:]
     assert "rgs/head/gaze/target" in heard and "rgs/head/gaze/shift" in heard
     assert [ln for ln in stdout.splitlines() if ln.startswith("[demo] cycle ")]  # a live line per cycle
+    assert f"output written to {out.resolve()}" in stdout
     summary = json.loads((out / "summary.json").read_text())
-    assert summary["scenario"] == "demo-loud" and summary["expectation_met"] is None
-    assert [c["cycle"] for c in summary["cycles"]] == [0, 1, 2]
+    assert summary["scenario"] == "demo-newcomer" and summary["expectation_met"] is True
+    assert [c["cycle"] for c in summary["cycles"]] == [0, 1, 2, 3]
     for cycle in summary["cycles"]:
         assert set(cycle["target"]) == {"mark", "label", "category", "source", "reason", "point_3d"}
         assert set(cycle["latency_ms"]) == {"perception", "reasoner", "motion", "actuator", "end_to_end"}
         assert {"code", "d_eye", "d_head"} <= set(cycle)
     assert any(c["latency_ms"]["end_to_end"] is not None for c in summary["cycles"])
-    assert (out / "summary.md").exists() and (out / "timeline.jsonl").exists()
+    _check_report(out)
     _check_recording_and_video(out)
+
+
+def _check_report(out: Path) -> None:
+    """timeline.jsonl has a row per cycle with its frame, shifts planned from codes, the joints'
+    CSV and plot, and the summary table."""
+    rows = [json.loads(line) for line in (out / "timeline.jsonl").read_text().splitlines()]
+    assert [r["cycle"] for r in rows] == [0, 1, 2, 3]
+    for row in rows:
+        assert row["target"]["source"] in ("rules", "hold")
+        assert (out / row["frame"]).exists()
+    # the motion model planned shifts from codes: a cycle's own, or the reflex layer's between cycles
+    # (a newcomer the reflex already turned to is only fixated by the cycle's decision)
+    codes = [r["shift"]["code"] for r in rows if "shift" in r]
+    codes += [b["code"] for r in rows for b in r.get("between", []) if b["kind"] == "shift"]
+    assert any(code is not None for code in codes), rows
+    assert (out / "joints.png").exists() and len((out / "joints.csv").read_text().splitlines()) > 50
+    assert "| cycle |" in (out / "summary.md").read_text()
 
 
 def _check_recording_and_video(out: Path) -> None:

@@ -6,25 +6,12 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
-import textwrap
 
 import pytest
 
-SCENE = textwrap.dedent(
-    """
-    name: live-smoke
-    regularity: H2
-    cycles: 4
-    people:
-      - {id: alice, head: [1.25, 0.30, 0.12]}
-      - {id: bob, head: [1.35, -0.36, 0.14], present_from: 2}
-    objects:
-      - {id: cup, label: red cup, position: [0.65, -0.12, -0.25]}
-    events:
-      - {cycle: 0, actor: alice, action: speak, text: "hello robot"}
-    expect: {t0: 2, target: bob}
-    """
-)
+from tests.scenes import newcomer_scene
+
+SCENE = newcomer_scene("live-smoke", speak_cycle=0)
 
 
 def _eval_live(tmp_path, *extra: str) -> tuple[subprocess.CompletedProcess, object]:

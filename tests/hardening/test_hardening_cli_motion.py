@@ -1,18 +1,15 @@
-"""The motion commands on bad input, run as a user runs them: one line naming what is wrong and
-a non-zero exit, never a traceback."""
+"""The motion commands on bad input, each in a process of its own through the CLI's ``main``: one
+line naming what is wrong and a non-zero exit, never a traceback."""
 
 from __future__ import annotations
 
 import subprocess
-import sys
-from concurrent.futures import Future, ThreadPoolExecutor
 from pathlib import Path
 
 import pytest
 
 from services.motion.synthetic import DEFAULT_CODES
-
-pytestmark = pytest.mark.slow  # every case starts a process that imports torch
+from tests.cli_processes import CliProcesses
 
 ROWS = [
     1,
@@ -33,8 +30,12 @@ BAD = [
 ]
 
 
-def rgs(*args: str) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "services", *args], capture_output=True, text=True, timeout=120)
+@pytest.fixture(scope="module")
+def cli():
+    """Each command in a fresh process forked from one that has imported the CLI and torch."""
+    pool = CliProcesses()
+    yield pool
+    pool.close()
 
 
 def one_line_error(result: subprocess.CompletedProcess, *words: str) -> None:
@@ -44,58 +45,27 @@ def one_line_error(result: subprocess.CompletedProcess, *words: str) -> None:
     assert all(w in lines[0] for w in words), lines[0]
 
 
-def too_few_rows(folder: Path, rows: int) -> list[subprocess.CompletedProcess]:
+def too_few_rows(cli: CliProcesses, folder: Path, rows: int) -> list[subprocess.CompletedProcess]:
     """``rgs dataset motion`` of ``rows`` rows, then both ways of training on too few rows."""
     data = folder / "few.csv"
-    made = rgs("dataset", "motion", "--out", str(data), "--samples", str(rows))
+    made = cli.run("dataset", "motion", "--out", str(data), "--samples", str(rows))
     if made.returncode != 0:
         return [made]
-    return [
-        made,
-        rgs("train", "motion", "--data", str(data), "--out", str(folder / "ck"), "--no-progress"),
-        rgs("train", "motion", "--samples", str(rows), "--out", str(folder / "ck")),
+    trains = [
+        cli.submit("train", "motion", "--data", str(data), "--out", str(folder / "ck"), "--no-progress"),
+        cli.submit("train", "motion", "--samples", str(rows), "--out", str(folder / "ck2")),
     ]
-
-
-def bad_command(folder: Path, args: tuple[str, ...]) -> subprocess.CompletedProcess:
-    return rgs(*(str(folder / a) if a in ("OUT", "MISSING") else a for a in args))
-
-
-@pytest.fixture(scope="module")
-def runs(request, tmp_path_factory):
-    """Every selected case's commands, started together on first use: the processes (each mostly
-    imports torch) run side by side, and each case asserts on what its own returned."""
-    wanted = [
-        item.callspec.params
-        for item in request.session.items
-        if item.module is request.module and hasattr(item, "callspec")
-    ]
-    with ThreadPoolExecutor(3) as pool:
-        jobs: dict[object, Future] = {}
-        for params in wanted:
-            if "rows" in params:
-                folder = tmp_path_factory.mktemp(f"rows{params['rows']}")
-                jobs[("rows", params["rows"])] = pool.submit(too_few_rows, folder, params["rows"])
-            elif "args" in params:
-                jobs[("args", params["args"])] = pool.submit(
-                    bad_command, tmp_path_factory.mktemp("bad"), params["args"]
-                )
-        yield jobs
-
-
-def _result(runs, key, run):
-    """The case's result from the module's processes (run here when the case was not selected with them)."""
-    return runs[key].result(timeout=300) if key in runs else run()
+    return [made, *(t.result(timeout=120) for t in trains)]
 
 
 @pytest.mark.parametrize("rows", ROWS)
-def test_training_on_too_few_rows_says_how_many_it_needs(runs, tmp_path, rows):
-    results = _result(runs, ("rows", rows), lambda: too_few_rows(tmp_path, rows))
+def test_training_on_too_few_rows_says_how_many_it_needs(cli, tmp_path, rows):
+    results = too_few_rows(cli, tmp_path, rows)
     assert results[0].returncode == 0, results[0].stderr[-2000:]
     one_line_error(results[1], "at least")
     one_line_error(results[2], f"has {rows}")
 
 
 @pytest.mark.parametrize(("args", "words"), BAD)
-def test_bad_numbers_and_files_are_one_line_errors(runs, tmp_path, args, words):
-    one_line_error(_result(runs, ("args", args), lambda: bad_command(tmp_path, args)), *words)
+def test_bad_numbers_and_files_are_one_line_errors(cli, tmp_path, args, words):
+    one_line_error(cli.run(*(str(tmp_path / a) if a in ("OUT", "MISSING") else a for a in args)), *words)

@@ -1,21 +1,25 @@
-"""``rgs servo move`` and the other actuator commands on bad input, as a user runs them: a real
-process against servos simulated on a pty. Bad input is one line naming what is wrong and a
+"""``rgs servo move`` and the other actuator commands on bad input, each in a process of its own
+through the CLI's ``main``, against servos simulated on a pty. Bad input is one line naming what is wrong and a
 non-zero exit, never a traceback, and nothing moves."""
 
 from __future__ import annotations
 
 import subprocess
-import sys
 import threading
 import time
 
 import pytest
 
 from services.actuator.servo_sim import ServoSimulator
+from tests.cli_processes import CliProcesses
 
 
-def rgs(*args: str, timeout: float = 60.0) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "services", *args], capture_output=True, text=True, timeout=timeout)
+@pytest.fixture(scope="module")
+def cli():
+    """Each command in a fresh process forked from one that has imported the CLI."""
+    pool = CliProcesses(preload=("services.cli",))
+    yield pool
+    pool.close()
 
 
 def one_line_error(result: subprocess.CompletedProcess, *words: str) -> None:
@@ -31,8 +35,8 @@ def sim():
         yield s
 
 
-def move(sim: ServoSimulator, *args: str) -> subprocess.CompletedProcess:
-    return rgs("servo", "move", "--protocol", "feetech", "--port", sim.path, *args)
+def move(cli: CliProcesses, sim: ServoSimulator, *args: str) -> subprocess.CompletedProcess:
+    return cli.run("servo", "move", "--protocol", "feetech", "--port", sim.path, *args)
 
 
 @pytest.mark.parametrize(
@@ -45,15 +49,15 @@ def move(sim: ServoSimulator, *args: str) -> subprocess.CompletedProcess:
         (("--id", "42", "--ticks", "2048"), ("servo 42",)),
     ],
 )
-def test_a_goal_outside_the_joint_limits_is_refused_and_nothing_moves(sim, args, words):
+def test_a_goal_outside_the_joint_limits_is_refused_and_nothing_moves(cli, sim, args, words):
     before = sim.snapshot(3)
-    one_line_error(move(sim, *args), *words)
+    one_line_error(move(cli, sim, *args), *words)
     after = sim.snapshot(3)
     assert after["goal"] == before["goal"] and not after["torque"]
 
 
-def test_clamping_happens_only_when_asked(sim):
-    result = move(sim, "--joint", "head_yaw", "--deg", "95", "--clamp", "--release")
+def test_clamping_happens_only_when_asked(cli, sim):
+    result = move(cli, sim, "--joint", "head_yaw", "--deg", "95", "--clamp", "--release")
     assert result.returncode == 0 and '"reached": true' in result.stdout, result.stderr
     goal = sim.snapshot(3)["goal"]
     assert goal == 2048 + round(70 / 360 * 4096)
@@ -73,8 +77,8 @@ def test_clamping_happens_only_when_asked(sim):
         (("--joint", "head_yaw", "--deg", "10", "--retries", "-1"), "--retries"),
     ],
 )
-def test_non_finite_or_negative_numbers_are_one_line_errors(sim, args, flag):
-    one_line_error(move(sim, *args), flag)
+def test_non_finite_or_negative_numbers_are_one_line_errors(cli, sim, args, flag):
+    one_line_error(move(cli, sim, *args), flag)
     assert not sim.snapshot(3)["torque"]
 
 
@@ -88,11 +92,11 @@ def test_non_finite_or_negative_numbers_are_one_line_errors(sim, args, flag):
         ("estop", "--timeout", "nan"),
     ],
 )
-def test_other_actuator_commands_refuse_bad_numbers_in_one_line(args):
-    one_line_error(rgs(*args), args[-2])
+def test_other_actuator_commands_refuse_bad_numbers_in_one_line(cli, args):
+    one_line_error(cli.run(*args), args[-2])
 
 
-def test_release_turns_torque_off_after_a_bus_error_and_reports_it(sim):
+def test_release_turns_torque_off_after_a_bus_error_and_reports_it(cli, sim):
     def spoil_once_moving() -> None:  # the servo stops answering reads once its torque is on
         deadline = time.monotonic() + 20
         while not sim.snapshot(3)["torque"] and time.monotonic() < deadline:
@@ -101,7 +105,7 @@ def test_release_turns_torque_off_after_a_bus_error_and_reports_it(sim):
 
     spoiler = threading.Thread(target=spoil_once_moving, daemon=True)
     spoiler.start()
-    result = move(sim, "--joint", "head_yaw", "--deg", "60", "--speed-deg-s", "5", "--wait-s", "20", "--release")
+    result = move(cli, sim, "--joint", "head_yaw", "--deg", "60", "--speed-deg-s", "5", "--wait-s", "20", "--release")
     spoiler.join(timeout=5)
     one_line_error(result, "servo 3")
     assert not sim.snapshot(3)["torque"]

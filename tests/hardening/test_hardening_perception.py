@@ -22,6 +22,22 @@ def perception(router_process, tmp_path):
     p.close()
 
 
+@pytest.fixture(scope="module")
+def shared(module_router_process, tmp_path_factory):
+    """One perception process for the stamp and frame-size cases, one after the other: what one
+    case sent must not disturb the next (each starts with the scenes queued before it dropped)."""
+    p = Perception(module_router_process, tmp_path_factory.mktemp("shared") / "perception.log", LIGHT)
+    yield p
+    p.close()
+
+
+def _fresh(p: Perception) -> Perception:
+    """``p`` with the scenes of earlier cases dropped."""
+    while not p.scenes.empty():
+        p.scenes.get_nowait()
+    return p
+
+
 def _scenes_until(p: Perception, stamp_ns: int, timeout_s: float = 30.0) -> list:
     """Scenes read until one whose window ends at or after ``stamp_ns``."""
     out = []
@@ -60,7 +76,8 @@ def test_cycles_are_normal_again_soon_after_a_stall(perception):
 
 
 @pytest.mark.parametrize("skew_s", [86400.0, -86400.0])
-def test_one_frame_stamped_a_day_off_does_not_move_the_clock(perception, skew_s):
+def test_one_frame_stamped_a_day_off_does_not_move_the_clock(shared, skew_s):
+    perception, logged = _fresh(shared), len(shared.log())
     feeder = FrameFeeder(perception).start()
     try:
         perception.next_scene(timeout_s=60)
@@ -72,7 +89,7 @@ def test_one_frame_stamped_a_day_off_does_not_move_the_clock(perception, skew_s)
     assert all(abs(s.window_start_ns - sent) < 60 * S for s in after), [s.window_start_ns - sent for s in after]
     late = [s for s in after if s.window_start_ns >= sent]
     assert len(late) >= 3 and all(_frames(s) >= 5 for s in late[1:]), [_frames(s) for s in late]
-    assert "stamped" in perception.log()
+    assert "stamped" in perception.log()[logged:]
 
 
 def _frames(scene) -> float:
@@ -89,10 +106,11 @@ def _log_has(p: Perception, text: str, timeout_s: float = 20.0) -> bool:
     return False
 
 
-def test_an_absurdly_large_frame_is_refused_before_it_is_decoded(perception):
+def test_an_absurdly_large_frame_is_refused_before_it_is_decoded(shared):
     import cv2
     import numpy as np
 
+    perception = _fresh(shared)
     big = np.zeros((8000, 8000, 3), np.uint8)
     big[::7] = 200
     data = cv2.imencode(".png", big)[1].tobytes()

@@ -6,8 +6,6 @@ sentence's scene words come out in the scenes' transcripts after it."""
 
 from __future__ import annotations
 
-import subprocess
-import sys
 import time
 from collections import Counter
 from pathlib import Path
@@ -16,7 +14,6 @@ import numpy as np
 import pytest
 
 from common.audio import read_wav
-from common.bus import free_local_endpoint
 from common.messages import AudioChunk
 from tests.perception.process import LIGHT, FrameFeeder, Perception, S, audio_chunks
 
@@ -74,21 +71,8 @@ def heard(p: Perception, after_ns: int, until_ns: int) -> tuple[Counter[str], li
 
 
 @pytest.fixture(scope="module")
-def router():
-    """An ``rgs router`` process for the module's cases (one perception process serves them all)."""
-    endpoint = free_local_endpoint()
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "services", "router", "--listen", endpoint], stdout=subprocess.PIPE, text=True
-    )
-    assert "listening on" in (proc.stdout.readline() if proc.stdout else "")
-    yield endpoint
-    proc.terminate()
-    proc.wait(timeout=10)
-
-
-@pytest.fixture(scope="module")
-def perception(router, tmp_path_factory, cards):
-    endpoint = router
+def perception(module_router_process, tmp_path_factory, cards):
+    endpoint = module_router_process
     p = Perception(
         endpoint,
         tmp_path_factory.mktemp("speech") / "perception.log",

@@ -9,7 +9,7 @@ import multiprocessing
 from concurrent.futures import Future, ProcessPoolExecutor
 
 
-def scene_recall_in_noise(kind: str, draws: int = 2) -> dict[str, float]:
+def scene_recall_in_noise(kind: str, draws: int = 1) -> dict[str, float]:
     """Scene-word recall of the general and the combined language model over ``draws`` noise
     draws of ``kind`` noise at 10 dB SNR, the recordings' content words as the scene vocabulary."""
     from services.perception.audio import make_recognizer

@@ -7,7 +7,6 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
-import textwrap
 
 import cv2
 import numpy as np
@@ -17,22 +16,9 @@ from mcap.reader import make_reader
 from common.bus import free_local_endpoint
 from services.recorder import mcap_file
 from services.recorder.video import write_demo_video
+from tests.scenes import newcomer_scene
 
-SCENE = textwrap.dedent(
-    """
-    name: record-smoke
-    regularity: H2
-    cycles: 4
-    people:
-      - {id: alice, head: [1.25, 0.30, 0.12]}
-      - {id: bob, head: [1.35, -0.36, 0.14], present_from: 2}
-    objects:
-      - {id: cup, label: red cup, position: [0.65, -0.12, -0.25]}
-    events:
-      - {cycle: 1, actor: alice, action: speak, text: "hello robot"}
-    expect: {t0: 2, target: bob}
-    """
-)
+SCENE = newcomer_scene("record-smoke")
 
 
 def _log_tails(logs, lines: int = 15) -> str:
