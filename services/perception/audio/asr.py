@@ -574,16 +574,16 @@ class PocketSphinxRecognizer:
         self._stream_lock = threading.Lock()
         self.decoder_errors = 0  # stream decoders that failed and were replaced
 
-    def _new_decoder(self, stream: bool = False, **files: str) -> object:
-        """A decoder on the general LM, or on the given ``lm`` and ``dict`` files. The general
-        LM's flat-lexicon second pass at an utterance's end is off: on the read-speech
-        recordings it did not lower the word error, and it delays the words at a segment's
-        end; the small scene and combined LMs keep it (it is cheap there and it helps them).
+    def _new_decoder(self, stream: bool = False, second_pass: bool = False, **files: str) -> object:
+        """A decoder on the general LM, or on the given ``lm`` and ``dict`` files. The flat-lexicon
+        second pass at an utterance's end runs only with ``second_pass`` (the scene LM alone): on
+        the read-speech recordings it lowered neither the general LM's word error nor the scene
+        words the combined LM adds in 10 dB white and pink noise (the same figures with and
+        without), and it delays the words at a segment's end (about 150 ms for the combined LM).
         A ``stream``'s decoder runs in the decoder process with ``own_process``; the one for
         dictionary lookups and batch ``transcribe`` stays here (lookups are many and short)."""
-        general = {} if files else {"fwdflat": False}
-        options = {"samprate": BUS_RATE, "loglevel": "FATAL", "maxhmmpf": self._maxhmmpf}
-        options.update({**general, **self._options, **files})
+        options = {"samprate": BUS_RATE, "loglevel": "FATAL", "maxhmmpf": self._maxhmmpf, "fwdflat": second_pass}
+        options.update({**self._options, **files})
         if stream and self._host is not None:
             return self._host.decoder(**options)
         return self._ps.Decoder(**options)
@@ -635,7 +635,7 @@ class PocketSphinxRecognizer:
             lexicon = sorted(set(words) | set(background or ()))
             with open(dic, "w") as f:
                 f.write("\n".join(line for w in lexicon for line in self.pronunciations(w)) + "\n")
-            decoder = self._new_decoder(stream=stream, lm=lm, dict=dic)
+            decoder = self._new_decoder(stream=stream, second_pass=not combined, lm=lm, dict=dic)
         scene[key] = decoder
         while len(scene) > self.max_cached:
             scene.pop(next(iter(scene)))
