@@ -143,12 +143,14 @@ class Controller:
         self._lock = threading.Lock()
         self._thread: threading.Thread | None = None
         self._stop = threading.Event()
+        self._wake = threading.Event()  # a shift came in: the loop ticks now, not at its next period
         self.state = self._state()
 
     # ----------------------------------------------------------------- inbound (any thread)
     def submit(self, shift: GazeShift) -> None:
-        """Queue a gaze shift; it pre-empts any motion on the next tick. RejectedInput (counted in
-        ``refused``) when it cannot be executed: absurd values, or the emergency stop engaged."""
+        """Queue a gaze shift; it pre-empts any motion on a tick made at once (the loop's
+        period starts again from it). RejectedInput (counted in ``refused``) when it cannot be
+        executed: absurd values, or the emergency stop engaged."""
         try:
             self._validate(shift)
         except RejectedInput:
@@ -159,6 +161,7 @@ class Controller:
                 self.refused["estop"] += 1
                 raise RejectedInput(f"emergency stop engaged ({self.estop_reason})")
             self._pending = shift
+        self._wake.set()
 
     def _validate(self, shift: GazeShift) -> None:
         """Refuse what no plan can be made of; within these bounds the limiter clamps the pose."""
@@ -217,7 +220,8 @@ class Controller:
         self._thread.start()
 
     def run(self) -> None:
-        """The control loop at ``rate_hz`` until ``stop()``; a late tick is not made up."""
+        """The control loop at ``rate_hz`` until ``stop()``; a late tick is not made up, and a
+        submitted shift is begun on a tick at once."""
         set_realtime(self.settings.realtime_priority)
         period = 1.0 / self.settings.rate_hz
         due = self.clock()
@@ -233,12 +237,14 @@ class Controller:
             delay = due - self.clock()
             if delay < -period:
                 due = self.clock()
-            elif delay > 0:
-                self._stop.wait(delay)
+            elif delay > 0 and self._wake.wait(delay):
+                due = self.clock()  # a shift: its tick now, the period counted from it
+            self._wake.clear()
 
     def stop(self, rest: bool = True, timeout_s: float = 5.0) -> None:
         """Stop the loop; with ``rest``, move to the rest pose first, then release torque."""
         self._stop.set()
+        self._wake.set()
         if self._thread is not None:
             self._thread.join(timeout=2.0)
             self._thread = None

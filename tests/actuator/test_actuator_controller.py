@@ -206,6 +206,28 @@ def test_shutdown_goes_to_rest_then_releases_torque(robot, shift_to):
     assert not backend.torque
 
 
+def test_a_submitted_shift_is_begun_at_once_not_at_the_next_period(robot, shift_to):
+    """The loop at 2 Hz: a shift submitted just after a tick has its first goal written within
+    a few milliseconds (a tick made at once), not up to half a second later."""
+    import time
+
+    backend = Recorder(robot)
+    controller = Controller(robot, backend, ControlSettings(rate_hz=2.0))
+    controller.start()
+    try:
+        time.sleep(0.1)  # the loop's first tick is done, the next is 0.4 s away
+        written = len(backend.log)
+        submitted = time.monotonic()
+        controller.submit(shift_to((1.0, 0.6, 0.0), [30.0, 0.0, 0.0]))
+        while controller.state.mode != "shift" and time.monotonic() - submitted < 1.0:
+            time.sleep(0.001)
+        began = time.monotonic() - submitted
+        assert controller.state.mode == "shift" and began < 0.1, began
+        assert any(kind == "write" for kind, _ in backend.log[written:])
+    finally:
+        controller.stop(rest=False)
+
+
 finite = st.floats(allow_nan=False, allow_infinity=False)
 angle = st.one_of(st.floats(-4.0, 4.0), finite)
 coord = st.one_of(st.floats(-30.0, 30.0), finite)
