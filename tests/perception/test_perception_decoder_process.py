@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from services.perception.audio.asr import PocketSphinxRecognizer
-from services.perception.audio.decoder_process import DecoderError, DecoderHost
+from services.perception.audio.decoder_process import MAX_UNANSWERED, DecoderError, DecoderHost
 
 RATE = 16000
 needs_voice = pytest.mark.skipif(shutil.which("espeak-ng") is None, reason="espeak-ng is not installed")
@@ -99,6 +99,38 @@ def test_a_failed_call_names_the_error_and_the_decoder_goes_on():
         decoder.process_raw(bytes(3200), False, False)
         decoder.end_utt()
         assert all(isinstance(segment.word, str) for segment in decoder.seg())
+    finally:
+        host.close()
+
+
+def test_audio_is_sent_ahead_and_a_failure_comes_back_with_the_decoders_next_call():
+    """process_raw returns before the child has decoded (many chunks queue in the pipe, their
+    answers read later); one that failed in the child is raised at that decoder's next call, and
+    another decoder of the same process is not disturbed."""
+    host = DecoderHost()
+    try:
+        bad, good = (host.decoder(samprate=RATE, loglevel="FATAL") for _ in range(2))
+        good.start_utt()
+        chunk = np.random.default_rng(2).normal(0, 300, RATE // 25).astype(np.int16).tobytes()
+        started = time.perf_counter()
+        for _ in range(50):  # 2 s of audio
+            good.process_raw(chunk, False, False)
+        bad.process_raw("not audio", False, False)  # fails in the child (TypeError)
+        sent = time.perf_counter() - started
+        good.end_utt()  # waits for the 50 decodes
+        decoded = time.perf_counter() - started
+        assert sent < 0.5 * decoded, (sent, decoded)
+        good.start_utt()
+        for _ in range(3 * MAX_UNANSWERED):  # the sender waits once this many are outstanding
+            good.process_raw(chunk, False, False)
+            assert len(host._unanswered) <= MAX_UNANSWERED
+        good.end_utt()
+        with pytest.raises(DecoderError, match="TypeError"):
+            bad.seg()
+        bad.start_utt()  # the failure was raised once; the decoder goes on
+        bad.process_raw(chunk, False, False)
+        bad.end_utt()
+        assert isinstance(good.seg(), list) and isinstance(bad.seg(), list)
     finally:
         host.close()
 

@@ -7,9 +7,14 @@ several times longer than alone. A ``DecoderHost`` runs the decoders in a child 
 ``RemoteDecoder`` has the methods of ``pocketsphinx.Decoder`` that the recogniser uses, and the
 calling thread waits on the pipe without the lock while the child decodes.
 
+Audio is sent without waiting for the child's answer (``process_raw`` returns at once; the answers
+are read with the next call that needs one, or when many are waiting): the recognition thread
+does not wait a round trip per chunk, and the child decodes while it takes the next one.
+
 Faults: an error inside a decoder call is raised here as ``DecoderError`` with the child's
-message, and so is every later call of a decoder whose child died (its utterance went with it);
-the recogniser replaces a decoder that failed, and the next decoder made starts a new child.
+message (for audio sent ahead: at that decoder's next call), and so is every later call of a
+decoder whose child died (its utterance went with it); the recogniser replaces a decoder that
+failed, and the next decoder made starts a new child.
 """
 
 from __future__ import annotations
@@ -26,6 +31,9 @@ from pathlib import Path
 from typing import Any, NamedTuple
 
 log = logging.getLogger(__name__)
+
+
+MAX_UNANSWERED = 64  # calls sent ahead before their answers are waited for (a few KB in the pipe)
 
 
 class DecoderError(RuntimeError):
@@ -85,6 +93,8 @@ class DecoderHost:
         self.generation = 0  # children started so far
         self._next = 0
         self._dead: list[int] = []  # decoders collected here, to drop in the child (list.append is atomic)
+        self._unanswered: list[int] = []  # decoders of calls sent ahead, oldest first
+        self._failed: dict[int, str] = {}  # a call sent ahead failed: raised at that decoder's next call
 
     def decoder(self, **options: Any) -> RemoteDecoder:
         return RemoteDecoder(self, options)
@@ -102,6 +112,8 @@ class DecoderHost:
         self._conn = Connection(ours.detach())
         self.generation += 1
         self._dead.clear()
+        self._unanswered.clear()
+        self._failed.clear()
         if self.generation > 1:
             log.warning("the speech decoder process ended: started again")
 
@@ -115,29 +127,63 @@ class DecoderHost:
             self._exchange(self._next, "__new__", (options,))
             return self._next, self.generation
 
-    def call(self, ident: int, method: str, args: tuple[Any, ...]) -> Any:
+    def call(self, ident: int, method: str, args: tuple[Any, ...], answer: bool = True) -> Any:
+        """``method`` of decoder ``ident`` in the child; without ``answer`` it is only sent (its
+        answer is read later; a failure is raised at the decoder's next call)."""
         with self._lock:
+            if ident in self._failed:
+                raise DecoderError(self._failed.pop(ident))
             if self._dead:
                 dead, self._dead = self._dead, []
+                for i in dead:
+                    self._failed.pop(i, None)
                 self._exchange(0, "__del__", (dead,))
-            return self._exchange(ident, method, args)
+            if answer:
+                return self._exchange(ident, method, args)
+            self._send(ident, method, args)
+            self._unanswered.append(ident)
+            self._collect(keep=MAX_UNANSWERED)
+            return None
+
+    def _send(self, ident: int, method: str, args: tuple[Any, ...]) -> None:
+        if self._conn is None:
+            raise DecoderError("the speech decoder process has ended")
+        try:
+            self._conn.send((ident, method, args))
+        except OSError as exc:
+            self._stop()
+            raise DecoderError(f"the speech decoder process ended ({type(exc).__name__})") from None
+
+    def _receive(self) -> tuple[bool, Any]:
+        try:
+            return self._conn.recv()
+        except (EOFError, OSError, AttributeError) as exc:  # AttributeError: closed meanwhile
+            self._stop()
+            raise DecoderError(f"the speech decoder process ended ({type(exc).__name__})") from None
+
+    def _collect(self, keep: int = 0) -> None:
+        """Read the answers of the calls sent ahead that are in, and wait for more while more
+        than ``keep`` are outstanding."""
+        while self._unanswered and (len(self._unanswered) > keep or self._conn.poll(0)):
+            ok, value = self._receive()
+            ident = self._unanswered.pop(0)
+            if not ok:
+                self._failed.setdefault(ident, value)
 
     def forget(self, ident: int, generation: int) -> None:
         if generation == self.generation:
             self._dead.append(ident)
 
     def _exchange(self, ident: int, method: str, args: tuple[Any, ...]) -> Any:
-        """One call (the lock held): a child that does not answer is left for the next call to replace."""
-        if self._conn is None:
-            raise DecoderError("the speech decoder process has ended")
-        try:
-            self._conn.send((ident, method, args))
-            ok, value = self._conn.recv()
-        except (EOFError, OSError) as exc:
-            self._stop()
-            raise DecoderError(f"the speech decoder process ended ({type(exc).__name__})") from None
+        """One call and its answer (the lock held), after the answers of the calls sent ahead: a
+        child that does not answer is left for the next call to replace."""
+        self._send(ident, method, args)
+        self._collect()
+        ok, value = self._receive()
         if not ok:
             raise DecoderError(value)
+        if ident in self._failed:  # a call sent ahead failed: so does this one's decoder
+            raise DecoderError(self._failed.pop(ident))
         return value
 
     def alive(self) -> bool:
@@ -168,10 +214,10 @@ class RemoteDecoder:
         self._ident, self._generation = host.new_id(options)
         weakref.finalize(self, host.forget, self._ident, self._generation)
 
-    def _call(self, method: str, *args: Any) -> Any:
+    def _call(self, method: str, *args: Any, answer: bool = True) -> Any:
         if self._generation != self._host.generation or not self._host.alive():
             raise DecoderError("the speech decoder process ended: this decoder went with it")
-        return self._host.call(self._ident, method, args)
+        return self._host.call(self._ident, method, args, answer)
 
     def start_utt(self) -> None:
         self._call("start_utt")
@@ -179,8 +225,9 @@ class RemoteDecoder:
     def end_utt(self) -> None:
         self._call("end_utt")
 
-    def process_raw(self, data: bytes, no_search: bool = False, full_utt: bool = False) -> int:
-        return self._call("process_raw", data, no_search, full_utt)
+    def process_raw(self, data: bytes, no_search: bool = False, full_utt: bool = False) -> None:
+        """Sent to be decoded; it returns at once (pocketsphinx's frame count is not waited for)."""
+        self._call("process_raw", data, no_search, full_utt, answer=False)
 
     def set_cmn(self, cmn: str) -> None:
         self._call("set_cmn", cmn)
