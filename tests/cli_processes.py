@@ -19,8 +19,8 @@ def _run(argv: list[str]) -> subprocess.CompletedProcess:
     caught = [tempfile.TemporaryFile(), tempfile.TemporaryFile()]
     for fd, f in zip((1, 2), caught):
         os.dup2(f.fileno(), fd)
-    sys.stdout = open(1, "w", closefd=False)  # noqa: SIM115 - the process ends with the command
-    sys.stderr = open(2, "w", closefd=False)  # noqa: SIM115
+    sys.stdout = open(1, "w", closefd=False)  # the process ends with the command
+    sys.stderr = open(2, "w", closefd=False)
     try:
         code = main(argv)
     except SystemExit as e:  # argparse's errors

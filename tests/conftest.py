@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import subprocess
 import sys
+import tempfile
 from collections.abc import Callable, Iterator
 from contextlib import ExitStack, contextmanager
 
@@ -35,20 +36,24 @@ def free_endpoint() -> Callable[[], str]:
 def running_router() -> Iterator[str]:
     """An ``rgs router`` running as its own process on a free port (stopped with SIGTERM): its endpoint."""
     endpoint = free_local_endpoint()
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "services", "router", "--listen", endpoint],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-    )
-    line = proc.stdout.readline() if proc.stdout else ""
-    if "listening on" not in line:
-        proc.kill()
-        raise RuntimeError(f"rgs router did not start: {line!r} {proc.stderr.read() if proc.stderr else ''}")
-    yield endpoint
-    proc.terminate()
-    if proc.wait(timeout=10) != 0:
-        raise RuntimeError(f"rgs router exited with {proc.returncode} on SIGTERM")
+    with tempfile.TemporaryFile("w+") as errors:  # a file, not a pipe: a long-lived router's log never blocks it
+        proc = subprocess.Popen(
+            [sys.executable, "-m", "services", "router", "--listen", endpoint],
+            stdout=subprocess.PIPE,
+            stderr=errors,
+            text=True,
+        )
+        line = proc.stdout.readline() if proc.stdout else ""
+        if "listening on" not in line:
+            proc.kill()
+            proc.wait()
+            errors.seek(0)
+            raise RuntimeError(f"rgs router did not start: {line!r} {errors.read()}")
+        yield endpoint
+        proc.terminate()
+        if proc.wait(timeout=10) != 0:
+            errors.seek(0)
+            raise RuntimeError(f"rgs router exited with {proc.returncode} on SIGTERM: {errors.read()[-2000:]}")
 
 
 @pytest.fixture

@@ -157,7 +157,7 @@ class DecoderHost:
     def _receive(self) -> tuple[bool, Any]:
         try:
             return self._conn.recv()
-        except (EOFError, OSError, AttributeError) as exc:  # AttributeError: closed meanwhile
+        except (EOFError, OSError) as exc:
             self._stop()
             raise DecoderError(f"the speech decoder process ended ({type(exc).__name__})") from None
 
