@@ -86,6 +86,22 @@ def test_merge_puts_confident_scene_words_in_by_time() -> None:
     assert [w for w, *_ in merge_words(general, combined, {"red", "cup"}, 0.75)] == ["look", "it", "red", "kill"]
 
 
+def test_the_cepstral_mean_estimate_is_the_batch_mean_of_its_audio_alone(recognizer, items) -> None:
+    """The mean a first stream restarts from: pocketsphinx's batch mean of the audio, as a fresh
+    general-model decoder computes it, whatever was estimated before."""
+    import pocketsphinx
+
+    a, b = items[3][1][: 5 * RATE // 2], items[5][1][: 5 * RATE // 2]
+    first = recognizer._estimate_cmn(a)
+    recognizer._estimate_cmn(b)
+    assert recognizer._estimate_cmn(a) == first
+    decoder = pocketsphinx.Decoder(samprate=RATE, loglevel="FATAL")
+    decoder.start_utt()
+    decoder.process_raw(a.tobytes(), False, True)
+    decoder.end_utt()
+    assert np.allclose([float(v) for v in first.split(",")], [float(v) for v in decoder.get_cmn().split(",")])
+
+
 # ----------------------------------------------------------------------- the service's path
 
 
@@ -154,7 +170,7 @@ def test_a_vocabulary_does_not_force_out_of_domain_speech(recognizer, items, ref
 def test_scene_words_are_heard_in_10_db_noise(noise_recall, kind: str) -> None:
     """The recordings' content words as the scene vocabulary, one noise draw at 10 dB SNR (``rgs
     bench perception`` takes three): the combined model hears clearly more of them than the
-    general one (0.60 vs 0.37 white, 0.69 vs 0.40 pink), and the target is 75 % (missed so far,
+    general one (0.63 vs 0.40 white, 0.66 vs 0.40 pink), and the target is 75 % (missed so far,
     docs/perception.md).
     The recognitions run in a process of their own (``tests/perception/asr_noise.py``)."""
     got = noise_recall.result(kind)

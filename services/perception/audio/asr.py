@@ -647,21 +647,36 @@ class PocketSphinxRecognizer:
         self._cmn = None
 
     def _estimate_cmn(self, pcm: np.ndarray) -> str | None:
-        """The cepstral mean of ``pcm`` (pocketsphinx's batch normalisation over it, no search)."""
-        with self._lock:
+        """The cepstral mean of ``pcm``: pocketsphinx's batch normalisation over it, on a fresh
+        decoder that spots one keyword. The mean does not depend on the search, and pocketsphinx
+        searches at the utterance's end even for audio fed without one: with the general model
+        that cost about 0.2 s per second of audio (in this process, holding the interpreter
+        lock), the keyword's search 0.04 s. A fresh decoder each time: one that has estimated
+        before gives a slightly different mean for the same audio."""
+        try:
+            decoder = self._keyword_decoder()
+            decoder.start_utt()  # type: ignore[attr-defined]
             try:
-                self._decoder.start_utt()  # type: ignore[attr-defined]
-                try:
-                    self._decoder.process_raw(pcm.tobytes(), True, True)  # type: ignore[attr-defined]
-                finally:  # never leave the utterance open
-                    self._decoder.end_utt()  # type: ignore[attr-defined]
-                return self._decoder.get_cmn()  # type: ignore[attr-defined]
-            except AttributeError:  # an older pocketsphinx: the decoder's own mean
-                return None
-            except Exception as exc:
-                log.warning("cepstral mean estimation failed (%s: %s): decoder recreated", type(exc).__name__, exc)
-                self._decoder = self._new_decoder()
-                return None
+                decoder.process_raw(pcm.tobytes(), True, True)  # type: ignore[attr-defined]
+                return decoder.get_cmn()  # type: ignore[attr-defined]
+            finally:  # never leave the utterance open
+                decoder.end_utt()  # type: ignore[attr-defined]
+        except AttributeError:  # an older pocketsphinx: the decoder's own mean
+            return None
+        except Exception as exc:
+            log.warning("cepstral mean estimation failed (%s: %s): the decoder's own mean", type(exc).__name__, exc)
+            return None
+
+    def _keyword_decoder(self, word: str = "hello") -> object:
+        """A decoder that spots ``word`` only, with a dictionary of that word (made in ~15 ms)."""
+        with self._lock:
+            lines = self.pronunciations(word)
+        with tempfile.TemporaryDirectory(prefix="rgs-cmn-") as tmp:
+            dic = os.path.join(tmp, "word.dict")
+            with open(dic, "w") as f:
+                f.write("\n".join(lines) + "\n")
+            options = {**self._options, "keyphrase": word, "dict": dic, "lm": None}
+            return self._ps.Decoder(samprate=BUS_RATE, loglevel="FATAL", **options)
 
     def _carry_cmn(self, decoder: object) -> None:
         """Keep the cepstral mean a finished utterance left, for the next stream to start from."""
