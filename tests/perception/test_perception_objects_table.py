@@ -60,3 +60,54 @@ def test_the_table_is_taken_over_a_larger_floor() -> None:
     assert plane is not None and abs(plane.offset + 0.25) < 0.01
     only_floor = table_plane(np.vstack([floor, wall_speck]), np.random.default_rng(1))
     assert only_floor is not None and abs(only_floor.offset + 1.0) < 0.01
+
+
+TOUCHING = {
+    "name": "touching-objects",
+    "cycles": 1,
+    "cycle_s": 1.0,
+    "people": [{"id": "ann", "head": [1.6, 0.4, 0.10]}],
+    "objects": [  # side by side at the same distance: no depth jump between them
+        {"id": "ball", "label": "red ball", "position": [0.85, 0.29, -0.25], "size_m": 0.17},
+        {"id": "box", "label": "black box", "position": [0.86, 0.20, -0.15], "size_m": 0.11},
+        {"id": "book", "label": "green book", "position": [0.80, -0.30, -0.20], "size_m": 0.15},
+    ],
+}
+
+
+def _touching_frame():
+    scene = parse_scenario(TOUCHING)
+    r = ScenarioRenderer(scene, settings=RenderSettings(fps=10, seed=3))
+    f = r.frame(0)
+    cam = r.camera.scaled(r.camera.width, r.camera.height)
+    depth = np.where(f.depth > 0, f.depth * f.depth_scale, np.nan).astype(np.float32)
+    return f, cam, depth, f.labels == f.label_ids.index("ann")
+
+
+def _box_of(mask):
+    ys, xs = np.nonzero(mask)
+    return (xs.min(), ys.min(), xs.max() + 1, ys.max() + 1)
+
+
+def test_touching_things_of_different_colours_are_two_objects() -> None:
+    f, cam, depth, people = _touching_frame()
+    whole = DepthObjectDetector(colour_split=False).detect(f.color, depth, cam, people)
+    found = DepthObjectDetector().detect(f.color, depth, cam, people)
+    assert len(whole) == 2  # the ball and the box are one component of the depth image
+    for name, colour in (("ball", "red"), ("box", "black"), ("book", "green")):
+        box = _box_of(f.labels == f.label_ids.index(name))
+        best = max(found, key=lambda d: _iou(box, d.box))
+        assert _iou(box, best.box) > 0.5 and best.colour == colour, (name, box, [(d.label, d.box) for d in found])
+    assert len(found) == 3
+
+
+def test_a_thing_with_a_fine_two_colour_pattern_stays_one_object() -> None:
+    f, cam, depth, people = _touching_frame()
+    book = f.labels == f.label_ids.index("book")
+    ys, xs = np.nonzero(book)
+    checks = ((ys // 3 + xs // 3) % 2).astype(bool)  # 3 px squares of white over the green
+    color = f.color.copy()
+    color[ys[checks], xs[checks]] = (235, 235, 235)
+    found = DepthObjectDetector().detect(color, depth, cam, people)
+    box = _box_of(book)
+    assert sum(_iou(box, d.box) > 0.1 for d in found) == 1, [(d.label, d.box) for d in found]

@@ -6,8 +6,9 @@ subsampled point cloud; pixels standing ``min_height_m``..``max_height_m`` above
 the table's footprint and outside people's masks, form connected components (cut at depth
 jumps, so touching things at different distances stay apart); each component
 is one object if its lowest part rests on the table (within ``max_float_m``) and it is no
-larger than ``max_size_m``; it is named by its median colour and its size ("small red
-object"). The work runs on every ``work_step``-th pixel; masks are brought back to full
+larger than ``max_size_m``; things of different colours touching at the same distance are
+split by colour first (``colour_parts``); it is named by its median colour and its size
+("small red object"). The work runs on every ``work_step``-th pixel; masks are brought back to full
 resolution. The VLM can name objects better from the marked image.
 """
 
@@ -50,25 +51,69 @@ _HUES = (
 )
 
 
-def colour_name(rgb_pixels: np.ndarray) -> str:
-    """A plain colour word for a set of RGB pixels (N, 3) uint8: median in HSV."""
+def _colour_words(hue: np.ndarray, sat: np.ndarray, val: np.ndarray) -> np.ndarray:
+    """Colour words for HSV values (OpenCV scales), element-wise."""
+    bounds = np.array([bound for _, bound in _HUES])
+    by_hue = np.array([name for name, _ in _HUES])[np.searchsorted(bounds, hue, side="right")]
+    chromatic = np.where((hue < 25) & (val < 150), "brown", by_hue)
+    grey = np.where(val > 190, "white", "grey")
+    return np.where(val < 50, "black", np.where(sat < 60, grey, chromatic))
+
+
+def _hsv(rgb_pixels: np.ndarray) -> np.ndarray:
     import cv2
 
+    return cv2.cvtColor(rgb_pixels.reshape(-1, 1, 3).astype(np.uint8), cv2.COLOR_RGB2HSV).reshape(-1, 3)
+
+
+def colour_name(rgb_pixels: np.ndarray) -> str:
+    """A plain colour word for a set of RGB pixels (N, 3) uint8: median in HSV."""
     if len(rgb_pixels) == 0:
         return "unknown"
-    hsv = cv2.cvtColor(rgb_pixels.reshape(-1, 1, 3).astype(np.uint8), cv2.COLOR_RGB2HSV).reshape(-1, 3)
+    hsv = _hsv(rgb_pixels)
     sat = float(np.median(hsv[:, 1]))
     val = float(np.median(hsv[:, 2]))
-    if val < 50:
-        return "black"
-    if sat < 60:
-        return "white" if val > 190 else "grey"
     saturated = hsv[hsv[:, 1] >= 60]
     # hue is circular: rotate so that red does not split across 0/180 before the median
-    hue = float((np.median((saturated[:, 0].astype(np.int32) + 12) % 180) - 12) % 180)
-    if hue < 25 and val < 150:
-        return "brown"
-    return next(name for name, bound in _HUES if hue < bound)
+    hue = float((np.median((saturated[:, 0].astype(np.int32) + 12) % 180) - 12) % 180) if len(saturated) else 0.0
+    return str(_colour_words(np.array([hue]), np.array([sat]), np.array([val]))[0])
+
+
+def pixel_colours(rgb_pixels: np.ndarray) -> np.ndarray:
+    """The colour word of each of the RGB pixels (N, 3) uint8 (``colour_name``'s words)."""
+    hsv = _hsv(rgb_pixels).astype(np.int32)
+    return _colour_words(hsv[:, 0], hsv[:, 1], hsv[:, 2])
+
+
+def colour_parts(rgb: np.ndarray, mask: np.ndarray, min_share: float = 0.25, coherent: float = 0.8) -> list[np.ndarray]:
+    """``mask`` split where it is things of different colours side by side (touching at the
+    same distance, so no depth jump parts them): each colour word with at least ``min_share``
+    of its pixels whose pixels mostly (``coherent``) form one connected piece is a part, and
+    every pixel goes to the nearest part. A thing of one colour, or with speckled or scattered
+    colours (texture, print, shading spread over it), stays whole; a thing made of two large
+    patches of different colour is split (a limit of finding objects without a detector)."""
+    import cv2
+
+    words = pixel_colours(rgb[mask])
+    names, counts = np.unique(words, return_counts=True)
+    major = [str(names[i]) for i in np.argsort(-counts) if counts[i] >= min_share * len(words)]
+    if len(major) < 2:
+        return [mask]
+    pieces = []
+    for name in major:
+        of_colour = np.zeros(mask.shape, np.uint8)
+        of_colour[mask] = words == name
+        of_colour = cv2.morphologyEx(of_colour, cv2.MORPH_OPEN, np.ones((3, 3), np.uint8))
+        n, labels, stats, _ = cv2.connectedComponentsWithStats(of_colour, connectivity=8)
+        if n < 2:
+            return [mask]
+        biggest = 1 + int(np.argmax(stats[1:, cv2.CC_STAT_AREA]))
+        if stats[biggest, cv2.CC_STAT_AREA] < coherent * np.count_nonzero(words == name):
+            return [mask]
+        pieces.append(labels == biggest)
+    distances = [cv2.distanceTransform((~piece).astype(np.uint8), cv2.DIST_L2, 3) for piece in pieces]
+    nearest = np.argmin(np.stack(distances), axis=0)
+    return [mask & (nearest == k) for k in range(len(pieces))]
 
 
 def size_word(size_m: float | None) -> str:
@@ -206,6 +251,7 @@ class DepthObjectDetector:
         max_float_m: float = 0.04,
         stride: int = 4,
         work_step: int = 2,
+        colour_split: bool = True,
         seed: int = 0,
         **_: object,
     ):
@@ -216,6 +262,7 @@ class DepthObjectDetector:
         self.max_float_m = max_float_m
         self.stride = stride
         self.work_step = work_step
+        self.colour_split = colour_split
         self.rng = np.random.default_rng(seed)
         self.last_plane: Plane | None = None
 
@@ -271,16 +318,21 @@ class DepthObjectDetector:
         clean = cv2.morphologyEx(above.astype(np.uint8), cv2.MORPH_OPEN, np.ones((3, 3), np.uint8))
         n, labels, stats, _ = cv2.connectedComponentsWithStats(clean, connectivity=8)
         min_area = self.min_area_px / (self.work_step**2)
+        small_rgb = rgb[:: self.work_step, :: self.work_step]
         for label in range(1, n):
             if stats[label, cv2.CC_STAT_AREA] < min_area:
                 continue
             x, y, w, h = (int(v) for v in stats[label, :4])
-            yield self._object(rgb, pts, labels, label, (x, y, w, h), plane)
+            local = labels[y : y + h, x : x + w] == label
+            parts = colour_parts(small_rgb[y : y + h, x : x + w], local) if self.colour_split else [local]
+            for part in parts:
+                if np.count_nonzero(part) >= min_area:
+                    yield self._object(rgb, pts, part, (x, y, w, h), plane)
 
-    def _object(self, rgb, pts, labels, label, rect, plane: Plane) -> ObjectDetection | None:
-        """One component (in work resolution) as an object, or None if it is not one."""
+    def _object(self, rgb, pts, local, rect, plane: Plane) -> ObjectDetection | None:
+        """One component (``local``: its mask in ``rect``, work resolution) as an object, or None
+        if it is not one."""
         x, y, w, h = rect
-        local = labels[y : y + h, x : x + w] == label
         p = pts[y : y + h, x : x + w][local]
         p = p[np.isfinite(p).all(axis=1)]
         if len(p) < 10:
