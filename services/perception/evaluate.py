@@ -21,10 +21,14 @@ face box, an object candidate the entity under most of its box. Ground truth per
   (``in_time``) or of the next cycle (``within_1``);
 * pointing / looking target: every cycle of a point / look event → that event by the actor
   with the target mapped to the event's target (``any`` counts the event with any or no
-  target).
+  target);
+* object: every scenario object drawn on at least ``MIN_OBJECT_PX`` pixels of a cycle's final
+  frame → an object candidate of that cycle mapped to it (two things merged into one
+  candidate count one of them).
 
 ``false_events`` counts events of a type reported for an actor in a cycle where the ground
-truth has no such cue for them (entered/left: within the tolerance above).
+truth has no such cue for them (entered/left: within the tolerance above); for objects, object
+candidates that map to no scenario object.
 """
 
 from __future__ import annotations
@@ -43,7 +47,8 @@ from common.messages import AudioChunk, ColorFrame, DepthFrame, SceneObservation
 from common.scenario import Scenario
 
 log = logging.getLogger(__name__)
-CUES = ("entered", "left", "speaking", "transcript_keyword", "pointing_target", "looking_target")
+CUES = ("entered", "left", "speaking", "transcript_keyword", "pointing_target", "looking_target", "object")
+MIN_OBJECT_PX = 120  # an object drawn on fewer pixels of the final frame is not expected (the depth detector's least area)
 STOP_WORDS = frozenset(
     """a an the this that these those here there is are was were be been am i you he she it we they me my your his
     her its our their to of in on at for with and or but so do does did can could would will shall should may might
@@ -296,6 +301,7 @@ def score(run: ScenarioRun) -> dict[str, Tally]:
                 found = [(a, t) for a, t in events(c, event_type) if a == ev.actor]
                 tallies[cue].add(any(t == ev.target for _, t in found), any=bool(found))
                 expected[event_type].add((c, ev.actor))
+    _score_objects(run, per_cycle, tallies["object"])
     for kind, cue in (
         ("entered", "entered"),
         ("left", "left"),
@@ -308,6 +314,22 @@ def score(run: ScenarioRun) -> dict[str, Tally]:
                 if (c, actor) not in expected[kind]:
                     tallies[cue].false_events += 1
     return tallies
+
+
+def _score_objects(run: ScenarioRun, per_cycle: dict[int, dict[str, str]], tally: Tally) -> None:
+    """The ``object`` cue (module doc) of every cycle with a final frame."""
+    objects = {o.id for o in run.scenario.objects}
+    for scene in run.scenes:
+        labels = run.final_labels.get(scene.cycle)
+        if labels is None:
+            continue
+        values, counts = np.unique(labels, return_counts=True)
+        drawn = {run.label_ids[v] for v, n in zip(values, counts) if n >= MIN_OBJECT_PX} & objects
+        mapped = per_cycle.get(scene.cycle, {})
+        found = {mapped.get(c.track_id) for c in scene.candidates if c.category == "object"}
+        for entity in sorted(drawn):
+            tally.add(entity in found)
+        tally.false_events += sum(1 for c in scene.candidates if c.category == "object" and c.track_id not in mapped)
 
 
 def evaluate(

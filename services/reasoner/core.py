@@ -70,6 +70,12 @@ class Reasoner:
             self.client.close()
 
     # ------------------------------------------------------------------ one cycle
+    def wants_history(self) -> bool:
+        """Whether the next ``reason`` uses a history: the first cycle's (the rules' warm start
+        after a restart) and every cycle's with a VLM (its prompt). The rules keep their own
+        state from cycle to cycle, so asking the memory each cycle would only add latency."""
+        return not self._started or self.client is not None
+
     def reason(
         self, scene: SceneObservation, history: InteractionHistory | None = None, started: float | None = None
     ) -> GazeTarget:

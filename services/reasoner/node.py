@@ -3,7 +3,8 @@
 The Zenoh callback only drops the scene into a mailbox (``Mailbox``: scenes are reasoned about
 in order, but one that waited a cycle while a newer one came is skipped and counted, so a slow
 VLM never works off a backlog); a worker thread fetches the
-history with a short timeout (going on without it), reasons and publishes.
+history with a short timeout (going on without it) when the reasoner uses it (every cycle with a
+VLM; with the rules only the first, for their warm start), reasons and publishes.
 
 Between cycles the reflex layer (``reflex.py``, on by default: ``reasoner.reflex``) turns
 perception/tracks into orienting targets (source ``reflex``) on salient onsets and, while the
@@ -112,11 +113,14 @@ def serve(node, settings: Settings, *, reasoner=None) -> threading.Thread:
         node.subscribe("tracks", PeopleTracks, on_tracks)
 
     def cycle(scene: SceneObservation, arrived: float) -> None:
-        history = node.get(
-            "history", InteractionHistory, timeout_s=history_timeout_s, parameters=f"before={scene.cycle}"
-        )
-        if history is None:
-            reasoner.stats["no_history"] += 1
+        history = None
+        if reasoner.wants_history():
+            reasoner.stats["history_queries"] += 1
+            history = node.get(
+                "history", InteractionHistory, timeout_s=history_timeout_s, parameters=f"before={scene.cycle}"
+            )
+            if history is None:
+                reasoner.stats["no_history"] += 1
         target = reasoner.reason(scene, history, started=arrived)
         with publish_lock:
             pub.put(target)

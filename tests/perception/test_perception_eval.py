@@ -84,6 +84,9 @@ def test_scoring_rules_on_a_hand_made_run():
         ),  # a look nobody made
         _scene(3, [ev(type="looking", actor="P2", target_track="P1")]),  # ben looks, at the wrong target
     ]
+    scenes[2].candidates = [c for c in scenes[2].candidates if c.track_id != "O1"]  # the cup missed once
+    phantom = Candidate(mark=4, category="object", track_id="O2", box=(10, 400, 50, 440), point_2d=(30, 420))
+    scenes[3].candidates.append(phantom)  # over the background: no scenario object
     run = ScenarioRun(
         sc,
         scenes,
@@ -99,6 +102,7 @@ def test_scoring_rules_on_a_hand_made_run():
     assert (t["pointing_target"].cues, t["pointing_target"].hits) == (1, 1)
     assert (t["looking_target"].cues, t["looking_target"].hits, t["looking_target"].extra["any"]) == (1, 0, 1)
     assert t["looking_target"].false_events == 1 and t["pointing_target"].false_events == 0
+    assert (t["object"].cues, t["object"].hits, t["object"].false_events) == (4, 3, 1)  # the cup in each cycle
 
 
 def test_keywords_name_objects_else_content_words():

@@ -44,6 +44,7 @@ def test_loop_with_memory(make_node):
     scenario, cycles, targets, reasoner, tester = run_loop(make_node, with_memory=True)
     assert [t.cycle for t in targets] == [s.scene.cycle for s in cycles]
     assert reasoner.stats["no_history"] == 0
+    assert reasoner.stats["history_queries"] == 1  # the rules' warm start; later cycles keep their own state
     for sim, target in zip(cycles, targets):
         cand = sim.scene.candidate(target.mark)
         assert target.track_id == cand.track_id and target.point_3d == cand.point_3d and target.box == cand.box
@@ -60,7 +61,7 @@ def test_loop_with_memory(make_node):
 
 def test_loop_goes_on_without_memory(make_node):
     _, cycles, targets, reasoner, _ = run_loop(make_node, with_memory=False)
-    assert len(targets) == len(cycles) and reasoner.stats["no_history"] == len(cycles)
+    assert len(targets) == len(cycles) and reasoner.stats["no_history"] == reasoner.stats["history_queries"] == 1
 
 
 def test_mailbox_gives_scenes_that_come_together_in_order():

@@ -122,6 +122,11 @@ class ModelSettings(BaseModel):
         description="file of class names, one per line (unset: the model's metadata)",
         json_schema_extra={"metavar": "FILE"},
     )
+    object_colour_split: bool = Field(
+        True,
+        description="depth objects: split a component that is things of different colours touching at the same"
+        " distance (see services.perception.models.objects.colour_parts)",
+    )
     max_people: int = Field(8, ge=1, description="most people tracked at once")
     person_max_age_s: float = Field(1.0, gt=0, description="occlusion a person track survives, in s")
     object_max_age_s: float = Field(
@@ -260,7 +265,14 @@ class FramePipeline:
         self.pose = _make(POSE_MODELS, "pose", s.pose, max_people=s.max_people)
         self.hands = _make(HAND_MODELS, "hands", s.hands) if self.pose is not None else None
         self.masks = _make(SEGMENTERS, "masks", s.masks, model_selection=s.mask_model)
-        self.objects = _make(OBJECT_DETECTORS, "objects", s.objects, model_path=s.object_model, labels=s.object_labels)
+        self.objects = _make(
+            OBJECT_DETECTORS,
+            "objects",
+            s.objects,
+            model_path=s.object_model,
+            labels=s.object_labels,
+            colour_split=s.object_colour_split,
+        )
         self.people_tracker = Tracker("P", max_age_s=s.person_max_age_s, min_hits=2, min_scale_px=TRACK_MIN_SCALE_PX)
         self._tile_turn = 0
         self._first_frame = True  # the first frame of a scene searches every tile (a single image, a cold start)
