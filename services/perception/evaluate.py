@@ -48,9 +48,8 @@ from common.scenario import Scenario
 
 log = logging.getLogger(__name__)
 CUES = ("entered", "left", "speaking", "transcript_keyword", "pointing_target", "looking_target", "object")
-MIN_OBJECT_PX = (
-    120  # an object drawn on fewer pixels of the final frame is not expected (the depth detector's least area)
-)
+# an object drawn on fewer pixels of a final frame is not expected (the depth detector's least area)
+MIN_OBJECT_PX = 120
 STOP_WORDS = frozenset(
     """a an the this that these those here there is are was were be been am i you he she it we they me my your his
     her its our their to of in on at for with and or but so do does did can could would will shall should may might
