@@ -245,3 +245,21 @@ def test_pipeline_warm_up_primes_the_per_person_models(astronaut_640):
     analysis = pipeline.people(astronaut_640, 0, 0)  # her models are primed ones: she is read as before
     assert len(analysis.people) == 1 and analysis.people[0].landmarks is not None
     pipeline.close()
+
+
+def test_a_body_only_piece_must_be_person_sized_where_depth_tells() -> None:
+    """A thing near the camera fills as much of the frame as a far body; in 3-D it is small."""
+    from common.geometry import PinholeCamera
+    from services.perception.models.pipeline import person_sized
+
+    camera = PinholeCamera(640, 480, 520.0, 520.0, 320.0, 240.0)
+    depth = np.full((480, 640), np.nan, np.float32)
+    vase = np.zeros((480, 640), bool)
+    vase[140:260, 60:190] = True  # 130 x 120 px at 0.85 m: 0.21 x 0.20 m
+    depth[vase] = 0.85
+    assert not person_sized(vase, depth, camera)
+    torso = np.zeros((480, 640), bool)
+    torso[100:300, 300:400] = True  # 100 x 200 px at 1.8 m: 0.35 x 0.69 m
+    depth[torso] = 1.8
+    assert person_sized(torso, depth, camera)
+    assert person_sized(vase, None, camera) and person_sized(vase, np.full((480, 640), np.nan), camera)

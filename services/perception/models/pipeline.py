@@ -73,6 +73,7 @@ BODY_PROBE_KEY = "_body"  # the pose model instance that looks for bodies withou
 TRACK_MIN_SCALE_PX = 32.0  # person tracks gate centre distance in box diagonals, at least this many pixels
 ON_BODY_FACE_RATIO = 0.6  # a face on another person's upper body, narrower than this share of theirs, is on the clothes
 SUPPORT_CLEARANCE_M = 0.025  # mask pixels this close to the table plane (or below it) are table, not person
+BODY_MIN_EXTENT_M = 0.3  # a body-only piece without a pose spans at least this much (height or width) in 3-D
 
 
 class ModelSettings(BaseModel):
@@ -443,7 +444,7 @@ class FramePipeline:
                 plane = getattr(self.objects, "last_plane", None)  # the table, from the last cycle
                 leftover = trim_by_plane(unclaimed(people_mask, split), depth_m, camera, plane)
             with result.timings.measure("bodies"):
-                bodies = self._bodies(result, rgb, leftover)
+                bodies = self._bodies(result, rgb, leftover, depth_m, camera)
             result.people += bodies
             split += [b.mask for b in bodies]
             with result.timings.measure("masks"):
@@ -479,12 +480,22 @@ class FramePipeline:
             face = FaceDetection(track.box, float(track.data.get("score", BRIDGE_SCORE)))
             result.people.append(PersonObs(track.id, face, body_box=track.data.get("body_box")))
 
-    def _bodies(self, result: FrameAnalysis, rgb: np.ndarray, leftover: np.ndarray) -> list[PersonObs]:
+    def _bodies(
+        self,
+        result: FrameAnalysis,
+        rgb: np.ndarray,
+        leftover: np.ndarray,
+        depth_m: np.ndarray | None = None,
+        camera: PinholeCamera | None = None,
+    ) -> list[PersonObs]:
         """Body-only people: pieces of the person mask that no face claimed, at least
         ``body_min_area`` of the frame (down to a third of it when the pose model finds a
         body there: a cup or a chair the segmenter takes for a person is small and has no
-        pose), each with a head estimated at its top, tracked by that head box (so the track
-        carries on when the face shows again) and kept ``body_max_age_s``."""
+        pose) and person-sized in 3-D where depth tells (``person_sized``: a vase near the
+        camera fills as much of the frame as a body, and the pose model has found a body on
+        one), each with a head estimated
+        at its top, tracked by that head box (so the track carries on when the face shows
+        again) and kept ``body_max_age_s``."""
         h, w = leftover.shape
         room = self.settings.max_people - len(result.people)
         area = self.settings.body_min_area * h * w
@@ -499,7 +510,7 @@ class FramePipeline:
                 probes += 1
                 others = [p.head_box for p in result.people]
                 pose = self.pose.estimate(rgb, BODY_PROBE_KEY, head, others)
-            if pose is not None or np.count_nonzero(piece) >= area:
+            if (pose is not None or np.count_nonzero(piece) >= area) and person_sized(piece, depth_m, camera):
                 found.append((piece, head, pose))
             if len(found) >= room:
                 break
@@ -598,6 +609,20 @@ def trim_by_plane(mask: np.ndarray, depth_m: np.ndarray | None, camera: PinholeC
     low = height < SUPPORT_CLEARANCE_M
     out[v[low], u[low]] = False
     return out
+
+
+def person_sized(piece: np.ndarray, depth_m: np.ndarray | None, camera: PinholeCamera | None) -> bool:
+    """Whether a mask piece spans at least ``BODY_MIN_EXTENT_M`` up or across in 3-D (5th to 95th
+    percentile of its pixels with depth); True when depth cannot tell (too few valid pixels)."""
+    if depth_m is None or camera is None:
+        return True
+    v, u = np.nonzero(piece & np.isfinite(depth_m))
+    if len(v) < 50:
+        return True
+    z = depth_m[v, u].astype(np.float64)
+    x, y = (u - camera.cx) * z / camera.fx, (v - camera.cy) * z / camera.fy
+    extent = max(float(np.percentile(a, 95) - np.percentile(a, 5)) for a in (x, y))
+    return extent >= BODY_MIN_EXTENT_M
 
 
 def people_exclusion(people: list[PersonObs], depth_m: np.ndarray | None, shape: tuple[int, int]) -> np.ndarray | None:
