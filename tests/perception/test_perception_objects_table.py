@@ -31,13 +31,17 @@ def _iou(a, b) -> float:
     return ix * iy / union if union > 0 else 0.0
 
 
-def test_objects_at_any_scenario_height_stand_on_the_table_and_are_found() -> None:
-    scene = parse_scenario(SCENE)
-    r = ScenarioRenderer(scene, settings=RenderSettings(fps=10, seed=3))
+def _rendered(scenario: dict):
+    """The scenario's renderer, its first frame, the camera, depth in metres (NaN: none) and ann's pixels."""
+    r = ScenarioRenderer(parse_scenario(scenario), settings=RenderSettings(fps=10, seed=3))
     f = r.frame(0)
-    cam = r.camera.scaled(r.camera.width, r.camera.height)
     depth = np.where(f.depth > 0, f.depth * f.depth_scale, np.nan).astype(np.float32)
-    people = f.labels == f.label_ids.index("ann")
+    return r, f, r.camera, depth, f.labels == f.label_ids.index("ann")
+
+
+def test_objects_at_any_scenario_height_stand_on_the_table_and_are_found() -> None:
+    r, f, cam, depth, people = _rendered(SCENE)
+    scene = r.scenario
     found = DepthObjectDetector().detect(f.color, depth, cam, people)
     for obj in scene.objects:
         mask = f.labels == f.label_ids.index(obj.id)
@@ -75,22 +79,13 @@ TOUCHING = {
 }
 
 
-def _touching_frame():
-    scene = parse_scenario(TOUCHING)
-    r = ScenarioRenderer(scene, settings=RenderSettings(fps=10, seed=3))
-    f = r.frame(0)
-    cam = r.camera.scaled(r.camera.width, r.camera.height)
-    depth = np.where(f.depth > 0, f.depth * f.depth_scale, np.nan).astype(np.float32)
-    return f, cam, depth, f.labels == f.label_ids.index("ann")
-
-
 def _box_of(mask):
     ys, xs = np.nonzero(mask)
     return (xs.min(), ys.min(), xs.max() + 1, ys.max() + 1)
 
 
 def test_touching_things_of_different_colours_are_two_objects() -> None:
-    f, cam, depth, people = _touching_frame()
+    _, f, cam, depth, people = _rendered(TOUCHING)
     whole = DepthObjectDetector(colour_split=False).detect(f.color, depth, cam, people)
     found = DepthObjectDetector().detect(f.color, depth, cam, people)
     assert len(whole) == 2  # the ball and the box are one component of the depth image
@@ -102,7 +97,7 @@ def test_touching_things_of_different_colours_are_two_objects() -> None:
 
 
 def test_a_thing_with_a_fine_two_colour_pattern_stays_one_object() -> None:
-    f, cam, depth, people = _touching_frame()
+    _, f, cam, depth, people = _rendered(TOUCHING)
     book = f.labels == f.label_ids.index("book")
     ys, xs = np.nonzero(book)
     checks = ((ys // 3 + xs // 3) % 2).astype(bool)  # 3 px squares of white over the green

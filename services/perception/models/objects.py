@@ -8,8 +8,8 @@ jumps, so touching things at different distances stay apart); each component
 is one object if its lowest part rests on the table (within ``max_float_m``) and it is no
 larger than ``max_size_m``; things of different colours touching at the same distance are
 split by colour first (``colour_parts``); it is named by its median colour and its size
-("small red object"). The work runs on every ``work_step``-th pixel; masks are brought back to full
-resolution. The VLM can name objects better from the marked image.
+("small red object"). The work runs on every ``work_step``-th pixel; masks are brought back to
+full resolution. The VLM can name objects better from the marked image.
 """
 
 from __future__ import annotations
@@ -96,11 +96,11 @@ def colour_parts(rgb: np.ndarray, mask: np.ndarray, min_share: float = 0.25, coh
 
     words = pixel_colours(rgb[mask])
     names, counts = np.unique(words, return_counts=True)
-    major = [str(names[i]) for i in np.argsort(-counts) if counts[i] >= min_share * len(words)]
+    major = [(names[i], counts[i]) for i in np.argsort(-counts) if counts[i] >= min_share * len(words)]
     if len(major) < 2:
         return [mask]
     pieces = []
-    for name in major:
+    for name, count in major:
         of_colour = np.zeros(mask.shape, np.uint8)
         of_colour[mask] = words == name
         of_colour = cv2.morphologyEx(of_colour, cv2.MORPH_OPEN, np.ones((3, 3), np.uint8))
@@ -108,7 +108,7 @@ def colour_parts(rgb: np.ndarray, mask: np.ndarray, min_share: float = 0.25, coh
         if n < 2:
             return [mask]
         biggest = 1 + int(np.argmax(stats[1:, cv2.CC_STAT_AREA]))
-        if stats[biggest, cv2.CC_STAT_AREA] < coherent * np.count_nonzero(words == name):
+        if stats[biggest, cv2.CC_STAT_AREA] < coherent * count:
             return [mask]
         pieces.append(labels == biggest)
     distances = [cv2.distanceTransform((~piece).astype(np.uint8), cv2.DIST_L2, 3) for piece in pieces]

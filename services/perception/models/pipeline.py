@@ -25,7 +25,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
-from common.geometry import PinholeCamera
+from common.geometry import PinholeCamera, backproject
 from services.perception.models.base import (
     BodyPose,
     Box,
@@ -73,7 +73,7 @@ BODY_PROBE_KEY = "_body"  # the pose model instance that looks for bodies withou
 TRACK_MIN_SCALE_PX = 32.0  # person tracks gate centre distance in box diagonals, at least this many pixels
 ON_BODY_FACE_RATIO = 0.6  # a face on another person's upper body, narrower than this share of theirs, is on the clothes
 SUPPORT_CLEARANCE_M = 0.025  # mask pixels this close to the table plane (or below it) are table, not person
-BODY_MIN_EXTENT_M = 0.3  # a body-only piece without a pose spans at least this much (height or width) in 3-D
+BODY_MIN_EXTENT_M = 0.3  # a body-only piece spans at least this much (height or width) in 3-D
 
 
 class ModelSettings(BaseModel):
@@ -485,17 +485,16 @@ class FramePipeline:
         result: FrameAnalysis,
         rgb: np.ndarray,
         leftover: np.ndarray,
-        depth_m: np.ndarray | None = None,
-        camera: PinholeCamera | None = None,
+        depth_m: np.ndarray | None,
+        camera: PinholeCamera,
     ) -> list[PersonObs]:
-        """Body-only people: pieces of the person mask that no face claimed, at least
-        ``body_min_area`` of the frame (down to a third of it when the pose model finds a
-        body there: a cup or a chair the segmenter takes for a person is small and has no
-        pose) and person-sized in 3-D where depth tells (``person_sized``: a vase near the
-        camera fills as much of the frame as a body, and the pose model has found a body on
-        one), each with a head estimated
-        at its top, tracked by that head box (so the track carries on when the face shows
-        again) and kept ``body_max_age_s``."""
+        """Body-only people: pieces of the person mask that no face claimed, person-sized in
+        3-D where depth tells (``person_sized``: a vase near the camera fills as much of the
+        frame as a body, and the pose model has found a body on one), at least
+        ``body_min_area`` of the frame (down to a third of it when the pose model finds a body
+        there: a cup or a chair the segmenter takes for a person is small and has no pose),
+        each with a head estimated at its top, tracked by that head box (so the track carries
+        on when the face shows again) and kept ``body_max_age_s``."""
         h, w = leftover.shape
         room = self.settings.max_people - len(result.people)
         area = self.settings.body_min_area * h * w
@@ -504,13 +503,15 @@ class FramePipeline:
         found = []
         probes = 0
         for piece in body_pieces(leftover, int(area / 3), int(0.12 * h)):
+            if not person_sized(piece, depth_m, camera):
+                continue  # no pose probe spent on it
             head = head_of(piece)
             pose = None
             if self.pose is not None and probes < self.settings.pose_per_frame:
                 probes += 1
                 others = [p.head_box for p in result.people]
                 pose = self.pose.estimate(rgb, BODY_PROBE_KEY, head, others)
-            if (pose is not None or np.count_nonzero(piece) >= area) and person_sized(piece, depth_m, camera):
+            if pose is not None or np.count_nonzero(piece) >= area:
                 found.append((piece, head, pose))
             if len(found) >= room:
                 break
@@ -611,18 +612,18 @@ def trim_by_plane(mask: np.ndarray, depth_m: np.ndarray | None, camera: PinholeC
     return out
 
 
-def person_sized(piece: np.ndarray, depth_m: np.ndarray | None, camera: PinholeCamera | None) -> bool:
+def person_sized(piece: np.ndarray, depth_m: np.ndarray | None, camera: PinholeCamera) -> bool:
     """Whether a mask piece spans at least ``BODY_MIN_EXTENT_M`` up or across in 3-D (5th to 95th
-    percentile of its pixels with depth); True when depth cannot tell (too few valid pixels)."""
-    if depth_m is None or camera is None:
+    percentile of its pixels with depth, in the optical frame); True when depth cannot tell
+    (none, or too few valid pixels)."""
+    if depth_m is None:
         return True
     v, u = np.nonzero(piece & np.isfinite(depth_m))
     if len(v) < 50:
         return True
-    z = depth_m[v, u].astype(np.float64)
-    x, y = (u - camera.cx) * z / camera.fx, (v - camera.cy) * z / camera.fy
-    extent = max(float(np.percentile(a, 95) - np.percentile(a, 5)) for a in (x, y))
-    return extent >= BODY_MIN_EXTENT_M
+    points = backproject(u, v, depth_m[v, u], camera.fx, camera.fy, camera.cx, camera.cy)
+    extent = np.percentile(points[:, :2], 95, axis=0) - np.percentile(points[:, :2], 5, axis=0)
+    return float(extent.max()) >= BODY_MIN_EXTENT_M
 
 
 def people_exclusion(people: list[PersonObs], depth_m: np.ndarray | None, shape: tuple[int, int]) -> np.ndarray | None:
