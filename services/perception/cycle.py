@@ -64,8 +64,9 @@ class CycleBuilder:
         self.settings = s = settings or Settings()
         self.pipeline = pipeline or FramePipeline(s.models)
         self.speech = speech or SpeechTracker(s.speech)
-        self.camera = camera
+        self.camera = camera  # as CameraInfo (or the caller) gave it; never resized by a frame
         self.camera_from_info = camera is not None
+        self._fitted: PinholeCamera | None = None  # ``camera`` fitted to the last frame size asked for
         self.clock = WindowClock(s.cycle_s, s.grace_s, s.sample_hz, self._final, self._depth_ready, self._finish)
         self.composer = SceneComposer(s, self.pipeline)
         self.published = 0
@@ -109,6 +110,7 @@ class CycleBuilder:
     def set_camera(self, info: CameraInfo) -> None:
         self.camera = intrinsics_from_info(info)
         self.camera_from_info = True
+        self._fitted = None
         log.info(
             "camera %dx%d fx=%.1f fy=%.1f from %s",
             info.width,
@@ -248,7 +250,7 @@ class CycleBuilder:
             return  # logged when the scene is built
         hands = lambda which: self.pipeline.hands_for(sampled.rgb, sampled.analysis, which)  # noqa: E731
         plane = getattr(self.pipeline.objects, "last_plane", None)  # the table, from the last cycle
-        lift_arms(sampled.analysis, depth_m, self._camera_for(w, h), hands, plane)
+        lift_arms(sampled.analysis, depth_m, self.camera_for(w, h), hands, plane)
 
     def _depth_ready(self, w: Window) -> bool:
         """Whether the depth of the final frame has arrived (a colour-only stream never waits)."""
@@ -289,9 +291,13 @@ class CycleBuilder:
             return w.samples[-1] if w.samples else self._last_good
         return sampled
 
-    def _camera_for(self, width: int, height: int) -> PinholeCamera:
-        self.camera = fit_camera(self.camera, width, height)
-        return self.camera
+    def camera_for(self, width: int, height: int) -> PinholeCamera:
+        """The camera for a frame of ``width``×``height``. The fit is kept apart from ``camera``:
+        one odd-sized frame must not shrink the camera that later frames are checked against."""
+        fitted = self._fitted
+        if fitted is None or (fitted.width, fitted.height) != (width, height):
+            fitted = self._fitted = fit_camera(self.camera, width, height)
+        return fitted
 
     def _depth_for(self, frame: ColorFrame, width: int, height: int) -> np.ndarray | None:
         return depth_near(self.depth, frame, width, height, self.settings.depth_match_s)
@@ -308,7 +314,7 @@ class CycleBuilder:
         final = w.final
         rgb = final.rgb
         h, wd = rgb.shape[:2]
-        camera = self._camera_for(wd, h)
+        camera = self.camera_for(wd, h)
         depth_m = self._depth_for(final.frame, wd, h)
         analysis = self.pipeline.finish(final.analysis, rgb, depth_m, camera)
         timings.merge(analysis.timings)

@@ -135,10 +135,8 @@ class TrackPublisher:
         return int(start) if isinstance(start, (int, np.integer)) and start >= 0 else None
 
     def _camera(self, w: int, h: int) -> Any:
-        from services.perception.camera import fit_camera
-
         try:
-            return fit_camera(self.builder.camera, w, h)
+            return self.builder.camera_for(w, h)
         except (RejectedInput, ValueError) as exc:
             log.debug("no camera for the tracks: %s", exc)
             return None

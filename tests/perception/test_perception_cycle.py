@@ -144,6 +144,19 @@ def test_corrupt_frames_and_mismatched_depth_do_not_stop_the_cycle(sample, caplo
     assert all(c.depth_valid for c in scenes[1].candidates)
 
 
+def test_a_window_of_tiny_frames_does_not_shrink_the_camera(sample):
+    """A window whose frames are all 1x1 (valid, hostile) is analysed at that size; the camera that
+    later frames are checked against stays CameraInfo's, so the next full-size frames still count."""
+    builder = CycleBuilder(_settings(), camera=sample.camera)
+    tiny = np.zeros((1, 1, 3), np.uint8)
+    scenes = feed(builder, tiny, None, 0, 16)  # window 0: one pixel per frame
+    scenes += feed(builder, sample.rgb, sample.depth_raw, 16, 32)
+    builder.close()
+    assert builder.camera.width == sample.camera.width and builder.camera.height == sample.camera.height
+    assert [s.cycle for s in scenes][-2:] == [1, 2]
+    assert any(c.category == "person" for c in scenes[-1].candidates)
+
+
 def test_clock_stops_without_frames_and_restarts(sample):
     builder = CycleBuilder(_settings(), camera=sample.camera)
     scenes = feed(builder, sample.rgb, None, 0, 5)

@@ -9,7 +9,7 @@ import numpy as np
 
 from common.codec import decode, encode
 from common.messages import PeopleTracks
-from services.perception.camera import robot_camera
+from services.perception.camera import fit_camera, robot_camera
 from services.perception.models.base import FaceDetection
 from services.perception.models.pipeline import FrameAnalysis, PersonObs
 from services.perception.tracker import Tracker
@@ -39,7 +39,7 @@ def builder_with(face_box, depth_m: float | None, stamp_ns: int = 10**9, reporte
         window=window,
         pipeline=SimpleNamespace(people_tracker=tracker, pose=None),
         depth=depth,
-        camera=robot_camera(),
+        camera_for=lambda w, h: fit_camera(robot_camera(), w, h),
         mouths=mouths,
         speech=SimpleNamespace(_voice=voice),
     ), tid
@@ -84,6 +84,7 @@ def test_the_service_publishes_tracks_of_each_sampled_frame(make_node, sample):
     settings = Settings(sample_hz=10)
     settings.speech.enabled = False
     builder = CycleBuilder(settings)
+    builder.pipeline.warm_up()  # as the service's main does: a cold first sample would outlast the window
     node = make_node("perception")
     service = PerceptionService(node, builder, settings)
     service.start()
