@@ -134,22 +134,30 @@ class SpeechSettings(BaseModel):
     buffer_s: float = Field(20.0, gt=0, description="audio kept for voice activity, in s")
 
 
+RATE_SWITCH_S = 1.0  # audio at a new sample rate, with none at the old in between, that switches the stream
+
+
 class AudioBuffer:
-    """Recent audio chunks placed by their stamps (one sample rate; gaps are silence)."""
+    """Recent audio chunks placed by their stamps (one sample rate; gaps are silence).
+
+    The stream's rate is its first non-empty chunk's, and a chunk at another rate is dropped;
+    ``RATE_SWITCH_S`` of audio in a row at one new rate (a microphone that really switched mode)
+    makes that the stream's rate, so one stray chunk cannot lock the stream to a wrong rate."""
 
     def __init__(self, keep_s: float = 20.0):
         self.keep_ns = int(keep_s * 1e9)
         self.chunks: deque[tuple[int, np.ndarray]] = deque()
         self.sample_rate: int | None = None
+        self._other: tuple[int, float] | None = None  # (rate, seconds in a row) of chunks at another rate
 
     def add(self, chunk: AudioChunk) -> bool:
         """Store a chunk; False (logged) when it cannot be used."""
         if len(chunk.data) % 2:
             log.warning("audio chunk %d has an odd byte count (%d): dropped", chunk.index, len(chunk.data))
             return False
-        if self.sample_rate is None:
-            self.sample_rate = chunk.sample_rate
-        elif chunk.sample_rate != self.sample_rate:
+        if not chunk.data:
+            return False
+        if self.sample_rate is not None and chunk.sample_rate != self.sample_rate and not self._switched(chunk):
             log.warning(
                 "audio chunk %d is %d Hz, the stream is %d Hz: dropped",
                 chunk.index,
@@ -157,9 +165,23 @@ class AudioBuffer:
                 self.sample_rate,
             )
             return False
+        self._other = None
+        self.sample_rate = chunk.sample_rate
         self.chunks.append((chunk.stamp_ns, np.frombuffer(chunk.data, dtype="<i2").astype(np.int16)))
         while self.chunks and self.chunks[0][0] < chunk.stamp_ns - self.keep_ns:
             self.chunks.popleft()
+        return True
+
+    def _switched(self, chunk: AudioChunk) -> bool:
+        """Whether ``chunk`` completes ``RATE_SWITCH_S`` in a row at its rate (the stream then
+        restarts at that rate: the chunks at the old one are let go)."""
+        _, seconds = self._other if self._other is not None and self._other[0] == chunk.sample_rate else (0, 0.0)
+        seconds += len(chunk.data) / 2 / chunk.sample_rate
+        self._other = (chunk.sample_rate, seconds)
+        if seconds < RATE_SWITCH_S:
+            return False
+        log.warning("audio is %d Hz now (was %d Hz): the stream restarts", chunk.sample_rate, self.sample_rate)
+        self.chunks.clear()
         return True
 
     def between(self, start_ns: int, end_ns: int) -> np.ndarray:

@@ -140,3 +140,29 @@ def test_a_jump_in_the_chunk_stamps_is_a_segment_break(recognizer, cards, kind: 
     # the first sentence starts the recogniser (its first words may be wrong); the second is heard whole
     assert heard(windows, T0 + onset * CHUNK * S // RATE) == {"spades": 1, "clubs": 1, "hearts": 1}, windows
     assert breaks is not None and breaks >= 1
+
+
+def test_a_stray_chunk_at_another_rate_does_not_lock_the_stream(recognizer, cards) -> None:
+    """The stream's first chunks are an empty one at 1 Hz and one at 192 kHz (schema-valid, from
+    anywhere on the bus); the microphone's 16 kHz audio that follows takes the stream over within
+    a second: its first sentence starts the recogniser (as in the test above), the second is
+    heard whole."""
+
+    def fault(i: int, chunk: AudioChunk) -> list[AudioChunk]:
+        if i == 0:
+            stray = AudioChunk(index=0, stamp_ns=chunk.stamp_ns, sample_rate=192_000, data=b"\x00\x80" * 4096)
+            return [AudioChunk(index=0, stamp_ns=chunk.stamp_ns, sample_rate=1, data=b""), stray, chunk]
+        return [chunk]
+
+    second = int((3.0 + len(cards) / RATE) * RATE)  # samples before the second sentence
+    tracker = tracker_on(recognizer)
+    audio = np.concatenate([room(2.0, 1), cards, room(1.0, 2), cards, room(0.8, 3)])
+    try:
+        windows = said(tracker, audio, fault)
+        rate = tracker.buffer.sample_rate
+    finally:
+        if tracker._worker is not None:
+            tracker._worker.request(True, []).result(timeout=60.0)
+        tracker.close()
+    assert rate == RATE
+    assert heard(windows, T0 + second * S // RATE) == {"spades": 1, "clubs": 1, "hearts": 1}, windows
