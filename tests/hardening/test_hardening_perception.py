@@ -81,8 +81,15 @@ def test_one_frame_stamped_a_day_off_does_not_move_the_clock(shared, skew_s):
     feeder = FrameFeeder(perception).start()
     try:
         perception.next_scene(timeout_s=60)
+        # the camera pauses while the odd frame is in perception's one-frame slot, so that the
+        # worker takes it (a frame arriving before the worker is free would replace it unseen)
+        feeder.pause()
         perception.put("color", feeder.frame(time.time_ns() + int(skew_s * S)))
         sent = time.time_ns()
+        deadline = time.monotonic() + 10
+        while "stamped" not in perception.log()[logged:] and time.monotonic() < deadline:
+            time.sleep(0.02)
+        feeder.resume()
         after = _scenes_until(perception, sent + 6 * S)
     finally:
         feeder.stop()

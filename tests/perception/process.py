@@ -73,6 +73,8 @@ class FrameFeeder:
         self.index = 0
         self.sent: list[int] = []  # stamps
         self._stop = threading.Event()
+        self._running = threading.Event()  # cleared: paused (a camera that sends nothing for a while)
+        self._running.set()
         self._thread = threading.Thread(target=self._run, daemon=True)
 
     def frame(self, stamp_ns: int) -> ColorFrame:
@@ -88,12 +90,22 @@ class FrameFeeder:
     def _run(self) -> None:
         next_t = time.monotonic()
         while not self._stop.is_set():
+            if not self._running.is_set():
+                self._stop.wait(0.01)
+                next_t = time.monotonic()
+                continue
             stamp = time.time_ns() if self.stamp is None else self.stamp(time.time_ns())
             self.perception.put("color", self.frame(stamp), drop=True)
             self.sent.append(stamp)
             self.index += 1
             next_t += self.period
             self._stop.wait(max(0.0, next_t - time.monotonic()))
+
+    def pause(self) -> None:
+        self._running.clear()
+
+    def resume(self) -> None:
+        self._running.set()
 
     def stop(self) -> None:
         self._stop.set()
