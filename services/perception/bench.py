@@ -240,6 +240,12 @@ def _recognition_lines(g: dict | None) -> list[str]:
         f" (target <= 0.25); with scene words none says: {g['clean']['combined_ood_vocabulary']['wer']:.3f}"
     )
     out.append(f"    real-time factor {g['real_time_factor']:.2f}")
+    first = g.get("first_utterance")
+    if first:
+        out.append(
+            f"    a fresh recogniser's first utterance: word error {first['wer_first']:.3f}"
+            f" (the same sentences said again {first['wer_again']:.3f})"
+        )
     lat = g.get("latency")
     if lat:
         a, b = lat["segment_end_to_words_s"], lat["speech_end_to_words_s"]

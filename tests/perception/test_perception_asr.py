@@ -169,9 +169,9 @@ def test_a_vocabulary_does_not_force_out_of_domain_speech(recognizer, items, ref
 @pytest.mark.parametrize("kind", ["white", "pink"])
 def test_scene_words_are_heard_in_10_db_noise(noise_recall, kind: str) -> None:
     """The recordings' content words as the scene vocabulary, one noise draw at 10 dB SNR (``rgs
-    bench perception`` takes three): the combined model hears clearly more of them than the
-    general one (0.63 vs 0.40 white, 0.66 vs 0.40 pink), and the target is 75 % (missed so far,
-    docs/perception.md).
+    bench perception`` takes three: 0.63 vs 0.31 white, 0.77 vs 0.56 pink): the combined model
+    hears clearly more of them than the general one, and the target is 75 % (one draw: missed
+    so far, docs/perception.md).
     The recognitions run in a process of their own (``tests/perception/asr_noise.py``)."""
     got = noise_recall.result(kind)
     assert got["combined"] >= got["general"] + 0.1, got

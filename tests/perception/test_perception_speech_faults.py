@@ -4,6 +4,7 @@ ahead), cost the words of that moment and never those of later utterances."""
 
 from __future__ import annotations
 
+import json
 from collections import Counter
 from pathlib import Path
 
@@ -166,3 +167,27 @@ def test_a_stray_chunk_at_another_rate_does_not_lock_the_stream(recognizer, card
         tracker.close()
     assert rate == RATE
     assert heard(windows, T0 + second * S // RATE) == {"spades": 1, "clubs": 1, "hearts": 1}, windows
+
+
+@pytest.mark.parametrize("name", ["cards-005.wav", "librivox-0880.wav"])
+def test_the_first_utterance_after_start_is_heard_as_well_as_a_later_one(recognizer, name: str) -> None:
+    """A fresh tracker (no cepstral mean carried) hears its first sentence about as well as the
+    same sentence said again: the words of the search on the decoder's own mean, before the
+    stream has estimated its own, are never reported (they were wrong in half the first
+    utterances, e.g. 'horrific close seven of hearts')."""
+    from services.perception.audio.bench import pooled_wer
+
+    pcm, rate = read_wav(CARDS.with_name(name))
+    assert rate == RATE
+    text = json.loads((CARDS.with_name("transcripts.json")).read_text())[name]["text"]
+    tracker = tracker_on(recognizer)
+    again_ns = T0 + int((1.0 + len(pcm) / RATE + 1.5) * S)
+    try:
+        windows = said(tracker, np.concatenate([room(1.0, 1), pcm, room(1.5, 2), pcm, room(1.5, 3)]))
+    finally:
+        if tracker._worker is not None:
+            tracker._worker.request(True, []).result(timeout=60.0)
+        tracker.close()
+    first = " ".join(t for end, t in windows if end <= again_ns + S // 5 and t)
+    again = " ".join(t for end, t in windows if end > again_ns + S // 5 and t)
+    assert pooled_wer([text], [first]) <= pooled_wer([text], [again]) + 0.15, (first, again)

@@ -505,13 +505,16 @@ class PocketSphinxStream:
 
     def scored_words(self) -> list[ScoredWord]:
         """The words with their posterior probabilities (final ones once finished; while open
-        the search's best path, whose words have no posterior yet: 1)."""
+        the search's best path, whose words have no posterior yet: 1). None while the stream
+        still waits for its cepstral mean: that search is redone from the estimate, and the
+        words of the decoder's own mean were wrong in half the first utterances."""
         with self._lock:
-            return [(w, a, b, 1.0) for w, a, b, _ in self._scored()] if self._open else list(self._final)
+            if not self._open:
+                return list(self._final)
+            return [] if self._estimate is not None else [(w, a, b, 1.0) for w, a, b, _ in self._scored()]
 
     def words(self) -> list[Word]:
-        with self._lock:
-            return [w[:3] for w in self._scored()] if self._open else []
+        return [w[:3] for w in self.scored_words()] if self._open else []
 
     def finish(self) -> list[Word]:
         if self._open and self._held:
@@ -553,7 +556,7 @@ class PocketSphinxRecognizer:
         common_words: Iterable[str] = COMMON_WORDS,
         background_words: int = 5000,
         scene_weight: float = 0.8,
-        cmn_lookahead_s: float = 2.5,
+        cmn_lookahead_s: float = 1.5,
         own_process: bool = False,
         **decoder_options: object,
     ):

@@ -269,6 +269,27 @@ def recognition_latency(items, vocabulary: list[str], recognizer, cycle_s: float
     }
 
 
+def first_utterance(
+    items, vocabulary: list[str], recognizer, lead_s: float = 1.0, gap_s: float = 1.5
+) -> dict[str, Any]:
+    """Word error of a recogniser's first utterance beside the same sentence said again: each
+    recording twice in faint room noise through the service's speech path, the recogniser
+    starting with no cepstral mean (a fresh process, a new microphone)."""
+    from services.perception.speech import SpeechSettings, transcribe_recording
+
+    refs, first, again = [], [], []
+    for i, (_, pcm, text, _) in enumerate(items):
+        n = int((lead_s + len(pcm) / RATE + gap_s) * RATE)
+        x = np.concatenate([np.zeros(int(lead_s * RATE), np.int16), pcm, np.zeros(int(gap_s * RATE), np.int16), pcm])
+        room = np.round(colored_noise("pink", len(x), i) * 30).astype(np.int16)
+        heard = transcribe_recording(x + room, RATE, SpeechSettings(asr_wait_s=30.0), vocabulary, recognizer=recognizer)
+        split = (n - int(0.3 * RATE)) / RATE  # the second saying starts at n (its pre-roll before)
+        refs.append(text)
+        first.append(" ".join(t for t, at in heard.texts if at < split))
+        again.append(" ".join(t for t, at in heard.texts if at >= split))
+    return {"wer_first": round(pooled_wer(refs, first), 3), "wer_again": round(pooled_wer(refs, again), 3)}
+
+
 def recognition(draws: int = 2, recognizer=None, latency: bool = True) -> dict[str, Any]:
     """Word error and scene words on the real recordings: clean and in 10 dB white and pink
     noise (``draws`` noise draws each), general vs combined language model (the latter with
@@ -314,6 +335,7 @@ def recognition(draws: int = 2, recognizer=None, latency: bool = True) -> dict[s
         busy += time.perf_counter() - t
         audio += len(pcm) / RATE
     out["real_time_factor"] = round(busy / audio, 3)
+    out["first_utterance"] = first_utterance(items, vocab, rec)
     if latency:
         out["latency"] = recognition_latency(items, vocab, rec)
     return out
