@@ -673,8 +673,6 @@ class SpeechTracker:
             stream = self._stream(self._vocabulary)
             stream.feed(np.zeros(1600, dtype=np.int16))
             stream.finish()
-            if hasattr(self._asr, "reset"):  # silence leaves a cepstral mean no speech should start from
-                self._asr.reset()
 
     def add(self, chunk: AudioChunk) -> None:
         """Queue a chunk: scored by the voice thread (streaming backends), which hands it on to
@@ -851,8 +849,7 @@ def transcribe_recording(
     ``vocabulary`` as the scene's words, then 0.6 s of silence so the last segment ends.
     Each window waits for the recogniser (unless ``settings`` say otherwise); ``pace`` > 0
     feeds the chunks at that multiple of real time (1: as a microphone would).
-    ``recognizer``: an already loaded one to use (tests and benchmarks share one; what it
-    carried from earlier audio, the cepstral mean, is forgotten first)."""
+    ``recognizer``: an already loaded one to use (tests and benchmarks share one)."""
     from common.audio import BUS_RATE, resample
 
     settings = settings or SpeechSettings(asr_wait_s=30.0)
@@ -865,8 +862,6 @@ def transcribe_recording(
     tracker = SpeechTracker(settings)
     if recognizer is not None:
         tracker._make_recognizer = lambda: recognizer
-        if hasattr(recognizer, "reset"):  # a recording is a channel of its own
-            recognizer.reset()
     chunk = max(int(chunk_s * rate), 1)
     n_windows = int(np.ceil(len(x) / rate / cycle_s))
     voiced: list[list[int]] = []

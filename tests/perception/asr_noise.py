@@ -1,7 +1,6 @@
 """The scene-word measurement in 10 dB noise of test_perception_asr, run in a process of its own
 per noise colour so that the two colours and the module's other recognitions share the cores:
-each process has its own pocketsphinx recogniser, which carries the cepstral mean from recording
-to recording as the service's does."""
+each process has its own pocketsphinx recogniser."""
 
 from __future__ import annotations
 

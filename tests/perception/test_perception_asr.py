@@ -25,8 +25,7 @@ RATE = 16000
 
 @pytest.fixture(scope="module")
 def recognizer():
-    """One pocketsphinx recogniser for the module (it caches its decoders and carries the
-    cepstral mean from recording to recording, as the service does from utterance to utterance)."""
+    """One pocketsphinx recogniser for the module (it caches its decoders, as the service's does)."""
     from services.perception.audio import make_recognizer
 
     return make_recognizer("pocketsphinx")

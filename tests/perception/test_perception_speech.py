@@ -68,12 +68,15 @@ def windows(
 def test_stream_gives_words_with_their_times():
     from services.perception.audio.asr import PocketSphinxRecognizer
 
-    audio = track([(0.5, "look at the red cup")], 2.5)
-    stream = PocketSphinxRecognizer().stream(["red cup", "blue book"])
+    audio = track([(0.5, "look over there at the red cup")], 3.5)
+    recognizer = PocketSphinxRecognizer()
+    stream = recognizer.stream(["red cup", "blue book"])
     stream.feed(audio[: int(1.2 * RATE)])
-    partial = stream.words()  # mid-sentence: the first words are there already
+    assert stream.words() == []  # before its own cepstral mean: nothing (that search is redone)
+    stream.feed(audio[int(1.2 * RATE) : int(2.0 * RATE)])
+    partial = stream.words()  # mid-sentence, past the lookahead: the first words are there already
     assert partial and partial[0][0] == "look" and abs(partial[0][1] - 0.5) < 0.15
-    stream.feed(audio[int(1.2 * RATE) :])
+    stream.feed(audio[int(2.0 * RATE) :])
     final = stream.finish()
     assert [w for w, _, _ in final][-2:] == ["red", "cup"]
     assert all(a < b for _, a, b in final) and all(final[i][2] <= final[i + 1][1] + 1e-6 for i in range(len(final) - 1))
@@ -90,11 +93,12 @@ def test_each_window_gets_the_words_said_in_it():
 def test_a_sentence_across_two_windows_is_split_without_repeats():
     """Said across a window end, a sentence is split between the two windows: the first
     words in the first, the last words in the second, and together about as many words as
-    one long window hears (nothing reported twice). The scene LM alone here: with both LMs
-    each window may take the other LM's hypothesis."""
-    audio = track([(0.9, "look at the red cup on the table")], 4.5)
-    split = windows(audio, 1.5, ["red cup"], "scene")
-    whole = windows(audio, 4.5, ["red cup"], "scene")[0].split()
+    one long window hears (nothing reported twice). The window end falls 1.6 s into the
+    sentence, past the stream's first 1.5 s (before them it reports no words). The scene LM
+    alone here: with both LMs each window may take the other LM's hypothesis."""
+    audio = track([(1.4, "look at the red cup on the table")], 6.0)
+    split = windows(audio, 3.0, ["red cup"], "scene")
+    whole = windows(audio, 6.0, ["red cup"], "scene")[0].split()
     first, second = split[0].split(), split[1].split()
     assert first[:2] == ["look", "at"] and second[-1] == "table", split
     assert "look" not in second and "table" not in first, split

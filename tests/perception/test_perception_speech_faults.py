@@ -63,10 +63,9 @@ def recognizer():
 
 
 def tracker_on(recognizer) -> SpeechTracker:
-    """A SpeechTracker on a shared recogniser (its carried cepstral mean forgotten), warmed up as the service does."""
+    """A SpeechTracker on a shared recogniser, warmed up as the service does."""
     tracker = SpeechTracker(SpeechSettings(asr_wait_s=30.0, vocabulary=SCENE))
     tracker._make_recognizer = lambda: recognizer
-    recognizer.reset()
     tracker.warm_up()
     return tracker
 
@@ -171,10 +170,10 @@ def test_a_stray_chunk_at_another_rate_does_not_lock_the_stream(recognizer, card
 
 @pytest.mark.parametrize("name", ["cards-005.wav", "librivox-0880.wav"])
 def test_the_first_utterance_after_start_is_heard_as_well_as_a_later_one(recognizer, name: str) -> None:
-    """A fresh tracker (no cepstral mean carried) hears its first sentence about as well as the
-    same sentence said again: the words of the search on the decoder's own mean, before the
-    stream has estimated its own, are never reported (they were wrong in half the first
-    utterances, e.g. 'horrific close seven of hearts')."""
+    """A fresh tracker hears its first sentence about as well as the same sentence said again:
+    the words of the search on the decoder's own cepstral mean, before the stream has estimated
+    its own, are never reported (they were wrong in half the first utterances, e.g. 'horrific
+    close seven of hearts')."""
     from services.perception.audio.bench import pooled_wer
 
     pcm, rate = read_wav(CARDS.with_name(name))

@@ -414,9 +414,9 @@ ScoredWord = tuple[str, float, float, float]  # (word, start_s, end_s, posterior
 
 class PocketSphinxStream:
     """Streaming decoding with pocketsphinx: audio is searched as it is fed; ``words`` reads
-    the current best path with word times (10 ms frames). ``cmn``: the cepstral mean to start
-    from (None: the decoder's own, then ``estimate_cmn`` of the first ``lookahead`` samples);
-    ``on_finish(decoder)`` is called once the utterance has ended.
+    the current best path with word times (10 ms frames). The search starts from the decoder's
+    own cepstral mean; after ``lookahead`` samples (or at the end, if sooner) it starts again
+    on them from ``estimate_cmn(samples)``, and until then it reports no words.
 
     A decoder error never leaves the decoder's utterance open: the stream ends it (as far as
     the decoder still can), is closed (later feeds are ignored, ``finish`` gives no words),
@@ -427,25 +427,18 @@ class PocketSphinxStream:
         self,
         decoder: object,
         lock: threading.Lock,
-        cmn: str | None = None,
-        on_finish=None,
         estimate_cmn=None,
         lookahead: int = 0,
         on_error=None,
     ):
-        self._decoder, self._lock, self._on_finish, self._on_error = decoder, lock, on_finish, on_error
-        # with no cepstral mean to start from, the search starts from the decoder's own, and
-        # after ``lookahead`` samples (or at the end, if sooner) it starts again on them from
-        # ``estimate_cmn(samples)``
-        self._estimate = estimate_cmn if not cmn and lookahead > 0 else None
+        self._decoder, self._lock, self._on_error = decoder, lock, on_error
+        self._estimate = estimate_cmn if lookahead > 0 else None
         self._lookahead = int(lookahead)
         self._held: list[np.ndarray] = []
         self._open = False
         self._final: list[ScoredWord] = []
         with self._lock:
             try:
-                if cmn:
-                    decoder.set_cmn(cmn)  # type: ignore[attr-defined]
                 decoder.start_utt()  # type: ignore[attr-defined]
             except Exception:
                 self._failed()
@@ -529,8 +522,6 @@ class PocketSphinxStream:
                 raise
             self._open = False
             self._final = self._scored()
-            if self._on_finish is not None:
-                self._on_finish(self._decoder)
             return [w[:3] for w in self._final]
 
 
@@ -571,7 +562,6 @@ class PocketSphinxRecognizer:
         self._scene: dict[str, object] = {}
         self._stream_scene: dict[str, object] = {}
         self._stream_default: object | None = None
-        self._cmn: str | None = None  # where the next stream's cepstral mean starts (None: estimated)
         self._lookahead = int(cmn_lookahead_s * BUS_RATE)
         self._lock = threading.Lock()
         self._stream_lock = threading.Lock()
@@ -644,11 +634,6 @@ class PocketSphinxRecognizer:
             scene.pop(next(iter(scene)))
         return decoder
 
-    def reset(self) -> None:
-        """Forget the carried cepstral mean (a new microphone, room or speaker): the next
-        stream estimates its own from its first ``cmn_lookahead_s``."""
-        self._cmn = None
-
     def _estimate_cmn(self, pcm: np.ndarray) -> str | None:
         """The cepstral mean of ``pcm``: pocketsphinx's batch normalisation over it, on a fresh
         decoder that spots one keyword. The mean does not depend on the search, and pocketsphinx
@@ -681,13 +666,6 @@ class PocketSphinxRecognizer:
             options = {**self._options, "keyphrase": word, "dict": dic, "lm": None}
             return self._ps.Decoder(samprate=BUS_RATE, loglevel="FATAL", **options)
 
-    def _carry_cmn(self, decoder: object) -> None:
-        """Keep the cepstral mean a finished utterance left, for the next stream to start from."""
-        try:
-            self._cmn = decoder.get_cmn()  # type: ignore[attr-defined]
-        except Exception:  # an older pocketsphinx without it: each decoder keeps its own
-            pass
-
     def _discard(self, decoder: object) -> None:
         """A stream's decoder failed: it is not used again (the next stream gets a new one)."""
         self.decoder_errors += 1
@@ -710,13 +688,11 @@ class PocketSphinxRecognizer:
         ``combined`` (a vocabulary) a pair of streams on the same audio, general LM and
         combined LM, for ``MergedStream``. Streams have their own decoders, so ``transcribe``
         may run beside them; one stream (or pair) at a time per recogniser. Every stream
-        starts from the cepstral mean the last finished one left (pocketsphinx's live
-        normalisation, carried from decoder to decoder), so the two of a pair see the same
-        features; the first one, with no mean to start from, searches its first
-        ``cmn_lookahead_s`` of audio again from their own mean. A decoder that failed is
-        replaced (``PocketSphinxStream``); one that fails to start an utterance is replaced
-        at once and the stream started on the new one."""
-        cmn = self._cmn
+        searches its first ``cmn_lookahead_s`` of audio again from their own cepstral mean
+        (one estimate for the two of a pair, so they see the same features): a mean carried
+        from the last utterance fits the next speaker, microphone or room badly. A decoder
+        that failed is replaced (``PocketSphinxStream``); one that fails to start an
+        utterance is replaced at once and the stream started on the new one."""
         estimated: dict[int, str | None] = {}
 
         def estimate_once(x: np.ndarray) -> str | None:  # the two of a pair hold the same audio
@@ -724,14 +700,14 @@ class PocketSphinxRecognizer:
                 estimated[len(x)] = self._estimate_cmn(x)
             return estimated[len(x)]
 
-        first = {"estimate_cmn": estimate_once, "lookahead": self._lookahead, "on_error": self._discard}
+        options = {"estimate_cmn": estimate_once, "lookahead": self._lookahead, "on_error": self._discard}
 
-        def started(decoder_of, **options) -> PocketSphinxStream:
+        def started(decoder_of) -> PocketSphinxStream:
             try:
-                return PocketSphinxStream(decoder_of(), self._stream_lock, cmn, **first, **options)
+                return PocketSphinxStream(decoder_of(), self._stream_lock, **options)
             except Exception as exc:  # discarded by on_error: one try on a new decoder
                 log.warning("speech decoder did not start (%s: %s): retrying on a new one", type(exc).__name__, exc)
-                return PocketSphinxStream(decoder_of(), self._stream_lock, cmn, **first, **options)
+                return PocketSphinxStream(decoder_of(), self._stream_lock, **options)
 
         if combined:
 
@@ -739,7 +715,7 @@ class PocketSphinxRecognizer:
                 with self._lock:
                     return self._scene_decoder(combined, cache=self._stream_scene, combined=True, stream=True)
 
-            general = started(self._general_stream_decoder, on_finish=self._carry_cmn)
+            general = started(self._general_stream_decoder)
             try:
                 return general, started(scene_decoder)
             except Exception:
@@ -752,7 +728,7 @@ class PocketSphinxRecognizer:
             with self._lock:
                 return self._scene_decoder(vocabulary, cache=self._stream_scene, stream=True)
 
-        return started(decoder, on_finish=self._carry_cmn)
+        return started(decoder)
 
     def transcribe(self, pcm: np.ndarray, sample_rate: int, vocabulary: list[str] | None = None) -> str:
         x = resample(_check_pcm(pcm), sample_rate, BUS_RATE)

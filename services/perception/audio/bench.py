@@ -273,8 +273,8 @@ def first_utterance(
     items, vocabulary: list[str], recognizer, lead_s: float = 1.0, gap_s: float = 1.5
 ) -> dict[str, Any]:
     """Word error of a recogniser's first utterance beside the same sentence said again: each
-    recording twice in faint room noise through the service's speech path, the recogniser
-    starting with no cepstral mean (a fresh process, a new microphone)."""
+    recording twice in faint room noise through the service's speech path, on a fresh
+    tracker (the first utterance of a process; the second finds the decoders warm)."""
     from services.perception.speech import SpeechSettings, transcribe_recording
 
     refs, first, again = [], [], []
