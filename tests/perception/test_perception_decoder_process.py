@@ -44,6 +44,18 @@ def test_the_decoder_process_hears_what_this_process_hears():
     assert remote == local and "cup" in remote[1]
 
 
+@needs_voice
+def test_the_cepstral_mean_is_estimated_in_the_decoder_process_as_here():
+    """Every stream estimates its mean: with ``own_process`` that search runs in the child (not
+    under this process's interpreter lock) and gives the same mean as here."""
+    from services.perception.audio.decoder_process import RemoteDecoder
+
+    audio = _speech("look at the red cup please")[: int(1.5 * RATE)]
+    remote = PocketSphinxRecognizer(own_process=True)
+    assert isinstance(remote._keyword_decoder(), RemoteDecoder)
+    assert remote._estimate_cmn(audio) == PocketSphinxRecognizer()._estimate_cmn(audio) is not None
+
+
 def _python_progress_during(decode) -> tuple[int, float]:
     """Loops a second Python thread makes while ``decode`` runs in this one, and its seconds."""
     count, stop = [0], threading.Event()

@@ -656,15 +656,20 @@ class PocketSphinxRecognizer:
             return None
 
     def _keyword_decoder(self, word: str = "hello") -> object:
-        """A decoder that spots ``word`` only, with a dictionary of that word (made in ~15 ms)."""
+        """A decoder that spots ``word`` only, with a dictionary of that word (made in ~15 ms), in
+        the decoder process with ``own_process`` (every stream estimates its mean: here, its
+        search would hold the interpreter lock for ~0.05 s per second of audio)."""
         with self._lock:
             lines = self.pronunciations(word)
         with tempfile.TemporaryDirectory(prefix="rgs-cmn-") as tmp:
             dic = os.path.join(tmp, "word.dict")
             with open(dic, "w") as f:
                 f.write("\n".join(lines) + "\n")
-            options = {**self._options, "keyphrase": word, "dict": dic, "lm": None}
-            return self._ps.Decoder(samprate=BUS_RATE, loglevel="FATAL", **options)
+            options = {**self._options, "samprate": BUS_RATE, "loglevel": "FATAL", "keyphrase": word}
+            options.update({"dict": dic, "lm": None})
+            if self._host is not None:
+                return self._host.decoder(**options)  # made there before the file goes
+            return self._ps.Decoder(**options)
 
     def _discard(self, decoder: object) -> None:
         """A stream's decoder failed: it is not used again (the next stream gets a new one)."""
