@@ -409,6 +409,8 @@ def _check_pcm(pcm: np.ndarray) -> np.ndarray:
     return x
 
 
+CMN_KEYWORD = "hello"  # the one word of the decoder that estimates a cepstral mean (its search is cheap)
+
 ScoredWord = tuple[str, float, float, float]  # (word, start_s, end_s, posterior)
 
 
@@ -498,9 +500,9 @@ class PocketSphinxStream:
 
     def scored_words(self) -> list[ScoredWord]:
         """The words with their posterior probabilities (final ones once finished; while open
-        the search's best path, whose words have no posterior yet: 1). None while the stream
-        still waits for its cepstral mean: that search is redone from the estimate, and the
-        words of the decoder's own mean were wrong in half the first utterances."""
+        the search's best path, whose words have no posterior yet: 1). Nothing while the
+        stream still waits for its cepstral mean: that search is redone from the estimate, and
+        the words of the decoder's own mean were wrong in half the first utterances."""
         with self._lock:
             if not self._open:
                 return list(self._final)
@@ -555,6 +557,7 @@ class PocketSphinxRecognizer:
         self._maxhmmpf = int(max_hmm_per_frame)
         self._options = decoder_options
         self._host = DecoderHost() if own_process else None
+        self._keyword_dir: tempfile.TemporaryDirectory | None = None  # the cepstral mean's keyword dictionary
         self._decoder = self._new_decoder()
         self._common = list(common_words)
         self._background_words, self._scene_weight = int(background_words), float(scene_weight)
@@ -638,9 +641,9 @@ class PocketSphinxRecognizer:
         """The cepstral mean of ``pcm``: pocketsphinx's batch normalisation over it, on a fresh
         decoder that spots one keyword. The mean does not depend on the search, and pocketsphinx
         searches at the utterance's end even for audio fed without one: with the general model
-        that cost about 0.2 s per second of audio (in this process, holding the interpreter
-        lock), the keyword's search 0.04 s. A fresh decoder each time: one that has estimated
-        before gives a slightly different mean for the same audio."""
+        that cost about 0.2 s per second of audio, the keyword's search 0.04 s. A fresh decoder
+        each time: one that has estimated before gives a slightly different mean for the same
+        audio."""
         try:
             decoder = self._keyword_decoder()
             decoder.start_utt()  # type: ignore[attr-defined]
@@ -655,21 +658,22 @@ class PocketSphinxRecognizer:
             log.warning("cepstral mean estimation failed (%s: %s): the decoder's own mean", type(exc).__name__, exc)
             return None
 
-    def _keyword_decoder(self, word: str = "hello") -> object:
-        """A decoder that spots ``word`` only, with a dictionary of that word (made in ~15 ms), in
-        the decoder process with ``own_process`` (every stream estimates its mean: here, its
-        search would hold the interpreter lock for ~0.05 s per second of audio)."""
-        with self._lock:
-            lines = self.pronunciations(word)
-        with tempfile.TemporaryDirectory(prefix="rgs-cmn-") as tmp:
-            dic = os.path.join(tmp, "word.dict")
-            with open(dic, "w") as f:
+    def _keyword_decoder(self) -> object:
+        """A decoder that spots one word (``CMN_KEYWORD``) with a dictionary of that word only
+        (made in ~15 ms), in the decoder process with ``own_process`` (every stream estimates
+        its mean: here, its search would hold the interpreter lock ~0.05 s per second of
+        audio). The dictionary file is written once, for the recogniser's life."""
+        if self._keyword_dir is None:
+            with self._lock:
+                lines = self.pronunciations(CMN_KEYWORD)
+            self._keyword_dir = tempfile.TemporaryDirectory(prefix="rgs-cmn-")
+            with open(os.path.join(self._keyword_dir.name, "word.dict"), "w") as f:
                 f.write("\n".join(lines) + "\n")
-            options = {**self._options, "samprate": BUS_RATE, "loglevel": "FATAL", "keyphrase": word}
-            options.update({"dict": dic, "lm": None})
-            if self._host is not None:
-                return self._host.decoder(**options)  # made there before the file goes
-            return self._ps.Decoder(**options)
+        options = {**self._options, "samprate": BUS_RATE, "loglevel": "FATAL", "keyphrase": CMN_KEYWORD}
+        options.update({"dict": os.path.join(self._keyword_dir.name, "word.dict"), "lm": None})
+        if self._host is not None:
+            return self._host.decoder(**options)
+        return self._ps.Decoder(**options)
 
     def _discard(self, decoder: object) -> None:
         """A stream's decoder failed: it is not used again (the next stream gets a new one)."""
