@@ -19,7 +19,10 @@ whole buffers, a stream opens when the sound rises above the room's noise floor 
 runs until a window ends in silence, and voice activity is found over each window's buffer
 plus the part of an utterance still open from earlier windows.) When a window closes, the worker
 is asked for the words recognised up to the window's end, waiting at most ``asr_wait_s``
-(the worker is normally only a chunk behind, so this costs a few milliseconds); words that
+(the worker is normally only a chunk behind, so this costs a few milliseconds), and not at
+all when the open stream's first audio still waits for its search and that search would take
+longer (the recogniser holds that audio until it has its cepstral mean; the worker measures
+how long such searches take): those words come with the next window. Words that
 ended inside the window and lie in its voiced audio are the window's transcript. A sentence
 spoken across two windows is therefore split between their scenes, each part in the scene of
 the cycle in which it was said. When a window ends in silence the stream is finished (final hypothesis) and its last words go to that
@@ -402,6 +405,7 @@ class VoiceThread:
         self.queue.put(None)
 
     def _run(self) -> None:
+
         while True:
             item = self.queue.get()
             if item is None:
@@ -464,6 +468,11 @@ class StreamWorker:
         self.breaks = 0  # discontinuities in the chunk stamps
         self.errors = 0  # recogniser failures
         self.current: _Stream | None = None
+        # audio of the open stream not searched yet, in s, as of the last item done (the
+        # recogniser holds the first of an utterance until it has its cepstral mean), and the
+        # time its search took per second of audio (measured: a running mean)
+        self.unsearched_s = 0.0
+        self.search_s_per_s = 0.25
         self.ended: list[tuple[str, int, int]] = []  # words of ended streams not yet taken
         self.noise: np.ndarray | None = None  # non-voiced audio before the stream being opened
         # seconds from the arrival of the chunk that ended a voiced segment to its words, and
@@ -487,10 +496,13 @@ class StreamWorker:
         self.queue.put(None)
 
     def _run(self) -> None:
+        from services.perception.audio.asr import unsearched_s
+
         while True:
             item = self.queue.get()
             if item is None:
                 return
+            started = time.perf_counter()
             try:
                 if item[0] == "audio":
                     self._audio(item[1], item[2], item[3], item[4], item[5])
@@ -502,6 +514,13 @@ class StreamWorker:
                 if item[0] == "words" and not item[3].done():
                     item[3].set_exception(exc)
                 self._drop()
+            held, self.unsearched_s = self.unsearched_s, unsearched_s(self.current.stream) if self.current else 0.0
+            if held > 0 and self.unsearched_s == 0:  # this item searched the held audio
+                self.search_s_per_s += 0.2 * ((time.perf_counter() - started) / held - self.search_s_per_s)
+
+    def search_eta_s(self) -> float:
+        """About how long a request would wait for the search of the held audio, in s."""
+        return self.unsearched_s * self.search_s_per_s
 
     def _drop(self) -> None:
         """Drop the open stream after a failure, its utterance ended (its words are lost)."""
@@ -753,6 +772,10 @@ class SpeechTracker:
         held = [(w, a, b, "held") for w, a, b in self._held]
         if self._worker is None:
             return held, late_words
+        if self._worker.search_eta_s() > wait_s:
+            # the open stream's first audio is still to be searched: its words (none until
+            # then) or its finish cannot come within the wait; they come with a later window
+            wait_s = 0.0
         future = self._worker.request(finish, self._vocabulary)
         try:
             final, partial = future.result(timeout=wait_s)

@@ -190,3 +190,79 @@ def test_the_first_utterance_after_start_is_heard_as_well_as_a_later_one(recogni
     first = " ".join(t for end, t in windows if end <= again_ns + S // 5 and t)
     again = " ".join(t for end, t in windows if end > again_ns + S // 5 and t)
     assert pooled_wer([text], [first]) <= pooled_wer([text], [again]) + 0.15, (first, again)
+
+
+def test_a_close_does_not_wait_for_a_search_that_cannot_finish_in_time(monkeypatch, recognizer, cards) -> None:
+    """On a slow machine the search of a short sentence's held audio (its cepstral mean, then
+    the search from it) takes longer than ``asr_wait_s``: the window close does not wait for it
+    at all, and the sentence's words come with a later window."""
+    import time
+
+    real = recognizer._estimate_cmn
+
+    def slow_estimate(pcm):
+        time.sleep(1.0)
+        return real(pcm)
+
+    monkeypatch.setattr(recognizer, "_estimate_cmn", slow_estimate)
+    tracker = SpeechTracker(SpeechSettings(asr_wait_s=0.2, vocabulary=SCENE))
+    tracker._make_recognizer = lambda: recognizer
+    tracker.warm_up()
+    closes: list[float] = []
+    close = tracker.close_window
+
+    def timed_close(*args):
+        t0 = time.perf_counter()
+        try:
+            return close(*args)
+        finally:
+            closes.append(time.perf_counter() - t0)
+
+    tracker.close_window = timed_close
+    eight_of_spades = cards[: int(1.17 * RATE)]
+    third_window = int(3.0 * RATE) // CHUNK
+
+    def pause(i: int, chunk: AudioChunk) -> list[AudioChunk]:
+        if i == third_window:
+            time.sleep(2.5)  # the slow search ends meanwhile
+        return [chunk]
+
+    try:
+        windows = said(tracker, np.concatenate([room(0.5, 1), eight_of_spades, room(4.33, 2)]), pause)
+    finally:
+        tracker.close()
+    assert max(closes) < 0.15, closes  # never the whole wait (0.2 s) for a search that takes 1 s
+    assert heard(windows[:2]) == {} and heard(windows[2:]) == {"spades": 1}, windows
+
+
+def test_every_sample_is_searched_once(monkeypatch, cards) -> None:
+    """The first ``cmn_lookahead_s`` of a stream is held until its cepstral mean is estimated,
+    then searched: no decoder searches any audio twice (a search from the decoder's own mean
+    before the estimate would be thrown away), and the sentence is heard."""
+    from services.perception.audio import asr
+
+    searched: dict[int, int] = {}
+
+    class Counting:
+        def __init__(self, decoder):
+            self._decoder = decoder
+
+        def process_raw(self, data, *args, **kwargs):
+            searched[id(self)] = searched.get(id(self), 0) + len(data) // 2
+            return self._decoder.process_raw(data, *args, **kwargs)
+
+        def __getattr__(self, name):
+            return getattr(self._decoder, name)
+
+    real = asr.PocketSphinxRecognizer._new_decoder
+    monkeypatch.setattr(asr.PocketSphinxRecognizer, "_new_decoder", lambda self, **f: Counting(real(self, **f)))
+    recognizer = asr.PocketSphinxRecognizer()
+    stream = recognizer.stream(None, combined=SCENE)  # the service's pair of streams
+    searched.clear()
+    for i in range(0, len(cards), CHUNK):
+        for st in stream:
+            st.feed(cards[i : i + CHUNK])
+    words = [[w for w, _, _ in st.finish()] for st in stream]
+    assert sorted(searched.values()) == [len(cards), len(cards)], searched
+    general, combined = words
+    assert {"spades", "hearts"} <= set(general) and set(SCENE) <= set(combined), words

@@ -109,6 +109,12 @@ class RecognitionStream(Protocol):
         ...
 
 
+def unsearched_s(stream: RecognitionStream) -> float:
+    """Seconds of audio fed to ``stream`` and not searched yet (``finish`` searches them all;
+    0 for a stream that searches as it is fed)."""
+    return float(getattr(stream, "unsearched_s", 0.0))
+
+
 class BufferedStream:
     """A stream for recognisers that only transcribe whole utterances: words come at ``finish``,
     as one item spanning the stretch."""
@@ -119,6 +125,10 @@ class BufferedStream:
 
     def feed(self, pcm: np.ndarray) -> None:
         self.parts.append(np.asarray(pcm, dtype=np.int16))
+
+    @property
+    def unsearched_s(self) -> float:
+        return sum(len(p) for p in self.parts) / BUS_RATE
 
     def words(self) -> list[Word]:
         return []
@@ -151,6 +161,10 @@ class MergedStream:
     def feed(self, pcm: np.ndarray) -> None:
         for st in self.streams:
             st.feed(pcm)
+
+    @property
+    def unsearched_s(self) -> float:
+        return max(unsearched_s(st) for st in self.streams)
 
     def _merge(self, general: list, combined: list) -> list[Word]:
         return [w[:3] for w in merge_words(general, combined, self.scene, self.min_posterior)]
@@ -208,6 +222,10 @@ class DenoisedStream:
 
     def words(self) -> list[Word]:
         return self.stream.words()
+
+    @property
+    def unsearched_s(self) -> float:
+        return unsearched_s(self.stream)
 
     def finish(self) -> list[Word]:
         try:
@@ -416,9 +434,11 @@ ScoredWord = tuple[str, float, float, float]  # (word, start_s, end_s, posterior
 
 class PocketSphinxStream:
     """Streaming decoding with pocketsphinx: audio is searched as it is fed; ``words`` reads
-    the current best path with word times (10 ms frames). The search starts from the decoder's
-    own cepstral mean; after ``lookahead`` samples (or at the end, if sooner) it starts again
-    on them from ``estimate_cmn(samples)``, and until then it reports no words.
+    the current best path with word times (10 ms frames). The first ``lookahead`` samples are
+    held, not searched: once they are in (or at the end, if sooner) the search runs on them
+    from ``estimate_cmn(samples)`` (the decoder's own mean where that gives none), and until
+    then the stream reports no words. (A search from the decoder's own mean before the
+    estimate would be thrown away: it cost as much again as the search that counts.)
 
     A decoder error never leaves the decoder's utterance open: the stream ends it (as far as
     the decoder still can), is closed (later feeds are ignored, ``finish`` gives no words),
@@ -436,7 +456,8 @@ class PocketSphinxStream:
         self._decoder, self._lock, self._on_error = decoder, lock, on_error
         self._estimate = estimate_cmn if lookahead > 0 else None
         self._lookahead = int(lookahead)
-        self._held: list[np.ndarray] = []
+        self._held: list[np.ndarray] = []  # the lookahead's audio, not searched yet
+        self._held_n = 0
         self._open = False
         self._final: list[ScoredWord] = []
         with self._lock:
@@ -458,18 +479,17 @@ class PocketSphinxStream:
         if self._on_error is not None:
             self._on_error(self._decoder)
 
-    def _restart(self) -> None:
-        """Estimate the cepstral mean from the audio so far, and search it again from there."""
+    def _search_held(self) -> None:
+        """Estimate the cepstral mean from the held audio and search that audio from it."""
         x = np.concatenate(self._held)
         estimate, self._held, self._estimate = self._estimate, [], None
         cmn = estimate(x) if estimate is not None else None
-        if not cmn:
-            return
         with self._lock:
             try:
-                self._decoder.end_utt()  # type: ignore[attr-defined]
-                self._decoder.set_cmn(cmn)  # type: ignore[attr-defined]
-                self._decoder.start_utt()  # type: ignore[attr-defined]
+                if cmn:  # set between utterances (the open one has no audio yet)
+                    self._decoder.end_utt()  # type: ignore[attr-defined]
+                    self._decoder.set_cmn(cmn)  # type: ignore[attr-defined]
+                    self._decoder.start_utt()  # type: ignore[attr-defined]
                 self._decoder.process_raw(x.tobytes(), False, False)  # type: ignore[attr-defined]
             except Exception:
                 self._failed()
@@ -479,16 +499,18 @@ class PocketSphinxStream:
         x = _check_pcm(np.asarray(pcm))
         if not self._open or not len(x):
             return
+        if self._estimate is not None:
+            self._held.append(x)
+            self._held_n += len(x)
+            if self._held_n >= self._lookahead:
+                self._search_held()
+            return
         with self._lock:
             try:
                 self._decoder.process_raw(x.tobytes(), False, False)  # type: ignore[attr-defined]
             except Exception:
                 self._failed()
                 raise
-        if self._estimate is not None:
-            self._held.append(x)
-            if sum(len(h) for h in self._held) >= self._lookahead:
-                self._restart()
 
     def _scored(self) -> list[ScoredWord]:
         out = []
@@ -511,9 +533,13 @@ class PocketSphinxStream:
     def words(self) -> list[Word]:
         return [w[:3] for w in self.scored_words()] if self._open else []
 
+    @property
+    def unsearched_s(self) -> float:
+        return self._held_n / BUS_RATE if self._estimate is not None else 0.0
+
     def finish(self) -> list[Word]:
         if self._open and self._held:
-            self._restart()
+            self._search_held()
         with self._lock:
             if not self._open:
                 return []
