@@ -20,9 +20,10 @@ runs until a window ends in silence, and voice activity is found over each windo
 plus the part of an utterance still open from earlier windows.) When a window closes, the worker
 is asked for the words recognised up to the window's end, waiting at most ``asr_wait_s``
 (the worker is normally only a chunk behind, so this costs a few milliseconds), and not at
-all when the open stream's first audio still waits for its search and that search would take
-longer (the recogniser holds that audio until it has its cepstral mean; the worker measures
-how long such searches take): those words come with the next window. Words that
+all when the audio still to be searched before the request (the open stream's first audio,
+which the recogniser holds until it has its cepstral mean, and the chunks queued) would take
+longer, at the rate the worker measures on those searches: those words come with the next
+window. Words that
 ended inside the window and lie in its voiced audio are the window's transcript. A sentence
 spoken across two windows is therefore split between their scenes, each part in the scene of
 the cycle in which it was said. When a window ends in silence the stream is finished (final hypothesis) and its last words go to that
@@ -473,6 +474,7 @@ class StreamWorker:
         # time its search took per second of audio (measured: a running mean)
         self.unsearched_s = 0.0
         self.search_s_per_s = 0.25
+        self.chunk_s = 0.0  # length of the latest chunk received
         self.ended: list[tuple[str, int, int]] = []  # words of ended streams not yet taken
         self.noise: np.ndarray | None = None  # non-voiced audio before the stream being opened
         # seconds from the arrival of the chunk that ended a voiced segment to its words, and
@@ -485,6 +487,7 @@ class StreamWorker:
 
     def audio(self, stamp_ns: int, pcm: np.ndarray, rate: int, voiced_from: int | None = None) -> None:
         """A chunk, with the start (ns) of the voiced segment in progress at it (VoiceGate)."""
+        self.chunk_s = len(pcm) / rate
         self.queue.put(("audio", stamp_ns, pcm, rate, voiced_from, time.perf_counter()))
 
     def request(self, finish: bool, vocabulary: list[str]) -> Future:
@@ -519,8 +522,9 @@ class StreamWorker:
                 self.search_s_per_s += 0.2 * ((time.perf_counter() - started) / held - self.search_s_per_s)
 
     def search_eta_s(self) -> float:
-        """About how long a request would wait for the search of the held audio, in s."""
-        return self.unsearched_s * self.search_s_per_s
+        """About how long a request made now would wait, in s: the held audio and the chunks
+        queued before it are searched first (at about the rate measured on held searches)."""
+        return (self.unsearched_s + self.queue.qsize() * self.chunk_s) * self.search_s_per_s
 
     def _drop(self) -> None:
         """Drop the open stream after a failure, its utterance ended (its words are lost)."""
@@ -773,8 +777,8 @@ class SpeechTracker:
         if self._worker is None:
             return held, late_words
         if self._worker.search_eta_s() > wait_s:
-            # the open stream's first audio is still to be searched: its words (none until
-            # then) or its finish cannot come within the wait; they come with a later window
+            # the open stream's first audio (or a backlog of chunks) is still to be searched:
+            # its words or its finish cannot come within the wait; they come with a later window
             wait_s = 0.0
         future = self._worker.request(finish, self._vocabulary)
         try:
