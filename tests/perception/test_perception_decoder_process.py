@@ -152,11 +152,12 @@ def test_a_killed_decoder_process_fails_its_stream_and_the_next_stream_works():
     host = recognizer._host
     audio = np.random.default_rng(1).normal(0, 300, RATE).astype(np.int16)
     stream = recognizer.stream()
-    stream.feed(audio[: RATE // 2])
+    stream.feed(audio[: RATE // 2])  # held until the stream has its cepstral mean
     host._proc.kill()
     host._proc.wait(timeout=5)
+    stream.feed(audio[RATE // 2 :])
     with pytest.raises(DecoderError):
-        stream.feed(audio[RATE // 2 :])  # its utterance was in the process that died
+        stream.finish()  # its utterance was in the process that died
     assert recognizer.decoder_errors == 1
     again = recognizer.stream()  # a new process, a new decoder
     again.feed(audio)
