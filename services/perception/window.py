@@ -169,10 +169,8 @@ class WindowClock:
         if self.closing is not None and sensor_now_ns >= self.closing.end_ns + grace:
             scenes += self.finish()
         if self.window is not None and sensor_now_ns >= self.deadline(self.window):
-            end_ns = self.window.end_ns
             self.end_window()
-            # closed at its end (nothing left to come): its final frame's depth may still be on its way
-            scenes += self.finish() if sensor_now_ns >= end_ns + grace else self.try_finish()
+            scenes += self.finish()
         return scenes
 
     def deadline(self, w: Window) -> int:

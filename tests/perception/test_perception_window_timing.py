@@ -218,19 +218,3 @@ def test_a_window_whose_last_frame_may_still_come_waits_the_grace(sample):
     (scene,) = builder.tick(end + grace)
     builder.close()
     assert scene.frame_index == 20
-
-
-def test_a_window_closed_at_its_end_waits_for_its_final_frames_depth(sample):
-    """Depth travels apart from colour: a window closed at its end builds its scene when its
-    final frame's depth comes (within the grace), with that depth."""
-    builder = _builder(sample)
-    end = T0 + int(1.5 * S)
-    for i in range(23):
-        if i < 22:
-            builder.add_depth(depth_frame(sample.depth_raw, i, _stamp(i)))
-        builder.add_color(color_frame(sample.rgb, i, _stamp(i)))
-    assert builder.tick(end) == [] and builder.closing is not None  # ended, waiting for frame 22's depth
-    (scene,) = builder.add_depth(depth_frame(sample.depth_raw, 22, _stamp(22)))
-    builder.close()
-    assert scene.frame_index == 22
-    assert any(c.category == "person" and c.point_3d is not None for c in scene.candidates), scene.candidates
