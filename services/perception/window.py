@@ -6,8 +6,7 @@ sensor time).
 The first colour frame opens window 0 at its stamp; window t covers
 [start + t·cycle_s, start + (t+1)·cycle_s). A window ends when a colour frame stamped at or
 after its end arrives, or when ``tick`` is told that sensor time has passed its end plus
-``grace_s`` — or its end alone once its last frame is in (the camera's next frame falls past
-its end) and its audio too (``audio_in``): nothing is left to wait for; its scene is built as soon as the depth frame of its final colour frame is in,
+``grace_s``; its scene is built as soon as the depth frame of its final colour frame is in,
 at the latest at that deadline. A window with no colour frame publishes nothing and stops the
 clock; the next frame starts it again (cycle numbers continue).
 """
@@ -51,7 +50,6 @@ class Window:
     final_ms: float = 0.0  # time to analyse the final frame when it had not been sampled
     prepared: Prepared | None = None  # the image side of its scene, once its final frame is chosen
     prepared_early: bool = False  # prepared before the window's end (live: the scene is then ready sooner)
-    last_due: bool = False  # its last frame is in: the camera's next one falls past its end
 
     def contains(self, stamp_ns: int) -> bool:
         return self.start_ns <= stamp_ns < self.end_ns
@@ -98,8 +96,7 @@ class WindowClock:
 
     What a window's end needs from the frames is asked of the owner: ``final(w)`` the window's
     analysed final frame (None: no usable frame), ``depth_ready(w)`` whether that frame's depth
-    is in, ``build(w)`` its scene, ``audio_in(end_ns)`` whether the audio up to ``end_ns`` is in
-    (or none is coming).
+    is in, ``build(w)`` its scene.
     """
 
     def __init__(
@@ -110,11 +107,10 @@ class WindowClock:
         final: Callable[[Window], Sampled | None],
         depth_ready: Callable[[Window], bool],
         build: Callable[[Window], SceneObservation],
-        audio_in: Callable[[int], bool] = lambda end_ns: True,
     ):
         self.cycle_s = cycle_s
         self.grace_s = grace_s
-        self._final, self._depth_ready, self._build, self._audio_in = final, depth_ready, build, audio_in
+        self._final, self._depth_ready, self._build = final, depth_ready, build
         self.window: Window | None = None  # the window taking frames
         self.closing: Window | None = None  # an ended window waiting for its final depth frame
         self.next_cycle = 0
@@ -174,12 +170,7 @@ class WindowClock:
         return scenes
 
     def deadline(self, w: Window) -> int:
-        if w.last_frame is None:
-            grace = self.cycle_s
-        elif w.last_due and self._audio_in(w.end_ns):
-            grace = 0.0  # no frame and no audio is still to come for it
-        else:
-            grace = self.grace_s
+        grace = self.grace_s if w.last_frame is not None else self.cycle_s
         return w.end_ns + int(grace * 1e9)
 
     def deadline_ns(self) -> int | None:
