@@ -23,8 +23,8 @@ is asked for the words recognised up to the window's end, waiting at most ``asr_
 all when the audio still to be searched before the request (the open stream's first audio,
 which the recogniser holds until it has its cepstral mean, and the chunks queued) would take
 longer, at the rate the worker measures on those searches: those words come with the next
-window. Words that
-ended inside the window and lie in its voiced audio are the window's transcript. A sentence
+window. Words that ended inside the window and lie in its voiced audio are the window's
+transcript. A sentence
 spoken across two windows is therefore split between their scenes, each part in the scene of
 the cycle in which it was said. When a window ends in silence the stream is finished (final hypothesis) and its last words go to that
 window; the next stream starts with the vocabulary of the latest scene.
@@ -406,7 +406,6 @@ class VoiceThread:
         self.queue.put(None)
 
     def _run(self) -> None:
-
         while True:
             item = self.queue.get()
             if item is None:

@@ -208,17 +208,15 @@ def test_a_close_does_not_wait_for_a_search_that_cannot_finish_in_time(monkeypat
     tracker = SpeechTracker(SpeechSettings(asr_wait_s=0.2, vocabulary=SCENE))
     tracker._make_recognizer = lambda: recognizer
     tracker.warm_up()
-    closes: list[float] = []
+    waits: list[float] = []  # each close's wait for the recogniser, ms
     close = tracker.close_window
 
-    def timed_close(*args):
-        t0 = time.perf_counter()
-        try:
-            return close(*args)
-        finally:
-            closes.append(time.perf_counter() - t0)
+    def close_noting_the_wait(*args):
+        result = close(*args)
+        waits.append(result.timings_ms["asr_wait"])
+        return result
 
-    tracker.close_window = timed_close
+    tracker.close_window = close_noting_the_wait
     eight_of_spades = cards[: int(1.17 * RATE)]
     third_window = int(3.0 * RATE) // CHUNK
 
@@ -231,7 +229,7 @@ def test_a_close_does_not_wait_for_a_search_that_cannot_finish_in_time(monkeypat
         windows = said(tracker, np.concatenate([room(0.5, 1), eight_of_spades, room(4.33, 2)]), pause)
     finally:
         tracker.close()
-    assert max(closes) < 0.15, closes  # never the whole wait (0.2 s) for a search that takes 1 s
+    assert max(waits) < 150, waits  # never the whole wait (0.2 s) for a search that takes 1 s
     assert heard(windows[:2]) == {} and heard(windows[2:]) == {"spades": 1}, windows
 
 

@@ -122,13 +122,11 @@ class BufferedStream:
     def __init__(self, recognizer: SpeechRecognizer, vocabulary: list[str] | None = None):
         self.recognizer, self.vocabulary = recognizer, vocabulary
         self.parts: list[np.ndarray] = []
+        self.unsearched_s = 0.0  # all of it: transcribed at ``finish``
 
     def feed(self, pcm: np.ndarray) -> None:
         self.parts.append(np.asarray(pcm, dtype=np.int16))
-
-    @property
-    def unsearched_s(self) -> float:
-        return sum(len(p) for p in self.parts) / BUS_RATE
+        self.unsearched_s += len(pcm) / BUS_RATE
 
     def words(self) -> list[Word]:
         return []
@@ -482,7 +480,7 @@ class PocketSphinxStream:
     def _search_held(self) -> None:
         """Estimate the cepstral mean from the held audio and search that audio from it."""
         x = np.concatenate(self._held)
-        estimate, self._held, self._estimate = self._estimate, [], None
+        estimate, self._held, self._held_n, self._estimate = self._estimate, [], 0, None
         cmn = estimate(x) if estimate is not None else None
         with self._lock:
             try:
