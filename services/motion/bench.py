@@ -15,9 +15,10 @@ import torch
 
 from common.messages import EyePose, GazeShift, HeadPose
 from common.robot import RobotModel
+from services.motion.inference import NumpyMLP, final_pose_np, limits_array, numpy_features
 from services.motion.model import Checkpoint, RegressionBaseline, RobotInfo
 from services.motion.pose import limits_tensor
-from services.motion.shift import MotionGenerator, NumpyMLP, ShiftSettings, final_pose_np, numpy_features
+from services.motion.shift import MotionGenerator, ShiftSettings
 from services.motion.synthetic import generate
 from services.motion.train import TrainConfig, train_all
 
@@ -29,9 +30,9 @@ class RegressionShift:
         buf = lambda t: t.detach().double().numpy().copy()  # noqa: E731
         self.f_mean, self.f_std = buf(baseline.features.mean), buf(baseline.features.std)
         self.y_mean, self.y_std = buf(baseline.scaler.mean), buf(baseline.scaler.std)
-        self.net = NumpyMLP(baseline.net)
+        self.net = NumpyMLP.from_torch(baseline.net)
         self.f_offset = buf(baseline.features.eye_offset)
-        self.limits = limits_tensor(robot).double().numpy()
+        self.limits = limits_array(robot)
         self.eye_offset = np.asarray(robot.eye_offset_m, dtype=np.float64)
         self.refine = refine
 

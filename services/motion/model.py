@@ -21,6 +21,7 @@ from torch import nn
 
 from common.errors import ModelError
 from services.motion import rotations as rot
+from services.motion.inference import CHECKPOINT_FILE, DEFAULT_DIR, NumpyMotion, sha256
 from services.motion.synthetic import DEFAULT_CODES
 
 log = logging.getLogger(__name__)
@@ -31,8 +32,6 @@ VERSION = 1
 N_FEATURES = 13
 N_MOTION = 5
 N_MOTION_IN = 5
-CHECKPOINT_FILE = "model.pt"
-DEFAULT_DIR = Path(__file__).resolve().parent / "checkpoints" / "default"
 
 
 @dataclass(frozen=True)
@@ -318,7 +317,8 @@ def save_checkpoint(
     robot: RobotInfo,
     meta: dict[str, Any] | None = None,
 ) -> Path:
-    """Write ``model.pt`` (tensors and plain values only, loadable with weights_only)."""
+    """Write ``model.pt`` (tensors and plain values only, loadable with weights_only) and its
+    numpy export ``inference.npz`` (what the service runs, without torch)."""
     out = Path(path_dir)
     out.mkdir(parents=True, exist_ok=True)
     payload = {
@@ -331,6 +331,7 @@ def save_checkpoint(
         "meta": meta or {},
     }
     torch.save(payload, out / CHECKPOINT_FILE)
+    NumpyMotion.from_model(model).save(out, source_sha256=sha256(out / CHECKPOINT_FILE))
     return out / CHECKPOINT_FILE
 
 

@@ -22,7 +22,6 @@ import logging
 import math
 import threading
 import time
-from pathlib import Path
 
 from common.errors import RejectedInput
 from common.messages import GazeShift, GazeTarget, JointState, now_ns
@@ -213,16 +212,12 @@ def _deg(values: tuple[float, ...]) -> list[float]:
 
 
 def build_service(settings: Settings, robot_name: str = "head") -> MotionService:
-    """Load the robot and the checkpoint; RobotModelError / ModelError name what is wrong."""
-    import torch
-
+    """Load the robot and the checkpoint's numpy export (no torch, unless the export is missing or
+    stale); RobotModelError / ModelError name what is wrong."""
     from common.robot import load_robot
-    from services.motion.model import load_checkpoint, load_default
     from services.motion.shift import MotionGenerator, ShiftSettings
 
-    torch.set_num_threads(settings.threads)
     robot = load_robot(settings.robot_model or robot_name)
-    checkpoint = load_checkpoint(Path(settings.checkpoint)) if settings.checkpoint else load_default()
     shift_settings = ShiftSettings(
         mode=settings.code_mode,
         temperature=settings.temperature,
@@ -232,7 +227,7 @@ def build_service(settings: Settings, robot_name: str = "head") -> MotionService
         max_distance_m=settings.max_distance_m,
     )
     return MotionService(
-        MotionGenerator.from_checkpoint(checkpoint, robot, shift_settings),
+        MotionGenerator.from_directory(settings.checkpoint, robot, shift_settings),
         robot.rest_pose(),
         fixation_tolerance_deg=settings.fixation_tolerance_deg,
         pursuit_tolerance_deg=settings.pursuit_tolerance_deg,

@@ -9,9 +9,9 @@ import torch
 
 from common.robot import JOINTS, RobotModel
 from services.motion import rotations as rot
+from services.motion.inference import REFINE_PASSES
 
 Tensor = torch.Tensor
-REFINE_PASSES = 4  # head take-over passes when the eyes alone cannot reach
 
 
 def limits_tensor(robot: RobotModel) -> Tensor:

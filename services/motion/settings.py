@@ -54,4 +54,3 @@ class Settings(BaseModel):
         30.0, gt=0, description="a target or joint state stamped longer ago is refused, in s"
     )
     max_cycle_jump: int = Field(100, ge=1, description="a target numbered more cycles from the current one is refused")
-    threads: int = Field(1, ge=1, description="torch threads")

@@ -2,7 +2,7 @@
 
 The service (``services.motion.node``) and the demo both use ``MotionGenerator``::
 
-    gen = MotionGenerator.from_checkpoint(load_default(), load_robot("head"))
+    gen = MotionGenerator.from_directory(None, load_robot("head"))  # the shipped model
     shift = gen.shift((0.0, 0.0), (0.0, 0.087, 0.0), (1.0, 0.4, 0.1))
 
 Eye (yaw, pitch) is relative to the head, head (yaw, pitch, roll) in the base frame, radians;
@@ -17,19 +17,17 @@ import math
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Literal
 
 import numpy as np
-import torch
 from pydantic import BaseModel, ConfigDict, Field
-from torch import nn
 
 from common.errors import RejectedInput
 from common.geometry import aim_eyes, direction_angles, gaze_error, head_rotation
 from common.messages import EyePose, GazeShift, HeadPose
 from common.robot import JOINTS, RobotModel
-from services.motion.model import Checkpoint, MotionModel
-from services.motion.pose import REFINE_PASSES, limits_tensor
+from services.motion.inference import NumpyMotion, final_pose_np, limits_array, load_inference
 
 log = logging.getLogger(__name__)
 Mode = Literal["sample", "argmax"]
@@ -45,92 +43,6 @@ class ShiftSettings(BaseModel):
     seed: int | None = None  # seed of the code sampler (None: from the OS)
     min_distance_m: float = Field(0.15, gt=0.0)  # closer to the head's rotation centre = inside the head
     max_distance_m: float = Field(20.0, gt=0.0)  # farther targets are no gaze targets of a robot head
-
-
-class NumpyMLP:
-    """A torch ``mlp`` (Linear/SiLU Sequential) evaluated in float64 numpy: fast at batch 1."""
-
-    def __init__(self, seq: nn.Sequential):
-        self.layers: list[tuple[np.ndarray, np.ndarray, bool]] = []
-        modules = list(seq)
-        for i, m in enumerate(modules):
-            if isinstance(m, nn.Linear):
-                act = i + 1 < len(modules) and isinstance(modules[i + 1], nn.SiLU)
-                self.layers.append(
-                    (m.weight.detach().double().numpy().T.copy(), m.bias.detach().double().numpy().copy(), act)
-                )
-
-    def __call__(self, x: np.ndarray) -> np.ndarray:
-        for w, b, act in self.layers:
-            x = x @ w + b
-            if act:
-                x = x / (1.0 + np.exp(-x))
-        return x
-
-
-def numpy_features(
-    eye: np.ndarray, head: np.ndarray, target: np.ndarray, eye_offset: np.ndarray, mean: np.ndarray, std: np.ndarray
-) -> np.ndarray:
-    """numpy twin of ``ConditionFeatures`` for one condition (float64)."""
-    R = head_rotation(*head)
-    local = R.T @ (target - R @ eye_offset)
-    motor = np.array(direction_angles(local))
-    raw = np.concatenate([eye, head, target, motor, motor - eye, [math.log(max(float(np.linalg.norm(local)), 1e-3))]])
-    return (raw - mean) / std
-
-
-class NumpyMotion:
-    """The inference path of a MotionModel in numpy (same numbers as the torch model, float64)."""
-
-    def __init__(self, model: MotionModel):
-        buf = lambda t: t.detach().double().numpy().copy()  # noqa: E731
-        self.eye_offset = buf(model.features.eye_offset)
-        self.f_mean, self.f_std = buf(model.features.mean), buf(model.features.std)
-        self.y_mean, self.y_std = buf(model.scaler.mean), buf(model.scaler.std)
-        self.temperature = float(model.prior.temperature)
-        self.codebook = buf(model.vq.codebook)
-        self.cond_encoder = NumpyMLP(model.vq.cond_encoder)
-        self.dec_fusion = NumpyMLP(model.vq.dec_fusion)
-        self.decoder = NumpyMLP(model.vq.decoder)
-        self.prior = NumpyMLP(model.prior.net)
-
-    def features(self, eye: np.ndarray, head: np.ndarray, target: np.ndarray) -> np.ndarray:
-        return numpy_features(eye, head, target, self.eye_offset, self.f_mean, self.f_std)
-
-    def probs(self, f: np.ndarray) -> np.ndarray:
-        logits = self.prior(f) / self.temperature
-        e = np.exp(logits - logits.max())
-        return e / e.sum()
-
-    def decode(self, f: np.ndarray, code: int) -> np.ndarray:
-        """Δθ = [Δeye, Δhead] (rad) of one code."""
-        h_c = self.cond_encoder(f)
-        return self.decoder(self.dec_fusion(np.concatenate([self.codebook[code], h_c]))) * self.y_std + self.y_mean
-
-
-def final_pose_np(
-    eye: np.ndarray,
-    head: np.ndarray,
-    target: np.ndarray,
-    y: np.ndarray,
-    limits: np.ndarray,
-    eye_offset: np.ndarray,
-    refine: bool,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """numpy twin of ``services.motion.pose.final_pose`` for one sample."""
-    head_f = np.clip(head + y[2:], limits[2:, 0], limits[2:, 1])
-    head_mask = np.abs(head_f - (head + y[2:])) > 1e-9
-    eye_f = eye + y[:2]
-    if refine:
-        for _ in range(REFINE_PASSES):
-            eye_f = np.array(aim_eyes(head_f, target, eye_offset))
-            excess = eye_f - np.clip(eye_f, limits[:2, 0], limits[:2, 1])
-            wanted = head_f + np.array([excess[0], excess[1], 0.0])
-            head_f = np.clip(wanted, limits[2:, 0], limits[2:, 1])
-            head_mask = np.abs(head_f - wanted) > 1e-9
-        eye_f = np.array(aim_eyes(head_f, target, eye_offset))
-    held = np.clip(eye_f, limits[:2, 0], limits[:2, 1])
-    return held, head_f, np.concatenate([np.abs(held - eye_f) > 1e-9, head_mask])
 
 
 @dataclass
@@ -156,28 +68,33 @@ def _finite(name: str, values: Sequence[float], size: int) -> np.ndarray:
 class MotionGenerator:
     """Samples and decodes gaze shifts for one robot."""
 
-    def __init__(self, model: MotionModel, robot: RobotModel, settings: ShiftSettings | None = None):
-        self.model = model.eval()
+    def __init__(self, motion: NumpyMotion, robot: RobotModel, settings: ShiftSettings | None = None):
+        self.fast = motion
         self.robot = robot
         self.settings = settings or ShiftSettings()
-        self.limits = limits_tensor(robot).double().numpy()
+        self.limits = limits_array(robot)
         self.eye_offset = np.asarray(robot.eye_offset_m, dtype=np.float64)
-        self.fast = NumpyMotion(model)
         self.rng = np.random.default_rng(self.settings.seed)
         self._reach = self._reach_deg()
-        if not np.allclose(model.features.eye_offset.numpy(), robot.eye_offset_m, atol=1e-6):
+        if not np.allclose(motion.eye_offset, robot.eye_offset_m, atol=1e-6):
             log.warning(
                 "checkpoint was trained for eye offset %s m, robot %r has %s m: motions follow the checkpoint's geometry, refinement the robot's",
-                model.features.eye_offset.tolist(),
+                motion.eye_offset.round(4).tolist(),
                 robot.name,
                 list(robot.eye_offset_m),
             )
 
     @classmethod
-    def from_checkpoint(
-        cls, checkpoint: Checkpoint, robot: RobotModel, settings: ShiftSettings | None = None
+    def from_checkpoint(cls, checkpoint, robot: RobotModel, settings: ShiftSettings | None = None) -> MotionGenerator:  # noqa: ANN001
+        """From a loaded torch ``Checkpoint`` (training, evaluation, plots)."""
+        return cls(NumpyMotion.from_model(checkpoint.model), robot, settings)
+
+    @classmethod
+    def from_directory(
+        cls, path: str | Path | None, robot: RobotModel, settings: ShiftSettings | None = None
     ) -> MotionGenerator:
-        return cls(checkpoint.model, robot, settings)
+        """From a checkpoint directory (None: the shipped one) through its numpy export: no torch."""
+        return cls(load_inference(path), robot, settings)
 
     # ----------------------------------------------------------------- validation
     def _reach_deg(self) -> dict[str, tuple[float, float]]:
@@ -358,18 +275,12 @@ class MotionGenerator:
             target_velocity=tuple(float(x) for x in v),
         )
 
-    @torch.inference_mode()
     def all_codes(
         self, eye: Sequence[float], head: Sequence[float], target: Sequence[float]
     ) -> tuple[np.ndarray, np.ndarray]:
         """(probs (K,), raw decoded increments (K, 5) rad) of every code for one condition."""
-        e, h, t = (
-            torch.as_tensor(np.asarray(a, dtype=np.float64), dtype=torch.float32).unsqueeze(0)
-            for a in (eye, head, target)
-        )
-        f = self.model.features(e, h, t)
-        probs = torch.softmax(self.model.prior(f), dim=-1)[0]
-        return probs.double().numpy(), self.model.decode_all(f)[0].double().numpy()
+        f = self.fast.features(*(np.asarray(a, dtype=np.float64) for a in (eye, head, target)))
+        return self.fast.probs(f), self.fast.decode_all(f)
 
 
 def _gaze_shift(cycle, target, eye, head, eye_final, head_final, started: float, **fields) -> GazeShift:

@@ -9,6 +9,7 @@ import torch
 from common.errors import ModelError
 from common.robot import load_robot
 from services.motion.evaluate import tensors
+from services.motion.inference import NumpyMotion, final_pose_np
 from services.motion.model import (
     CHECKPOINT_FILE,
     ModelConfig,
@@ -21,7 +22,6 @@ from services.motion.model import (
     save_checkpoint,
 )
 from services.motion.pose import final_pose, limits_tensor
-from services.motion.shift import NumpyMotion, final_pose_np
 from services.motion.synthetic import generate
 from services.motion.train import (
     TrainConfig,
@@ -191,7 +191,7 @@ def test_checkpoint_errors_are_clear(tmp_path, batch):
 
 def test_numpy_inference_equals_the_torch_model(batch, robot):
     model, b = batch
-    fast = NumpyMotion(model)
+    fast = NumpyMotion.from_model(model)
     limits = limits_tensor(robot)
     with torch.no_grad():
         probs = torch.softmax(model.logits(b["f"]), -1).double().numpy()
