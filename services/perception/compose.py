@@ -11,7 +11,7 @@ import numpy as np
 from common.geometry import PinholeCamera
 from common.messages import Candidate, SceneEvent
 from services.perception.anchors import Anchor, anchor, face_region, upper_body_region
-from services.perception.events import EventSettings, Target, find_events
+from services.perception.events import EventSettings, HeldPoint, Target, find_events
 from services.perception.labels import LabelBook, person_colour
 from services.perception.models.pipeline import FrameAnalysis, FramePipeline
 from services.perception.window import Window
@@ -59,8 +59,10 @@ class SceneComposer:
             s.wave_min_amplitude,
             point_min_samples=s.point_min_samples,
             point_min_hold_s=s.point_min_hold_s,
+            point_carry_s=s.point_carry_s,
             look_eye_lead_deg=s.look_eye_lead_deg,
         )
+        self.points: dict[int, dict[str, HeldPoint]] = {}  # points held at the end of a window, by cycle
 
     def onset(self, w: Window, stamp_ns: int) -> float:
         return round(min(max(0.0, (stamp_ns - w.start_ns) / 1e9), self.settings.cycle_s), 3)
@@ -146,7 +148,14 @@ class SceneComposer:
             (camera.fx, camera.fy, camera.cx, camera.cy),
             w.start_ns,
             self.events,
+            self.points.get(w.cycle - 1),
         )
+        self.points = {c: p for c, p in self.points.items() if c >= w.cycle - 1}
+        self.points[w.cycle] = {
+            f.actor: HeldPoint(f.side, f.target.track_id if f.target else None, w.start_ns + round(f.until_s * 1e9))
+            for f in findings
+            if f.type == "pointing" and f.side is not None and f.until_s is not None
+        }
         by_track = {c.track_id: c for c in candidates}
         events = []
         for f in findings:

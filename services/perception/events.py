@@ -28,7 +28,10 @@ Pure functions over the sampled frames of one window and the final frame's candi
   window was sampled more slowly (a loaded host: the median step of its samples) it needs as
   many samples as fit in the hold (two at least: one frame is no point) and a gap may be up to
   ``GAP_STEPS`` sample steps (at most ``POINT_MAX_GAP_CAP_S``); its target is the one most of
-  those samples name (at least half).
+  those samples name (at least half). A point held at the end of the window before goes on in
+  this one on a single sighting of the same arm at the same target, within ``point_carry_s`` of
+  its last one and with no sample between where that arm is seen and not pointing: the pose
+  model misses arms now and then, and on a loaded host a window may have few samples.
 * waving: a hand raised above elbow and shoulder in several samples, moving from side to
   side (at least one reversal, amplitude ``wave_min_amplitude`` shoulder widths).
 """
@@ -82,6 +85,17 @@ class Finding:
     target: Target | None
     onset_s: float
     confidence: float
+    until_s: float | None = None  # a point's last pointing sample (s after window start)
+    side: str | None = None  # a point's arm
+
+
+@dataclass(frozen=True)
+class HeldPoint:
+    """A person's point held at the end of a window, carried into the next (``find_events``)."""
+
+    side: str
+    target_track: str | None
+    last_ns: int  # its last pointing sample's stamp
 
 
 def _angle(a: np.ndarray, b: np.ndarray) -> float:
@@ -388,6 +402,7 @@ class EventSettings:
     point_min_samples: int = 3  # a point is held for this many samples at least ...
     point_min_hold_s: float = 0.2  # ... spanning this long (3 samples at 10 Hz: 0.3 s of video) ...
     point_max_gap_s: float = 0.35  # ... with no gap longer than this between pointing samples
+    point_carry_s: float = 1.5  # a point held into a window goes on with one sighting this soon after its last
     look_eye_lead_deg: float = 0.0  # how much further than the head the eyes may carry the gaze
 
     def point_hold(self, step_s: float | None) -> tuple[int, float]:
@@ -419,8 +434,10 @@ def find_events(
     intrinsics: tuple[float, float, float, float],
     window_start_ns: int,
     settings: EventSettings,
+    held: dict[str, HeldPoint] | None = None,
 ) -> list[Finding]:
-    """Looking, pointing and waving of every person seen in the window's samples."""
+    """Looking, pointing and waving of every person seen in the window's samples; ``held``: the
+    points held at the end of the window before, by person."""
     fx, fy, cx, cy = intrinsics
     findings: list[Finding] = []
     step_s = sample_step_s(samples)
@@ -444,9 +461,11 @@ def find_events(
                     pointing.append((onset(frame), reading))
         by_mark = {t.mark: t for t in targets}
         findings += _majority("looking", track_id, looks, with_face, by_mark, first, settings.min_fraction)
-        held = held_pointing(track_id, pointing, settings, step_s)
-        if held is not None:
-            findings.append(held)
+        point = held_pointing(track_id, pointing, settings, step_s)
+        if point is None and held and track_id in held:
+            point = carried_pointing(track_id, series, pointing, held[track_id], window_start_ns, settings)
+        if point is not None:
+            findings.append(point)
         people = [p for _, p in series]
         if is_waving(people, min_amplitude=settings.wave_min_amplitude):
             wave_onset = next((onset(f) for f, p in series if p.pose and any(a.raised for a in p.pose.arms)), 0.0)
@@ -499,7 +518,47 @@ def held_pointing(
         confidence = min(1.0, len(run) / (2 * min_samples))
     if any(readings[i][1].hand_cue for i in run):
         confidence = min(1.0, confidence + 0.25)
-    return Finding("pointing", track_id, target, onset, round(confidence, 3))
+    side = Counter(readings[i][1].arm.side for i in run).most_common(1)[0][0]
+    return Finding("pointing", track_id, target, onset, round(confidence, 3), times[run[-1]], side)
+
+
+def carried_pointing(
+    track_id: str,
+    series: list[tuple[FrameAnalysis, PersonObs]],
+    readings: list[tuple[float, PointReading]],
+    before: HeldPoint,
+    window_start_ns: int,
+    settings: EventSettings,
+) -> Finding | None:
+    """The point ``before`` going on in this window: its arm seen pointing at its target within
+    ``point_carry_s`` of its last sighting, and not seen down (out, not pointing) in between.
+    Onset at the window's start (the point began before it); confidence: the share of the
+    window's pointing samples that go on with it."""
+
+    def goes_on(reading: PointReading) -> bool:
+        target = reading.target.track_id if reading.target is not None else None
+        return reading.arm.side == before.side and target == before.target_track
+
+    same = [(t, r) for t, r in readings if goes_on(r)]
+    if not same:
+        return None
+    first_s, reading = same[0]
+    first_ns = window_start_ns + round(first_s * 1e9)
+    if first_ns - before.last_ns > settings.point_carry_s * 1e9 or _arm_seen_down(
+        series, before.side, before.last_ns, first_ns
+    ):
+        return None
+    confidence = round(len(same) / len(readings), 3)
+    return Finding("pointing", track_id, reading.target, 0.0, confidence, same[-1][0], before.side)
+
+
+def _arm_seen_down(series: list[tuple[FrameAnalysis, PersonObs]], side: str, after_ns: int, before_ns: int) -> bool:
+    """Whether the person's arm ``side`` was read, not pointing, in a sample between the two stamps."""
+    for frame, person in series:
+        if after_ns < frame.stamp_ns < before_ns and person.pose is not None:
+            if any(a.side == side and not arm_points(a) for a in person.pose.arms):
+                return True
+    return False
 
 
 def _majority(kind, track_id, counts: Counter, total: int, by_mark, first, min_fraction) -> list[Finding]:

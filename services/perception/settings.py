@@ -51,6 +51,12 @@ class Settings(BaseModel):
     point_min_hold_s: float = Field(
         0.2, ge=0, description="and those samples must span at least this long (3 samples at 10 Hz: 0.2 s), in s"
     )
+    point_carry_s: float = Field(
+        1.5,
+        ge=0,
+        description="a point held at a window's end goes on in the next on one sighting of its arm at its target "
+        "this soon after the last (0: every window holds its own), in s",
+    )
     wave_min_amplitude: float = Field(
         0.25, gt=0, description="smallest side-to-side hand movement that is a wave, in shoulder widths"
     )

@@ -13,6 +13,7 @@ import pytest
 from common.geometry import R_BODY_OPTICAL, PinholeCamera, make_transform
 from services.perception.events import (
     EventSettings,
+    HeldPoint,
     Target,
     arm_points,
     find_events,
@@ -361,9 +362,9 @@ def _series(pointing_at: set[int], n: int = 10, hz: float = 10.0) -> list[FrameA
     return out
 
 
-def _pointing(samples: list[FrameAnalysis]):
+def _pointing(samples: list[FrameAnalysis], start_ns: int = 0, held: dict | None = None):
     targets = [_target(1, [2.0, -1.5, 0.1]), _target(2, [2.0, 1.5, 0.1])]
-    found = find_events(samples, targets, {"P1": 2.0}, (525.0, 525.0, 320.0, 240.0), 0, EventSettings())
+    found = find_events(samples, targets, {"P1": 2.0}, (525.0, 525.0, 320.0, 240.0), start_ns, EventSettings(), held)
     return [f for f in found if f.type == "pointing"]
 
 
@@ -490,3 +491,44 @@ def test_a_point_is_held_in_time_at_a_low_sample_rate():
     assert _pointing(_series({0, 5}, n=6, hz=4.0)) == []  # 1.25 s apart: two glimpses, not a hold
     # at the nominal rate a hold still needs three samples
     assert _pointing(_series({4, 5}, n=10, hz=10.0)) == []
+
+
+def _next_window(pointing_at: set[int], down_at: set[int] = frozenset(), n: int = 10) -> list[FrameAnalysis]:
+    """The window after ``_series``'s (from 1 s, 10 Hz): the arm points in ``pointing_at``, hangs in
+    ``down_at`` and is not seen (the pose model found no arm) in the other samples."""
+    out = []
+    for k in range(n):
+        body = Body()
+        if k in pointing_at:
+            body.point("left", [2.0, -1.5, 0.1])
+        elif k in down_at:
+            body.arm_to("left", body.joints[11] + [0.0, -0.04, -0.54])
+        person = body.person()
+        if k not in pointing_at | down_at:
+            person = PersonObs("P1", person.face, None, BodyPose(person.pose.points, person.pose.visibility, []))
+        out.append(FrameAnalysis(S + int(k * S / 10), k, 640, 480, [person]))
+    return out
+
+
+def _held_at_the_end() -> dict[str, HeldPoint]:
+    (finding,) = _pointing(_series({6, 7, 8}))
+    assert finding.until_s == pytest.approx(0.8) and finding.side == "left"
+    return {"P1": HeldPoint(finding.side, finding.target.track_id, round(finding.until_s * S))}
+
+
+def test_a_point_held_into_the_next_window_goes_on_on_one_sighting():
+    held = _held_at_the_end()
+    assert _pointing(_next_window({4}), S) == []  # alone, one sighting is no point
+    (finding,) = _pointing(_next_window({4}), S, held)
+    assert finding.target.mark == 1 and finding.onset_s == 0.0 and finding.until_s == pytest.approx(0.4)
+
+
+def test_a_carried_point_ends_when_the_arm_is_seen_down_or_too_long_unseen_or_aims_elsewhere():
+    held = _held_at_the_end()
+    assert _pointing(_next_window({4}, down_at={2}), S, held) == []  # lowered, then a glimpse
+    far = {"P1": HeldPoint("left", "O1", round(0.8 * S) - round(1.2 * S))}  # last seen 1.5 s + before
+    assert _pointing(_next_window({4}), S, far) == []
+    other = {"P1": HeldPoint("left", "O2", round(0.8 * S))}  # it pointed at the other target
+    assert _pointing(_next_window({4}), S, other) == []
+    right = {"P1": HeldPoint("right", "O1", round(0.8 * S))}  # with the other arm
+    assert _pointing(_next_window({4}), S, right) == []
