@@ -278,9 +278,13 @@ class MotionGenerator:
     def all_codes(
         self, eye: Sequence[float], head: Sequence[float], target: Sequence[float]
     ) -> tuple[np.ndarray, np.ndarray]:
-        """(probs (K,), raw decoded increments (K, 5) rad) of every code for one condition."""
-        f = self.fast.features(*(np.asarray(a, dtype=np.float64) for a in (eye, head, target)))
-        return self.fast.probs(f), self.fast.decode_all(f)
+        """(probs (K,), raw decoded increments (K, 5) rad) of every code for one condition;
+        RejectedInput for NaN or unreachable input, as ``shift``."""
+        eye_a, head_a = _finite("eye pose", eye, 2), _finite("head pose", head, 3)
+        target_a = self.check_target(target)
+        with np.errstate(all="ignore"):
+            f = self.fast.features(eye_a, head_a, target_a)
+            return self.fast.probs(f), self.fast.decode_all(f)
 
 
 def _gaze_shift(cycle, target, eye, head, eye_final, head_final, started: float, **fields) -> GazeShift:

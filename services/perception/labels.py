@@ -17,12 +17,15 @@ SKIN_CB = (77, 127)
 
 
 class LabelBook:
-    """People's colour labels, each the most frequent of the track's last ``history`` readings
-    (ties: the latest), so one odd frame or a turn of the body does not rename a person."""
+    """People's colour labels, each the most frequent of the track's last ``history`` readings,
+    so one odd frame or a turn of the body does not rename a person. On a tie the label the
+    person already has stays (else the latest reading wins): a label changes only when another
+    colour is read more often."""
 
     def __init__(self, history: int = LABEL_HISTORY) -> None:
         self.history = history
         self.readings: dict[str, deque[str]] = {}
+        self.given: dict[str, str] = {}  # the colour each track was last labelled with
 
     def label(self, track_id: str, colour: str | None) -> str:
         seen = self.readings.setdefault(track_id, deque(maxlen=self.history))
@@ -32,11 +35,15 @@ class LabelBook:
             return "person"
         counts = Counter(seen)
         best = max(counts.values())
-        return "person in " + next(c for c in reversed(seen) if counts[c] == best)
+        given = self.given.get(track_id)
+        colour = given if counts.get(given) == best else next(c for c in reversed(seen) if counts[c] == best)
+        self.given[track_id] = colour
+        return "person in " + colour
 
     def forget(self, keep: set[str]) -> None:
         for track_id in [t for t in self.readings if t not in keep]:
             del self.readings[track_id]
+            self.given.pop(track_id, None)
 
 
 def torso_region(shape: tuple[int, int], person: PersonObs) -> np.ndarray:

@@ -244,6 +244,9 @@ def test_colour_labels_come_from_the_torso_and_hold_over_the_track(seen):
     book = LabelBook()
     labels = [book.label("P1", c) for c in ("red", "red", "orange", "red", "brown", None, "orange")]
     assert labels == ["person in red"] * 7
+    # a tie keeps the label given; another colour takes over once it is read more often
+    labels = [book.label("P3", c) for c in ("orange", "brown", None, "brown", "orange", "orange")]
+    assert labels == ["person in " + c for c in ("orange", "orange", "orange", "brown", "brown", "orange")]
     assert book.label("P2", None) == "person"
     book.forget({"P2"})
     assert "P1" not in book.readings
