@@ -313,6 +313,9 @@ class Stack:
 # --------------------------------------------------------------------------- the faults
 
 
+ROUTER_SETTLE_S = 0.3  # after a scene, before the router's kill: every subscriber has had it
+
+
 def _latest(stack: Stack, topic: str, timeout_s: float = 30.0) -> Any:
     w = stack.watcher
     assert w is not None
@@ -550,6 +553,10 @@ def fault_kill(stack: Stack, service: str) -> dict[str, Any]:
     w = stack.watcher
     assert w is not None
     _latest(stack, "scene")
+    if service == "router":
+        # the watcher has the scene, memory may not yet: a router killed mid-delivery loses it for
+        # the subscribers it had not reached, which the journal check would count against memory
+        time.sleep(ROUTER_SETTLE_S)
     started = len(stack.pids(service))
     old = stack.pid(service)
     t0 = time.monotonic()
