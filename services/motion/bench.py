@@ -15,7 +15,7 @@ import torch
 
 from common.messages import EyePose, GazeShift, HeadPose
 from common.robot import RobotModel
-from services.motion.inference import NumpyMLP, final_pose_np, limits_array, numpy_features
+from services.motion.inference import NumpyMLP, as_array, final_pose_np, limits_array, numpy_features
 from services.motion.model import Checkpoint, RegressionBaseline, RobotInfo
 from services.motion.pose import limits_tensor
 from services.motion.shift import MotionGenerator, ShiftSettings
@@ -27,11 +27,10 @@ class RegressionShift:
     """The baseline as a service would run it: same features, numpy MLP, limits, refinement, message."""
 
     def __init__(self, baseline: RegressionBaseline, robot: RobotModel, refine: bool = True):
-        buf = lambda t: t.detach().double().numpy().copy()  # noqa: E731
-        self.f_mean, self.f_std = buf(baseline.features.mean), buf(baseline.features.std)
-        self.y_mean, self.y_std = buf(baseline.scaler.mean), buf(baseline.scaler.std)
+        self.f_mean, self.f_std = as_array(baseline.features.mean), as_array(baseline.features.std)
+        self.y_mean, self.y_std = as_array(baseline.scaler.mean), as_array(baseline.scaler.std)
         self.net = NumpyMLP.from_torch(baseline.net)
-        self.f_offset = buf(baseline.features.eye_offset)
+        self.f_offset = as_array(baseline.features.eye_offset)
         self.limits = limits_array(robot)
         self.eye_offset = np.asarray(robot.eye_offset_m, dtype=np.float64)
         self.refine = refine

@@ -55,7 +55,7 @@ class NumpyMLP:
         for i, m in enumerate(modules):
             if isinstance(m, nn.Linear):
                 act = i + 1 < len(modules) and isinstance(modules[i + 1], nn.SiLU)
-                layers.append((_array(m.weight).T.copy(), _array(m.bias), act))
+                layers.append((as_array(m.weight).T.copy(), as_array(m.bias), act))
         return cls(layers)
 
     def __call__(self, x: np.ndarray) -> np.ndarray:
@@ -66,7 +66,8 @@ class NumpyMLP:
         return x
 
 
-def _array(tensor) -> np.ndarray:  # noqa: ANN001 - a torch tensor
+def as_array(tensor) -> np.ndarray:  # noqa: ANN001 - a torch tensor
+    """A float64 numpy copy of a torch tensor."""
     return tensor.detach().double().numpy().copy()
 
 
@@ -96,12 +97,12 @@ class NumpyMotion:
     @classmethod
     def from_model(cls, model) -> NumpyMotion:  # noqa: ANN001 - a services.motion.model.MotionModel
         buffers = {
-            "eye_offset": _array(model.features.eye_offset),
-            "f_mean": _array(model.features.mean),
-            "f_std": _array(model.features.std),
-            "y_mean": _array(model.scaler.mean),
-            "y_std": _array(model.scaler.std),
-            "codebook": _array(model.vq.codebook),
+            "eye_offset": as_array(model.features.eye_offset),
+            "f_mean": as_array(model.features.mean),
+            "f_std": as_array(model.features.std),
+            "y_mean": as_array(model.scaler.mean),
+            "y_std": as_array(model.scaler.std),
+            "codebook": as_array(model.vq.codebook),
         }
         sequences = {
             "cond_encoder": model.vq.cond_encoder,
@@ -185,20 +186,23 @@ class NumpyMotion:
             )
 
 
+def check_format(header: Any, file: Path, fmt: str, version: int, what: str, hint: str = "") -> dict[str, Any]:
+    """``header`` (a checkpoint's payload or an export's meta) when it names ``fmt`` and
+    ``version``; else ModelError saying what ``file`` is not (``what``: 'motion checkpoint' ...)."""
+    if not isinstance(header, dict) or header.get("format") != fmt:
+        found = header.get("format") if isinstance(header, dict) else None
+        raise ModelError(f"{file}: not an RGS {what} (format {found!r})")
+    if header.get("version") != version:
+        raise ModelError(f"{file}: {what} version {header.get('version')} is not supported (expects {version}){hint}")
+    return header
+
+
 def _meta(arrays: dict[str, np.ndarray], file: Path) -> dict[str, Any]:
     try:
         meta = json.loads(str(arrays["meta"]))
     except (KeyError, ValueError):
         raise ModelError(f"{file}: no readable 'meta' entry: not an RGS motion inference file") from None
-    if not isinstance(meta, dict) or meta.get("format") != INFERENCE_FORMAT:
-        raise ModelError(
-            f"{file}: not an RGS motion inference file (format {meta.get('format') if isinstance(meta, dict) else None!r})"
-        )
-    if meta.get("version") != INFERENCE_VERSION:
-        raise ModelError(
-            f"{file}: inference file version {meta.get('version')} is not supported (expects {INFERENCE_VERSION})"
-        )
-    return meta
+    return check_format(meta, file, INFERENCE_FORMAT, INFERENCE_VERSION, "motion inference file")
 
 
 def _layers(arrays: dict[str, np.ndarray], name: str, file: Path) -> list[Layer]:

@@ -21,7 +21,7 @@ from torch import nn
 
 from common.errors import ModelError
 from services.motion import rotations as rot
-from services.motion.inference import CHECKPOINT_FILE, DEFAULT_DIR, NumpyMotion, sha256
+from services.motion.inference import CHECKPOINT_FILE, DEFAULT_DIR, NumpyMotion, check_format, sha256
 from services.motion.synthetic import DEFAULT_CODES
 
 log = logging.getLogger(__name__)
@@ -343,15 +343,7 @@ def _read_payload(path: Path) -> dict[str, Any]:
         payload = torch.load(file, map_location="cpu", weights_only=True)
     except Exception as exc:  # torch raises several unrelated types for corrupt files
         raise ModelError(f"{file}: not a readable torch checkpoint ({type(exc).__name__}: {exc})") from None
-    if not isinstance(payload, dict) or payload.get("format") != FORMAT:
-        raise ModelError(
-            f"{file}: not an RGS motion checkpoint (format {payload.get('format') if isinstance(payload, dict) else None!r})"
-        )
-    if payload.get("version") != VERSION:
-        raise ModelError(
-            f"{file}: checkpoint version {payload.get('version')} is not supported (expects {VERSION}); retrain with `rgs train motion`"
-        )
-    return payload
+    return check_format(payload, file, FORMAT, VERSION, "motion checkpoint", "; retrain with `rgs train motion`")
 
 
 def _load_state(module: nn.Module, state: dict[str, Tensor], what: str, file: Path) -> None:

@@ -18,7 +18,7 @@ import time
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Literal
+from typing import TYPE_CHECKING, Literal
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
@@ -28,6 +28,9 @@ from common.geometry import aim_eyes, direction_angles, gaze_error, head_rotatio
 from common.messages import EyePose, GazeShift, HeadPose
 from common.robot import JOINTS, RobotModel
 from services.motion.inference import NumpyMotion, final_pose_np, limits_array, load_inference
+
+if TYPE_CHECKING:  # the torch side, imported only where a Checkpoint is already loaded
+    from services.motion.model import Checkpoint
 
 log = logging.getLogger(__name__)
 Mode = Literal["sample", "argmax"]
@@ -85,7 +88,9 @@ class MotionGenerator:
             )
 
     @classmethod
-    def from_checkpoint(cls, checkpoint, robot: RobotModel, settings: ShiftSettings | None = None) -> MotionGenerator:  # noqa: ANN001
+    def from_checkpoint(
+        cls, checkpoint: Checkpoint, robot: RobotModel, settings: ShiftSettings | None = None
+    ) -> MotionGenerator:
         """From a loaded torch ``Checkpoint`` (training, evaluation, plots)."""
         return cls(NumpyMotion.from_model(checkpoint.model), robot, settings)
 
