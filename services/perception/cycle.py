@@ -67,7 +67,9 @@ class CycleBuilder:
         self.camera = camera  # as CameraInfo (or the caller) gave it; never resized by a frame
         self.camera_from_info = camera is not None
         self._fitted: PinholeCamera | None = None  # ``camera`` fitted to the last frame size asked for
-        self.clock = WindowClock(s.cycle_s, s.grace_s, s.sample_hz, self._final, self._depth_ready, self._finish)
+        self.clock = WindowClock(
+            s.cycle_s, s.grace_s, s.sample_hz, self._final, self._depth_ready, self._finish, self.speech.heard_to
+        )
         self.composer = SceneComposer(s, self.pipeline)
         self.published = 0
         self.late_frames = 0  # colour frames that came after their window had closed (dropped)
@@ -146,6 +148,8 @@ class CycleBuilder:
             return scenes
         w.frames += 1
         step_ns = self.clock.frame_step(frame.stamp_ns)
+        final = step_ns is not None and frame.stamp_ns + step_ns >= w.end_ns
+        w.last_due = w.last_due or final
         if w.prepared is not None:
             return scenes
         if now_ns is not None and w.samples and self.clock.no_time_for_a_sample(w, now_ns):
@@ -153,7 +157,6 @@ class CycleBuilder:
             return scenes
         period_ns = 1e9 / self.settings.sample_hz
         due = self._last_sample_ns is None or frame.stamp_ns - self._last_sample_ns >= 0.9 * period_ns
-        final = step_ns is not None and frame.stamp_ns + step_ns >= w.end_ns
         if due or final:
             if self._sample(frame, w) is None:
                 w.bad_frames += 1

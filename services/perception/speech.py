@@ -139,6 +139,7 @@ class SpeechSettings(BaseModel):
 
 
 RATE_SWITCH_S = 1.0  # audio at a new sample rate, with none at the old in between, that switches the stream
+AUDIO_GONE_S = 1.0  # audio this far behind a window's end is not waited for (the microphone stopped or lags)
 
 
 class AudioBuffer:
@@ -187,6 +188,13 @@ class AudioBuffer:
         log.warning("audio is %d Hz now (was %d Hz): the stream restarts", chunk.sample_rate, self.sample_rate)
         self.chunks.clear()
         return True
+
+    def heard_until_ns(self) -> int | None:
+        """Stamp just past the latest chunk stored (None: none yet)."""
+        if not self.chunks or self.sample_rate is None:
+            return None
+        stamp, samples = self.chunks[-1]
+        return stamp + len(samples) * 1_000_000_000 // self.sample_rate
 
     def between(self, start_ns: int, end_ns: int) -> np.ndarray:
         """int16 samples of [start_ns, end_ns) (zeros where nothing was received)."""
@@ -688,6 +696,12 @@ class SpeechTracker:
     @property
     def active(self) -> bool:
         return self._load()
+
+    def heard_to(self, end_ns: int) -> bool:
+        """Whether the audio up to ``end_ns`` is in, or none is coming: no audio yet, or the
+        latest more than ``AUDIO_GONE_S`` before it."""
+        until = self.buffer.heard_until_ns()
+        return until is None or until >= end_ns or until < end_ns - int(AUDIO_GONE_S * S)
 
     def warm_up(self) -> None:
         """Load the voice activity detector and the recogniser (and its first scene LM) now."""

@@ -6,7 +6,8 @@ sensor time).
 The first colour frame opens window 0 at its stamp; window t covers
 [start + t·cycle_s, start + (t+1)·cycle_s). A window ends when a colour frame stamped at or
 after its end arrives, or when ``tick`` is told that sensor time has passed its end plus
-``grace_s``; its scene is built as soon as the depth frame of its final colour frame is in,
+``grace_s`` — or its end alone once its last frame is in (the camera's next frame falls past
+its end) and its audio too (``audio_in``): nothing is left to wait for; its scene is built as soon as the depth frame of its final colour frame is in,
 at the latest at that deadline. A window with no colour frame publishes nothing and stops the
 clock; the next frame starts it again (cycle numbers continue).
 """
@@ -50,6 +51,7 @@ class Window:
     final_ms: float = 0.0  # time to analyse the final frame when it had not been sampled
     prepared: Prepared | None = None  # the image side of its scene, once its final frame is chosen
     prepared_early: bool = False  # prepared before the window's end (live: the scene is then ready sooner)
+    last_due: bool = False  # its last frame is in: the camera's next one falls past its end
 
     def contains(self, stamp_ns: int) -> bool:
         return self.start_ns <= stamp_ns < self.end_ns
@@ -96,7 +98,8 @@ class WindowClock:
 
     What a window's end needs from the frames is asked of the owner: ``final(w)`` the window's
     analysed final frame (None: no usable frame), ``depth_ready(w)`` whether that frame's depth
-    is in, ``build(w)`` its scene.
+    is in, ``build(w)`` its scene, ``audio_in(end_ns)`` whether the audio up to ``end_ns`` is in
+    (or none is coming).
     """
 
     def __init__(
@@ -107,10 +110,11 @@ class WindowClock:
         final: Callable[[Window], Sampled | None],
         depth_ready: Callable[[Window], bool],
         build: Callable[[Window], SceneObservation],
+        audio_in: Callable[[int], bool] = lambda end_ns: True,
     ):
         self.cycle_s = cycle_s
         self.grace_s = grace_s
-        self._final, self._depth_ready, self._build = final, depth_ready, build
+        self._final, self._depth_ready, self._build, self._audio_in = final, depth_ready, build, audio_in
         self.window: Window | None = None  # the window taking frames
         self.closing: Window | None = None  # an ended window waiting for its final depth frame
         self.next_cycle = 0
@@ -165,12 +169,19 @@ class WindowClock:
         if self.closing is not None and sensor_now_ns >= self.closing.end_ns + grace:
             scenes += self.finish()
         if self.window is not None and sensor_now_ns >= self.deadline(self.window):
+            end_ns = self.window.end_ns
             self.end_window()
-            scenes += self.finish()
+            # closed at its end (nothing left to come): its final frame's depth may still be on its way
+            scenes += self.finish() if sensor_now_ns >= end_ns + grace else self.try_finish()
         return scenes
 
     def deadline(self, w: Window) -> int:
-        grace = self.grace_s if w.last_frame is not None else self.cycle_s
+        if w.last_frame is None:
+            grace = self.cycle_s
+        elif w.last_due and self._audio_in(w.end_ns):
+            grace = 0.0  # no frame and no audio is still to come for it
+        else:
+            grace = self.grace_s
         return w.end_ns + int(grace * 1e9)
 
     def deadline_ns(self) -> int | None:

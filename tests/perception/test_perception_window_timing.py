@@ -174,3 +174,63 @@ def test_a_frame_that_comes_after_its_window_closed_opens_no_window(sample):
     scenes += builder.tick(T0 + int(4.0 * S))  # window 1 ends with no frame of its own
     builder.close()
     assert [s.cycle for s in scenes] == [0] and builder.late_frames == 1
+
+
+def _chunk(i: int):
+    """40 ms of faint audio stamped i chunks after T0."""
+    import numpy as np
+
+    from common.messages import AudioChunk
+
+    data = np.random.default_rng(i).normal(0, 30, 640).astype("<i2").tobytes()
+    return AudioChunk(index=i, stamp_ns=T0 + i * 40_000_000, sample_rate=16000, data=data)
+
+
+@pytest.mark.parametrize("audio", [False, True])
+def test_a_window_with_its_last_frame_and_audio_in_closes_at_its_end(sample, audio: bool):
+    """Nothing is left to wait for once the camera's next frame falls past the window's end and
+    the audio is in up to it: the window closes at its end, not after the grace. Until the
+    audio is in, it waits (the grace at most)."""
+    builder = _builder(sample)
+    end = T0 + int(1.5 * S)
+    for i in range(23):  # frame 22 (1467 ms) is the last before the end: the next is at 1533 ms
+        builder.add_depth(depth_frame(sample.depth_raw, i, _stamp(i)))
+        assert builder.add_color(color_frame(sample.rgb, i, _stamp(i))) == []
+    if audio:
+        for i in range(37):  # to 1480 ms
+            builder.add_audio(_chunk(i))
+        assert builder.tick(end) == []  # the window's last 20 ms of audio are on their way
+        builder.add_audio(_chunk(37))
+    assert builder.tick(end - 1) == []
+    (scene,) = builder.tick(end)
+    builder.close()
+    assert scene.window_end_ns == end and scene.frame_index == 22
+
+
+def test_a_window_whose_last_frame_may_still_come_waits_the_grace(sample):
+    builder = _builder(sample)
+    end = T0 + int(1.5 * S)
+    grace = int(builder.settings.grace_s * S)
+    for i in range(21):  # frame 20 (1333 ms): the camera's next (1400 ms) is still inside the window
+        builder.add_depth(depth_frame(sample.depth_raw, i, _stamp(i)))
+        builder.add_color(color_frame(sample.rgb, i, _stamp(i)))
+    assert builder.tick(end) == [] and builder.tick(end + grace - 1) == []
+    (scene,) = builder.tick(end + grace)
+    builder.close()
+    assert scene.frame_index == 20
+
+
+def test_a_window_closed_at_its_end_waits_for_its_final_frames_depth(sample):
+    """Depth travels apart from colour: a window closed at its end builds its scene when its
+    final frame's depth comes (within the grace), with that depth."""
+    builder = _builder(sample)
+    end = T0 + int(1.5 * S)
+    for i in range(23):
+        if i < 22:
+            builder.add_depth(depth_frame(sample.depth_raw, i, _stamp(i)))
+        builder.add_color(color_frame(sample.rgb, i, _stamp(i)))
+    assert builder.tick(end) == [] and builder.closing is not None  # ended, waiting for frame 22's depth
+    (scene,) = builder.add_depth(depth_frame(sample.depth_raw, 22, _stamp(22)))
+    builder.close()
+    assert scene.frame_index == 22
+    assert any(c.category == "person" and c.point_3d is not None for c in scene.candidates), scene.candidates
