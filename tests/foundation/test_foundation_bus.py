@@ -60,7 +60,12 @@ def test_liveliness_lists_alive_services(make_node):
     assert {"alpha", "beta"} <= seen
     b.close()
     assert wait_for_service(a.session, a.keys, "beta", 5, alive=False)
-    assert "beta" not in alive_services(a.session, a.keys)
+    # the same the other way: the router may still answer with the token just after its deletion
+    for _ in range(10):
+        seen = set(alive_services(a.session, a.keys, timeout_s=0.5))
+        if "beta" not in seen:
+            break
+    assert "beta" not in seen and "alpha" in seen
 
 
 def test_queryable_round_trip(make_node):
