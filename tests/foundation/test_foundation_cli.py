@@ -109,3 +109,23 @@ def test_echo_rejects_an_invalid_key_expression_clearly(free_endpoint):
         timeout=30,
     )
     assert result.returncode == 2 and "invalid key expression" in result.stderr
+
+
+def test_logs_go_to_the_current_stderr_not_a_closed_capture(monkeypatch):
+    """A caller that captured stderr while logging was set up, then closed its capture: later
+    records (from threads still running) go to the stderr of their moment, with no logging error."""
+    import io
+    import logging
+    import sys
+
+    from common.logging_setup import setup_logging
+
+    capture, later = io.StringIO(), io.StringIO()
+    monkeypatch.setattr(sys, "stderr", capture)
+    setup_logging("INFO")
+    logging.getLogger("rgs.test").info("while captured")
+    assert "while captured" in capture.getvalue()
+    capture.close()
+    monkeypatch.setattr(sys, "stderr", later)
+    logging.getLogger("rgs.test").info("after the capture closed")
+    assert "after the capture closed" in later.getvalue()
