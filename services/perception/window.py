@@ -7,8 +7,8 @@ The first colour frame opens window 0 at its stamp; window t covers
 [start + t·cycle_s, start + (t+1)·cycle_s). A window ends when a colour frame stamped at or
 after its end arrives, or when ``tick`` is told that sensor time has passed its end plus
 ``grace_s`` — or its end alone once its last frame is in (the camera's next frame falls past
-its end) and its audio too (``audio_in``): nothing is left to wait for; its scene is built as soon as the depth frame of its final colour frame is in,
-at the latest at that deadline. A window with no colour frame publishes nothing and stops the
+its end) and its audio too (``audio_in``): nothing is left to wait for. Its scene is built as
+soon as the depth frame of its final colour frame is in, at the latest at that deadline. A window with no colour frame publishes nothing and stops the
 clock; the next frame starts it again (cycle numbers continue).
 """
 
@@ -110,7 +110,7 @@ class WindowClock:
         final: Callable[[Window], Sampled | None],
         depth_ready: Callable[[Window], bool],
         build: Callable[[Window], SceneObservation],
-        audio_in: Callable[[int], bool] = lambda end_ns: True,
+        audio_in: Callable[[int], bool],
     ):
         self.cycle_s = cycle_s
         self.grace_s = grace_s

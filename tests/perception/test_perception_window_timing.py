@@ -3,6 +3,7 @@ given (the live service) the image side prepared before the window's end."""
 
 from __future__ import annotations
 
+import numpy as np
 import pytest
 
 from common.messages import SceneObservation
@@ -10,6 +11,7 @@ from services.perception.cycle import CycleBuilder
 from services.perception.settings import Settings as PerceptionSettings
 
 from .frames import color_frame, depth_frame
+from .process import audio_chunks
 
 S = 1_000_000_000
 T0 = 5 * S
@@ -176,16 +178,6 @@ def test_a_frame_that_comes_after_its_window_closed_opens_no_window(sample):
     assert [s.cycle for s in scenes] == [0] and builder.late_frames == 1
 
 
-def _chunk(i: int):
-    """40 ms of faint audio stamped i chunks after T0."""
-    import numpy as np
-
-    from common.messages import AudioChunk
-
-    data = np.random.default_rng(i).normal(0, 30, 640).astype("<i2").tobytes()
-    return AudioChunk(index=i, stamp_ns=T0 + i * 40_000_000, sample_rate=16000, data=data)
-
-
 @pytest.mark.parametrize("audio", [False, True])
 def test_a_window_with_its_last_frame_and_audio_in_closes_at_its_end(sample, audio: bool):
     """Nothing is left to wait for once the camera's next frame falls past the window's end and
@@ -197,10 +189,12 @@ def test_a_window_with_its_last_frame_and_audio_in_closes_at_its_end(sample, aud
         builder.add_depth(depth_frame(sample.depth_raw, i, _stamp(i)))
         assert builder.add_color(color_frame(sample.rgb, i, _stamp(i))) == []
     if audio:
-        for i in range(37):  # to 1480 ms
-            builder.add_audio(_chunk(i))
+        pcm = np.random.default_rng(0).normal(0, 30, 38 * 640)  # faint noise, 38 chunks of 40 ms
+        chunks = audio_chunks(pcm, T0)
+        for chunk in chunks[:37]:  # to 1480 ms
+            builder.add_audio(chunk)
         assert builder.tick(end) == []  # the window's last 20 ms of audio are on their way
-        builder.add_audio(_chunk(37))
+        builder.add_audio(chunks[37])
     assert builder.tick(end - 1) == []
     (scene,) = builder.tick(end)
     builder.close()
